@@ -1,0 +1,64 @@
+cmake_minimum_required(VERSION 3.25)
+project(trajrobust VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+# Baseline x86-64 only: SIMD kernels are compiled per ISA under target
+# attributes in kernels/ and picked at run time, never by a global -m flag.
+set(CMAKE_CXX_FLAGS_RELEASE "-O2 -DNDEBUG")
+add_compile_options(-Wall -Wextra -Wpedantic -Wno-missing-field-initializers)
+
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+
+find_package(Threads REQUIRED)
+find_package(ZLIB REQUIRED)
+find_package(TBB REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+
+# The engine: storage, batches, data sources. One library every front end links.
+file(GLOB TRAJROBUST_SOURCES CONFIGURE_DEPENDS
+  ${CMAKE_SOURCE_DIR}/src/common/*.cpp
+  ${CMAKE_SOURCE_DIR}/src/shard/*.cpp
+  ${CMAKE_SOURCE_DIR}/src/batch/*.cpp
+  ${CMAKE_SOURCE_DIR}/datasets/synthetic/*.cpp)
+add_library(trajrobust STATIC ${TRAJROBUST_SOURCES})
+target_include_directories(trajrobust PUBLIC ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR})
+target_link_libraries(trajrobust PUBLIC Threads::Threads ZLIB::ZLIB TBB::tbb nlohmann_json::nlohmann_json Eigen3::Eigen)
+target_compile_definitions(trajrobust PUBLIC TRAJROBUST_VERSION="${PROJECT_VERSION}")
+
+file(GLOB TRAJROBUST_CLI_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/cli/*.cpp)
+add_executable(trajrobust_cli ${TRAJROBUST_CLI_SOURCES})
+set_target_properties(trajrobust_cli PROPERTIES OUTPUT_NAME trajrobust)
+target_link_libraries(trajrobust_cli PRIVATE trajrobust)
+
+option(TRAJROBUST_BUILD_TESTS "Build the tests" ON)
+option(TRAJROBUST_BUILD_BENCH "Build the benchmarks" ON)
+
+if(TRAJROBUST_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  include(GoogleTest)
+  file(GLOB TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/*.cpp)
+  add_executable(trajrobust_tests ${TEST_SOURCES})
+  target_link_libraries(trajrobust_tests PRIVATE trajrobust GTest::gtest GTest::gtest_main)
+  target_compile_definitions(trajrobust_tests PRIVATE
+    TRAJROBUST_CLI_PATH="$<TARGET_FILE:trajrobust_cli>"
+    TRAJROBUST_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+  add_dependencies(trajrobust_tests trajrobust_cli)
+  # Tests whose name has "Slow" go to the slow tier (ctest -L slow).
+  gtest_discover_tests(trajrobust_tests DISCOVERY_TIMEOUT 60
+    PROPERTIES LABELS default)
+endif()
+
+if(TRAJROBUST_BUILD_BENCH)
+  find_package(benchmark REQUIRED)
+  file(GLOB BENCH_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/bench/*.cpp)
+  add_executable(trajrobust_bench ${BENCH_SOURCES})
+  target_link_libraries(trajrobust_bench PRIVATE trajrobust benchmark::benchmark)
+endif()

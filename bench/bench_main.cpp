@@ -1,0 +1,50 @@
+#include <benchmark/benchmark.h>
+
+#include <cstdio>
+#include <map>
+#include <vector>
+
+#include "bench/bench_main.h"
+
+namespace trajrobust::bench {
+
+namespace {
+struct Ratio {
+  std::string label, ours, peer;
+};
+std::vector<Ratio>& ratios() {
+  static std::vector<Ratio> r;
+  return r;
+}
+
+// Remembers each benchmark's time per iteration while printing the usual table.
+class RatioReporter : public benchmark::ConsoleReporter {
+ public:
+  void ReportRuns(const std::vector<Run>& runs) override {
+    for (const auto& r : runs)
+      if (r.run_type == Run::RT_Iteration || r.aggregate_name == "mean") times_[r.benchmark_name()] = r.GetAdjustedRealTime();
+    ConsoleReporter::ReportRuns(runs);
+  }
+  std::map<std::string, double> times_;
+};
+}  // namespace
+
+void add_ratio(const std::string& label, const std::string& ours, const std::string& peer) {
+  ratios().push_back({label, ours, peer});
+}
+
+}  // namespace trajrobust::bench
+
+int main(int argc, char** argv) {
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  trajrobust::bench::RatioReporter reporter;
+  benchmark::RunSpecifiedBenchmarks(&reporter);
+  for (const auto& r : trajrobust::bench::ratios()) {
+    const auto a = reporter.times_.find(r.ours), b = reporter.times_.find(r.peer);
+    if (a == reporter.times_.end() || b == reporter.times_.end()) continue;  // filtered out
+    std::printf("ratio: %-48s %8.3f  (%s / %s)\n", r.label.c_str(), b->second / a->second, r.peer.c_str(), r.ours.c_str());
+  }
+  benchmark::Shutdown();
+  return 0;
+}

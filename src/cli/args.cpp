@@ -1,0 +1,98 @@
+#include "src/cli/args.h"
+
+#include <charconv>
+#include <iostream>
+#include <sstream>
+
+namespace trajrobust::cli {
+
+std::string help_text(const CommandSpec& spec) {
+  std::ostringstream os;
+  os << "usage: trajrobust " << spec.name;
+  if (!spec.positional.empty()) os << " " << spec.positional;
+  os << " [flags]\n\n" << spec.summary << "\n\nflags:\n";
+  for (const auto& f : spec.flags) {
+    std::string left = "  --" + f.name + (f.value_name.empty() ? "" : " " + f.value_name);
+    if (left.size() < 28) left.resize(28, ' ');
+    os << left << " " << f.help;
+    if (!f.default_value.empty()) os << " (default " << f.default_value << ")";
+    os << "\n";
+  }
+  os << "  --help                     this text\n";
+  return os.str();
+}
+
+std::optional<Args> Args::parse(const CommandSpec& spec, int argc, char** argv) {
+  Args a;
+  a.spec_ = &spec;
+  for (int i = 0; i < argc; ++i) {
+    std::string arg = argv[i];
+    if (arg == "--help" || arg == "-h") {
+      std::cout << help_text(spec);
+      return std::nullopt;
+    }
+    if (arg.rfind("--", 0) != 0) {
+      if (spec.positional.empty()) throw UsageError("unexpected argument '" + arg + "'");
+      a.positional_.push_back(arg);
+      continue;
+    }
+    std::string name = arg.substr(2), value;
+    bool inline_value = false;
+    if (const auto eq = name.find('='); eq != std::string::npos) {
+      value = name.substr(eq + 1);
+      name = name.substr(0, eq);
+      inline_value = true;
+    }
+    const FlagSpec* f = nullptr;
+    for (const auto& cand : spec.flags)
+      if (cand.name == name) f = &cand;
+    if (f == nullptr) throw UsageError("unknown flag --" + name + " (see trajrobust " + spec.name + " --help)");
+    if (a.values_.count(name)) throw UsageError("--" + name + " given twice");
+    if (f->value_name.empty()) {
+      if (inline_value) throw UsageError("--" + name + " takes no value");
+      a.values_[name] = "1";
+      continue;
+    }
+    if (!inline_value) {
+      if (i + 1 >= argc) throw UsageError("--" + name + " needs a value (" + f->value_name + ")");
+      value = argv[++i];
+    }
+    if (value.empty()) throw UsageError("--" + name + ": empty value");
+    a.values_[name] = value;
+  }
+  return a;
+}
+
+std::string Args::str(const std::string& flag) const {
+  if (auto it = values_.find(flag); it != values_.end()) return it->second;
+  for (const auto& f : spec_->flags)
+    if (f.name == flag) return f.default_value;
+  return {};
+}
+
+std::string Args::required(const std::string& flag) const {
+  if (!has(flag)) throw UsageError("--" + flag + " is required (see trajrobust " + spec_->name + " --help)");
+  return values_.at(flag);
+}
+
+int64_t Args::integer(const std::string& flag, int64_t min, int64_t max) const {
+  const std::string s = str(flag);
+  if (s.empty()) throw UsageError("--" + flag + " is required");
+  int64_t v = 0;
+  const auto [p, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
+  if (ec != std::errc() || p != s.data() + s.size()) throw UsageError("--" + flag + ": '" + s + "' is not an integer");
+  if (v < min || v > max)
+    throw UsageError("--" + flag + ": " + s + " is out of range [" + std::to_string(min) + ", " + std::to_string(max) + "]");
+  return v;
+}
+
+uint64_t Args::seed(const std::string& flag) const {
+  const std::string s = str(flag);
+  uint64_t v = 0;
+  const auto [p, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
+  if (s.empty() || ec != std::errc() || p != s.data() + s.size())
+    throw UsageError("--" + flag + ": '" + s + "' is not a non-negative integer");
+  return v;
+}
+
+}  // namespace trajrobust::cli

@@ -1,0 +1,52 @@
+// A small, strict command-line parser: every flag is declared, unknown flags
+// and malformed values are errors that name the flag.
+#pragma once
+
+#include <cstdint>
+#include <map>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace trajrobust::cli {
+
+struct FlagSpec {
+  std::string name;  // without the leading "--"
+  std::string value_name;  // empty for a switch
+  std::string help;
+  std::string default_value;  // shown in --help; empty means required or no default
+};
+
+struct CommandSpec {
+  std::string name;
+  std::string summary;
+  std::string positional;  // e.g. "PATH...", empty if none are taken
+  std::vector<FlagSpec> flags;
+};
+
+class UsageError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+class Args {
+ public:
+  // Throws UsageError; returns nullopt when --help was asked for (help already printed).
+  static std::optional<Args> parse(const CommandSpec& spec, int argc, char** argv);
+
+  bool has(const std::string& flag) const { return values_.count(flag) > 0; }
+  std::string str(const std::string& flag) const;  // the value or the declared default
+  std::string required(const std::string& flag) const;
+  int64_t integer(const std::string& flag, int64_t min, int64_t max) const;
+  uint64_t seed(const std::string& flag) const;
+  const std::vector<std::string>& positional() const { return positional_; }
+
+ private:
+  const CommandSpec* spec_ = nullptr;
+  std::map<std::string, std::string> values_;
+  std::vector<std::string> positional_;
+};
+
+std::string help_text(const CommandSpec& spec);
+
+}  // namespace trajrobust::cli

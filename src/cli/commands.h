@@ -1,0 +1,11 @@
+// The trajrobust subcommands. Each takes the arguments after its name and
+// returns the process exit code; errors are thrown (Error, UsageError).
+#pragma once
+
+namespace trajrobust::cli {
+
+int cmd_generate(int argc, char** argv);
+int cmd_info(int argc, char** argv);
+int cmd_validate(int argc, char** argv);
+
+}  // namespace trajrobust::cli

@@ -1,0 +1,68 @@
+// trajrobust: the command-line front end. Dispatches to one subcommand and
+// turns every error into one line on stderr and a non-zero exit.
+#include <cstring>
+#include <iostream>
+#include <string_view>
+
+#include "src/cli/args.h"
+#include "src/cli/commands.h"
+#include "trajrobust/error.h"
+
+namespace {
+
+struct Command {
+  std::string_view name;
+  int (*run)(int, char**);
+  std::string_view summary;
+};
+
+constexpr Command kCommands[] = {
+    {"generate", trajrobust::cli::cmd_generate, "generate synthetic driving scenes into shards"},
+    {"info", trajrobust::cli::cmd_info, "summarise shards: scenes, agents, targets, map features"},
+    {"validate", trajrobust::cli::cmd_validate, "check shards completely (structure, checksums, values)"},
+};
+
+constexpr int kExitError = 1;
+constexpr int kExitUsage = 2;
+
+void print_usage(std::ostream& os) {
+  os << "usage: trajrobust COMMAND [flags]   (trajrobust COMMAND --help for its flags)\n\ncommands:\n";
+  for (const auto& c : kCommands) os << "  " << c.name << std::string(12 - c.name.size(), ' ') << c.summary << "\n";
+  os << "  version     print the version\n";
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 2) {
+    print_usage(std::cerr);
+    return kExitUsage;
+  }
+  const std::string_view name = argv[1];
+  if (name == "--help" || name == "-h" || name == "help") {
+    print_usage(std::cout);
+    return 0;
+  }
+  if (name == "version" || name == "--version") {
+    std::cout << "trajrobust " << TRAJROBUST_VERSION << "\n";
+    return 0;
+  }
+  for (const auto& c : kCommands) {
+    if (c.name != name) continue;
+    try {
+      return c.run(argc - 2, argv + 2);
+    } catch (const trajrobust::cli::UsageError& e) {
+      std::cerr << "trajrobust " << name << ": " << e.what() << "\n";
+      return kExitUsage;
+    } catch (const trajrobust::Error& e) {
+      std::cerr << "trajrobust " << name << ": error: " << e.what() << "\n";
+      return kExitError;
+    } catch (const std::exception& e) {
+      std::cerr << "trajrobust " << name << ": error: " << e.what() << "\n";
+      return kExitError;
+    }
+  }
+  std::cerr << "trajrobust: unknown command '" << name << "'\n";
+  print_usage(std::cerr);
+  return kExitUsage;
+}

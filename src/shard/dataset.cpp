@@ -1,0 +1,35 @@
+// Turning the paths a user gives (shard files or folders of them) into shards.
+#include <algorithm>
+#include <filesystem>
+
+#include "trajrobust/error.h"
+#include "trajrobust/shard.h"
+
+namespace trajrobust {
+
+namespace fs = std::filesystem;
+
+std::vector<std::string> list_shards(const std::vector<std::string>& paths) {
+  if (paths.empty()) throw Error("no data path given");
+  std::vector<std::string> out;
+  for (const std::string& p : paths) {
+    std::error_code ec;
+    const auto status = fs::status(p, ec);
+    if (ec || !fs::exists(status)) fail(p, "no such file or folder");
+    if (fs::is_directory(status)) {
+      std::vector<std::string> found;
+      for (const auto& entry : fs::recursive_directory_iterator(p, ec))
+        if (entry.is_regular_file() && entry.path().extension() == shard::kShardExtension)
+          found.push_back(entry.path().string());
+      if (ec) fail(p, "cannot list folder: " + ec.message());
+      if (found.empty()) fail(p, "folder holds no shards (*" + std::string(shard::kShardExtension) + ")");
+      std::sort(found.begin(), found.end());
+      out.insert(out.end(), found.begin(), found.end());
+    } else {
+      out.push_back(p);
+    }
+  }
+  return out;
+}
+
+}  // namespace trajrobust

@@ -1,0 +1,131 @@
+// Helpers shared by the tests: temporary folders, hand-made scenes that cover
+// every column, running the CLI binary.
+#pragma once
+
+#include <cmath>
+#include <cstdint>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <random>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include "trajrobust/scene.h"
+
+namespace trajrobust::testing {
+
+// A fresh folder under the system temp dir, removed at the end of the test.
+class TempDir {
+ public:
+  TempDir() {
+    static int counter = 0;
+    path_ = std::filesystem::temp_directory_path() /
+            ("trajrobust-test-" + std::to_string(::getpid()) + "-" + std::to_string(counter++));
+    std::filesystem::remove_all(path_);
+    std::filesystem::create_directories(path_);
+  }
+  ~TempDir() { std::filesystem::remove_all(path_); }
+  std::string file(const std::string& name) const { return (path_ / name).string(); }
+  const std::filesystem::path& path() const { return path_; }
+
+ private:
+  std::filesystem::path path_;
+};
+
+// A scene with every kind of content, with values drawn from `seed` (std::mt19937
+// is specified exactly by the standard, so this is the same everywhere).
+inline Scene make_test_scene(uint32_t seed, int n_agents = 7, int n_features = 9) {
+  std::mt19937 rng(seed);
+  auto u = [&](float lo, float hi) { return lo + (hi - lo) * static_cast<float>(rng() % 1000000) / 1e6f; };
+  Scene s;
+  s.scenario_id = "scene" + std::to_string(seed);
+  for (int t = 0; t < kSteps; ++t) s.timestamps[t] = 1.6e9 + 0.1 * t + seed;
+  s.current_step = kCurrentStep;
+  s.sdc_index = n_agents > 0 ? 0 : -1;
+  for (int a = 0; a < n_agents; ++a) {
+    AgentTrack tr;
+    tr.id = 100 + a;
+    tr.type = static_cast<AgentType>(a % kAgentTypeCount);
+    tr.width = u(0.5f, 2.5f);
+    tr.length = u(0.5f, 10.f);
+    tr.height = u(1.f, 3.f);
+    tr.predict = a % 2 == 1;
+    tr.difficulty = static_cast<uint8_t>(a % 3);
+    for (int t = 0; t < kSteps; ++t) {
+      tr.valid[t] = (t + a) % 7 != 0 || t == kCurrentStep;
+      tr.x[t] = u(-5000, 5000);
+      tr.y[t] = u(-5000, 5000);
+      tr.z[t] = u(-10, 10);
+      tr.heading[t] = u(-3.14f, 3.14f);
+      tr.vx[t] = u(-20, 20);
+      tr.vy[t] = u(-20, 20);
+    }
+    s.agents.push_back(tr);
+  }
+  for (int f = 0; f < n_features; ++f) {
+    MapFeature m;
+    m.id = 1000 + f;
+    m.kind = static_cast<MapKind>(f % kMapKindCount);
+    m.subtype = static_cast<uint8_t>(rng() % (kMaxMapSubtype[static_cast<int>(m.kind)] + 1));
+    m.speed_limit_mph = m.kind == MapKind::kLane ? 25.f : 0.f;
+    const int n_points = m.kind == MapKind::kStopSign ? 1 : 2 + static_cast<int>(rng() % 20);
+    for (int p = 0; p < n_points; ++p) m.points.push_back({u(-100, 100), u(-100, 100), u(-1, 1)});
+    s.map.push_back(m);
+  }
+  for (const auto& m : s.map) {
+    if (m.kind != MapKind::kLane) continue;
+    TrafficSignal g;
+    g.lane_id = m.id;
+    for (int t = 0; t < kSteps; ++t) g.state[t] = static_cast<uint8_t>((t / 10 + m.id) % kSignalStateCount);
+    g.stop_point = m.points.front();
+    s.signals.push_back(g);
+  }
+  return s;
+}
+
+inline std::vector<char> read_bytes(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  return {std::istreambuf_iterator<char>(f), std::istreambuf_iterator<char>()};
+}
+
+inline void write_bytes(const std::string& path, const std::vector<char>& bytes) {
+  std::ofstream f(path, std::ios::binary | std::ios::trunc);
+  f.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+}
+
+struct CliResult {
+  int exit_code = -1;
+  std::string out, err;
+};
+
+// Runs the trajrobust binary with `args` (already shell-quoted where needed).
+inline CliResult run_cli(const std::string& args) {
+  TempDir tmp;
+  const std::string out = tmp.file("out"), err = tmp.file("err");
+  const std::string cmd = std::string(TRAJROBUST_CLI_PATH) + " " + args + " >" + out + " 2>" + err + " </dev/null";
+  const int status = std::system(cmd.c_str());
+  CliResult r;
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  auto slurp = [](const std::string& p) {
+    std::ifstream f(p);
+    std::stringstream ss;
+    ss << f.rdbuf();
+    return ss.str();
+  };
+  r.out = slurp(out);
+  r.err = slurp(err);
+  return r;
+}
+
+inline int count_lines(const std::string& s) {
+  int n = 0;
+  for (char c : s) n += c == '\n';
+  return n;
+}
+
+}  // namespace trajrobust::testing
