@@ -24,8 +24,15 @@ find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 # The engine: storage, batches, data sources. One library every front end links.
 file(GLOB TRAJROBUST_SOURCES CONFIGURE_DEPENDS
   ${CMAKE_SOURCE_DIR}/src/common/*.cpp
+  ${CMAKE_SOURCE_DIR}/kernels/*.cpp
   ${CMAKE_SOURCE_DIR}/src/shard/*.cpp
   ${CMAKE_SOURCE_DIR}/src/batch/*.cpp
+  ${CMAKE_SOURCE_DIR}/src/perturb/*.cpp
+  ${CMAKE_SOURCE_DIR}/src/inputs/*.cpp
+  ${CMAKE_SOURCE_DIR}/src/models/*.cpp
+  ${CMAKE_SOURCE_DIR}/src/metrics/*.cpp
+  ${CMAKE_SOURCE_DIR}/src/reducer/*.cpp
+  ${CMAKE_SOURCE_DIR}/src/sweep/*.cpp
   ${CMAKE_SOURCE_DIR}/datasets/synthetic/*.cpp)
 add_library(trajrobust STATIC ${TRAJROBUST_SOURCES})
 target_include_directories(trajrobust PUBLIC ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR})
@@ -36,6 +43,8 @@ file(GLOB TRAJROBUST_CLI_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/cli/*
 add_executable(trajrobust_cli ${TRAJROBUST_CLI_SOURCES})
 set_target_properties(trajrobust_cli PROPERTIES OUTPUT_NAME trajrobust)
 target_link_libraries(trajrobust_cli PRIVATE trajrobust)
+# The report step's plotting script lives in tools/.
+target_compile_definitions(trajrobust_cli PRIVATE TRAJROBUST_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 
 option(TRAJROBUST_BUILD_TESTS "Build the tests" ON)
 option(TRAJROBUST_BUILD_BENCH "Build the benchmarks" ON)

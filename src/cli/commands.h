@@ -7,5 +7,7 @@ namespace trajrobust::cli {
 int cmd_generate(int argc, char** argv);
 int cmd_info(int argc, char** argv);
 int cmd_validate(int argc, char** argv);
+int cmd_sweep(int argc, char** argv);
+int cmd_perturbations(int argc, char** argv);
 
 }  // namespace trajrobust::cli

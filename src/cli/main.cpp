@@ -20,6 +20,8 @@ constexpr Command kCommands[] = {
     {"generate", trajrobust::cli::cmd_generate, "generate synthetic driving scenes into shards"},
     {"info", trajrobust::cli::cmd_info, "summarise shards: scenes, agents, targets, map features"},
     {"validate", trajrobust::cli::cmd_validate, "check shards completely (structure, checksums, values)"},
+    {"sweep", trajrobust::cli::cmd_sweep, "run models on original and perturbed inputs, write metrics and plots"},
+    {"perturbations", trajrobust::cli::cmd_perturbations, "list the perturbations and their parameters"},
 };
 
 constexpr int kExitError = 1;
@@ -27,8 +29,8 @@ constexpr int kExitUsage = 2;
 
 void print_usage(std::ostream& os) {
   os << "usage: trajrobust COMMAND [flags]   (trajrobust COMMAND --help for its flags)\n\ncommands:\n";
-  for (const auto& c : kCommands) os << "  " << c.name << std::string(12 - c.name.size(), ' ') << c.summary << "\n";
-  os << "  version     print the version\n";
+  for (const auto& c : kCommands) os << "  " << c.name << std::string(15 - c.name.size(), ' ') << c.summary << "\n";
+  os << "  version        print the version\n";
 }
 
 }  // namespace
@@ -62,7 +64,6 @@ int main(int argc, char** argv) {
       return kExitError;
     }
   }
-  std::cerr << "trajrobust: unknown command '" << name << "'\n";
-  print_usage(std::cerr);
+  std::cerr << "trajrobust: unknown command '" << name << "' (trajrobust --help lists them)\n";
   return kExitUsage;
 }

@@ -1,0 +1,44 @@
+// The predictor interface every model implements, the predictions it fills,
+// and the model registry.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "trajrobust/aligned.h"
+#include "trajrobust/model_input.h"
+
+namespace trajrobust {
+
+inline constexpr int kMaxModes = 6;
+
+// [capacity][modes][kFutureSteps] positions and [capacity][modes] probabilities.
+// Models write agent-frame positions; the sweep maps them to the world frame.
+struct Prediction {
+  Prediction(int capacity, int modes);
+  int modes;
+  AlignedVector<float> x, y, prob;
+  std::size_t at(int slot, int mode) const {
+    return (static_cast<std::size_t>(slot) * modes + mode) * kFutureSteps;
+  }
+  // Agent frame -> world frame, for every filled slot.
+  void to_world(const ModelInput& in);
+};
+
+class Predictor {
+ public:
+  virtual ~Predictor() = default;
+  virtual std::string_view name() const = 0;
+  virtual uint32_t uses() const = 0;  // InputBits of what the model reads
+  virtual int modes() const = 0;
+  // Fills out.x / out.y (agent frame) and out.prob for every slot with an observation.
+  virtual void predict(const ModelInput& in, Prediction& out) const = 0;
+};
+
+// The models this build knows, by name ("cv", ...).
+std::vector<std::string> model_names();
+std::unique_ptr<Predictor> make_predictor(std::string_view name);
+
+}  // namespace trajrobust

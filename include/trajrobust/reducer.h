@@ -1,0 +1,68 @@
+// The reducer: per-trajectory metrics of every (model, perturbation) pair in,
+// averages, deltas, percentiles and density histograms out. Results depend
+// only on the set of trajectories, not on the order they arrive in, so partial
+// reductions of disjoint shard sets merge into exactly the result of one run.
+#pragma once
+
+#include <cstdint>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "trajrobust/metrics.h"
+
+namespace trajrobust {
+
+struct TrajectoryKey {
+  std::string scenario_id;
+  int32_t agent_id = 0;
+  uint8_t type = 0;
+};
+
+struct ReducerOptions {
+  double bin_width = 0.05;  // metres, density histograms of the per-trajectory delta
+  double hist_lo = -2.0, hist_hi = 2.0;
+};
+
+struct ReducerColumn {
+  std::string name;
+  uint32_t bits = 0;  // a model's InputBits used, or a perturbation's InputBits touched
+};
+
+// The rendered outputs of a run (docs/outputs.md), as file contents.
+struct RunOutputs {
+  std::string summary_json, per_trajectory_csv, histograms_csv, table_md;
+};
+
+class Reducer {
+ public:
+  // perturbations[0] must be "original": every delta is against it.
+  Reducer(std::vector<ReducerColumn> models, std::vector<ReducerColumn> perturbations, ReducerOptions options = {});
+
+  // metrics: [model][perturbation], models.size() * perturbations.size() entries.
+  void add(TrajectoryKey key, std::span<const TrajectoryMetrics> metrics);
+  // Appends another reducer's trajectories (same models, perturbations and options).
+  void merge(const Reducer& other);
+
+  std::size_t size() const { return keys_.size(); }
+  const std::vector<ReducerColumn>& models() const { return models_; }
+  const std::vector<ReducerColumn>& perturbations() const { return perts_; }
+  int histogram_bins() const;
+
+  // `config_json` (a JSON object) is copied into summary.json as "config".
+  RunOutputs render(const std::string& config_json) const;
+
+ private:
+  const TrajectoryMetrics& at(std::size_t traj, std::size_t model, std::size_t pert) const {
+    return metrics_[(traj * models_.size() + model) * perts_.size() + pert];
+  }
+  std::vector<std::size_t> canonical_order() const;
+  std::size_t bin_index(double delta) const;
+
+  std::vector<ReducerColumn> models_, perts_;
+  ReducerOptions options_;
+  std::vector<TrajectoryKey> keys_;
+  std::vector<TrajectoryMetrics> metrics_;
+};
+
+}  // namespace trajrobust

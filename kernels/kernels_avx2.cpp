@@ -1,0 +1,19 @@
+// The AVX2 + FMA instantiation of kernels_generic.inc.
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <immintrin.h>
+
+#include "kernels/kernels_impl.h"
+#include "kernels/rng_spec.h"
+
+#pragma GCC push_options
+#pragma GCC target("avx2,fma")
+#include "kernels/vec_avx2.h"
+
+namespace trajrobust::kernels::avx2 {
+#define THIS_ISA Isa::kAvx2
+#include "kernels/kernels_generic.inc"
+#undef THIS_ISA
+}  // namespace trajrobust::kernels::avx2
+#pragma GCC pop_options

@@ -1,0 +1,22 @@
+// The AVX-512 (F, BW, DQ, VL) instantiation of kernels_generic.inc.
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <immintrin.h>
+
+#include "kernels/kernels_impl.h"
+#include "kernels/rng_spec.h"
+
+// GCC 12 warns about the intrinsics headers' own undefined-vector idiom.
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#pragma GCC diagnostic ignored "-Wuninitialized"
+#pragma GCC push_options
+#pragma GCC target("avx512f,avx512bw,avx512dq,avx512vl,avx2,fma")
+#include "kernels/vec_avx512.h"
+
+namespace trajrobust::kernels::avx512 {
+#define THIS_ISA Isa::kAvx512
+#include "kernels/kernels_generic.inc"
+#undef THIS_ISA
+}  // namespace trajrobust::kernels::avx512
+#pragma GCC pop_options

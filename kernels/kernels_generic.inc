@@ -1,0 +1,155 @@
+// The SIMD kernels, written once against a vector type V (VF for floats, VI
+// for uint32 lanes) and compiled per ISA by kernels_<isa>.cpp, which includes
+// this file inside its target region and namespace. Each matches its twin in
+// kernels_scalar.cpp up to the tolerances named in tests/test_kernels.cpp.
+
+namespace {
+
+using F = VF;
+using I = VI;
+constexpr int kW = F::N;
+
+// Runs body(i, lanes) over [0, n) in full vectors, then one masked tail.
+template <class Body>
+inline void for_lanes(std::size_t n, Body body) {
+  std::size_t i = 0;
+  for (; i + kW <= n; i += kW) body(i, kW);
+  if (i < n) body(i, static_cast<int>(n - i));
+}
+
+inline F load(const float* p, int lanes) { return lanes == kW ? F::load(p) : F::load(p, lanes); }
+inline void store(F v, float* p, int lanes) {
+  if (lanes == kW) v.store(p);
+  else v.store(p, lanes);
+}
+
+void to_frame(const float* x, const float* y, float* ox, float* oy, std::size_t n, Frame f) {
+  const F c = F::set1(f.cos_h), s = F::set1(f.sin_h), x0 = F::set1(f.x0), y0 = F::set1(f.y0);
+  for_lanes(n, [&](std::size_t i, int lanes) {
+    const F dx = load(x + i, lanes) - x0, dy = load(y + i, lanes) - y0;
+    store(fma(c, dx, s * dy), ox + i, lanes);
+    store(fnma(s, dx, c * dy), oy + i, lanes);
+  });
+}
+
+void from_frame(const float* x, const float* y, float* ox, float* oy, std::size_t n, Frame f) {
+  const F c = F::set1(f.cos_h), s = F::set1(f.sin_h), x0 = F::set1(f.x0), y0 = F::set1(f.y0);
+  for_lanes(n, [&](std::size_t i, int lanes) {
+    const F px = load(x + i, lanes), py = load(y + i, lanes);
+    store(x0 + fnma(s, py, c * px), ox + i, lanes);
+    store(y0 + fma(s, px, c * py), oy + i, lanes);
+  });
+}
+
+void rotate(const float* x, const float* y, float* ox, float* oy, std::size_t n, float cos_a, float sin_a) {
+  const F c = F::set1(cos_a), s = F::set1(sin_a);
+  for_lanes(n, [&](std::size_t i, int lanes) {
+    const F px = load(x + i, lanes), py = load(y + i, lanes);
+    store(fnma(s, py, c * px), ox + i, lanes);
+    store(fma(s, px, c * py), oy + i, lanes);
+  });
+}
+
+void cv_extrapolate(float x0, float y0, float vx, float vy, float t0, float dt, float* ox, float* oy, std::size_t n) {
+  const F px = F::set1(x0), py = F::set1(y0), ux = F::set1(vx), uy = F::set1(vy), step = F::set1(dt), start = F::set1(t0);
+  for_lanes(n, [&](std::size_t i, int lanes) {
+    const F t = fma(I::iota(static_cast<uint32_t>(i)).to_float(), step, start);
+    store(fma(t, ux, px), ox + i, lanes);
+    store(fma(t, uy, py), oy + i, lanes);
+  });
+}
+
+void distances(const float* ax, const float* ay, const float* bx, const float* by, float* d, std::size_t n) {
+  for_lanes(n, [&](std::size_t i, int lanes) {
+    const F dx = load(ax + i, lanes) - load(bx + i, lanes), dy = load(ay + i, lanes) - load(by + i, lanes);
+    store(sqrt(fma(dx, dx, dy * dy)), d + i, lanes);
+  });
+}
+
+float masked_sum(const float* v, const uint8_t* mask, std::size_t n) {
+  F acc = F::set1(0.f);
+  for_lanes(n, [&](std::size_t i, int lanes) { acc = fma(load(v + i, lanes), F::load_flags(mask + i, lanes), acc); });
+  return acc.sum();
+}
+
+// rng_spec.h's hash, lane by lane.
+inline I hash(I counter, I key_lo, I key_hi) {
+  I h = counter * I::set1(rng::kGolden) + key_lo;
+  h = h ^ h.shr(16);
+  h = h * I::set1(rng::kMix1);
+  h = h ^ h.shr(13);
+  h = h * I::set1(rng::kMix2);
+  h = h ^ h.shr(16);
+  h = h ^ key_hi;
+  h = h * I::set1(rng::kMix3);
+  h = h ^ h.shr(15);
+  h = h * I::set1(rng::kMix4);
+  h = h ^ h.shr(16);
+  return h;
+}
+
+inline F uniform(I counter, I key_lo, I key_hi) {
+  return (hash(counter, key_lo, key_hi).shr(8).to_float() + F::set1(0.5f)) * F::set1(rng::kUnit);
+}
+
+// Natural log for x in (0, 1]: exponent split plus a degree-9 polynomial on
+// [sqrt(1/2), sqrt(2)) (Cephes logf's coefficients), ~1 ulp.
+inline F log_unit(F x) {
+  const I bits = I::from_bits(x);
+  F e = bits.shr(23).sub(I::set1(126)).to_float();
+  F m = ((bits & I::set1(0x807FFFFFu)) | I::set1(0x3F000000u)).as_float();  // mantissa in [0.5, 1)
+  const F sqrt_half = F::set1(0.707106781186547524f), one = F::set1(1.f);
+  e = select_lt(m, sqrt_half, e - one, e);
+  m = select_lt(m, sqrt_half, m + m - one, m - one);
+  const F z = m * m;
+  F y = F::set1(7.0376836292e-2f);
+  for (float c : {-1.1514610310e-1f, 1.1676998740e-1f, -1.2420140846e-1f, 1.4249322787e-1f, -1.6668057665e-1f,
+                  2.0000714765e-1f, -2.4999993993e-1f, 3.3333331174e-1f})
+    y = fma(y, m, F::set1(c));
+  y = y * m * z;
+  y = fma(e, F::set1(-2.12194440e-4f), y);
+  y = fma(z, F::set1(-0.5f), y);
+  return fma(e, F::set1(0.693359375f), m + y);
+}
+
+// cos(2 pi u) for any u: reduce to t in [-1/4, 1/4] with cos(2 pi u) = -sin(2 pi t),
+// then an odd Taylor polynomial to x^11 (error < 1e-7 on [-pi/2, pi/2]).
+inline F cos_two_pi(F u) {
+  const F a = abs(u - round_nearest(u));
+  const F x = (a - F::set1(0.25f)) * F::set1(rng::kTwoPi);
+  const F x2 = x * x;
+  F p = F::set1(-1.f / 39916800.f);
+  for (float c : {1.f / 362880.f, -1.f / 5040.f, 1.f / 120.f, -1.f / 6.f}) p = fma(p, x2, F::set1(c));
+  const F sin_x = fma(p * x2, x, x);
+  return F::set1(0.f) - sin_x;
+}
+
+inline F normal(I index, I key_lo, I key_hi) {
+  const I twice = index + index;
+  const F u1 = uniform(twice, key_lo, key_hi), u2 = uniform(twice + I::set1(1), key_lo, key_hi);
+  return sqrt(log_unit(u1) * F::set1(-2.f)) * cos_two_pi(u2);
+}
+
+void add_gaussian(float* v, const uint8_t* mask, std::size_t n, RngKey key, uint32_t counter0, float sigma) {
+  const I lo = I::set1(key.lo), hi = I::set1(key.hi);
+  const F s = F::set1(sigma);
+  for_lanes(n, [&](std::size_t i, int lanes) {
+    const F z = normal(I::iota(counter0 + static_cast<uint32_t>(i)), lo, hi);
+    store(fma(s * F::load_flags(mask + i, lanes), z, load(v + i, lanes)), v + i, lanes);
+  });
+}
+
+void dropout(uint8_t* mask, std::size_t n, RngKey key, uint32_t counter0, float p) {
+  const I lo = I::set1(key.lo), hi = I::set1(key.hi);
+  alignas(64) float u[kW];
+  for_lanes(n, [&](std::size_t i, int lanes) {
+    uniform(I::iota(counter0 + static_cast<uint32_t>(i)), lo, hi).store(u);
+    for (int k = 0; k < lanes; ++k)
+      if (u[k] < p) mask[i + k] = 0;
+  });
+}
+
+}  // namespace
+
+const KernelTable kTable = {THIS_ISA, to_frame,   from_frame,   rotate, cv_extrapolate,
+                            distances, masked_sum, add_gaussian, dropout};

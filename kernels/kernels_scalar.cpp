@@ -1,0 +1,73 @@
+// The scalar reference twins: plain loops, the definition every SIMD kernel
+// is tested against, and the kernels used where no SIMD level is available.
+#include <cmath>
+
+#include "kernels/kernels_impl.h"
+#include "kernels/rng_spec.h"
+
+namespace trajrobust::kernels::scalar {
+
+namespace {
+
+void to_frame(const float* x, const float* y, float* ox, float* oy, std::size_t n, Frame f) {
+  for (std::size_t i = 0; i < n; ++i) {
+    const float dx = x[i] - f.x0, dy = y[i] - f.y0;
+    ox[i] = f.cos_h * dx + f.sin_h * dy;
+    oy[i] = f.cos_h * dy - f.sin_h * dx;
+  }
+}
+
+void from_frame(const float* x, const float* y, float* ox, float* oy, std::size_t n, Frame f) {
+  for (std::size_t i = 0; i < n; ++i) {
+    const float px = x[i], py = y[i];
+    ox[i] = f.x0 + (f.cos_h * px - f.sin_h * py);
+    oy[i] = f.y0 + (f.sin_h * px + f.cos_h * py);
+  }
+}
+
+void rotate(const float* x, const float* y, float* ox, float* oy, std::size_t n, float c, float s) {
+  for (std::size_t i = 0; i < n; ++i) {
+    const float px = x[i], py = y[i];
+    ox[i] = c * px - s * py;
+    oy[i] = s * px + c * py;
+  }
+}
+
+void cv_extrapolate(float x0, float y0, float vx, float vy, float t0, float dt, float* ox, float* oy, std::size_t n) {
+  for (std::size_t i = 0; i < n; ++i) {
+    const float t = t0 + static_cast<float>(i) * dt;
+    ox[i] = x0 + t * vx;
+    oy[i] = y0 + t * vy;
+  }
+}
+
+void distances(const float* ax, const float* ay, const float* bx, const float* by, float* d, std::size_t n) {
+  for (std::size_t i = 0; i < n; ++i) {
+    const float dx = ax[i] - bx[i], dy = ay[i] - by[i];
+    d[i] = std::sqrt(dx * dx + dy * dy);
+  }
+}
+
+float masked_sum(const float* v, const uint8_t* mask, std::size_t n) {
+  float s = 0;
+  for (std::size_t i = 0; i < n; ++i)
+    if (mask[i]) s += v[i];
+  return s;
+}
+
+void add_gaussian(float* v, const uint8_t* mask, std::size_t n, RngKey key, uint32_t counter0, float sigma) {
+  for (std::size_t i = 0; i < n; ++i)
+    if (mask[i]) v[i] += sigma * rng::normal(key.lo, key.hi, counter0 + static_cast<uint32_t>(i));
+}
+
+void dropout(uint8_t* mask, std::size_t n, RngKey key, uint32_t counter0, float p) {
+  for (std::size_t i = 0; i < n; ++i)
+    if (rng::uniform(key.lo, key.hi, counter0 + static_cast<uint32_t>(i)) < p) mask[i] = 0;
+}
+
+}  // namespace
+
+const KernelTable kTable = {Isa::kScalar, to_frame,   from_frame,   rotate, cv_extrapolate,
+                            distances,    masked_sum, add_gaussian, dropout};
+
+}  // namespace trajrobust::kernels::scalar

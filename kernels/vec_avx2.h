@@ -1,0 +1,75 @@
+// 8-wide float / uint32 vectors for AVX2 + FMA. Included only by
+// kernels_avx2.cpp, inside its target region.
+#pragma once
+
+#include <immintrin.h>
+
+#include <cstddef>
+#include <cstdint>
+
+namespace trajrobust::kernels::avx2 {
+
+struct VI;
+
+struct VF {
+  static constexpr int N = 8;
+  __m256 v;
+  VF() = default;
+  VF(__m256 x) : v(x) {}
+  static VF set1(float x) { return _mm256_set1_ps(x); }
+  static VF load(const float* p) { return _mm256_loadu_ps(p); }
+  static VF load(const float* p, int n) { return _mm256_maskload_ps(p, tail_mask(n)); }
+  void store(float* p) const { _mm256_storeu_ps(p, v); }
+  void store(float* p, int n) const { _mm256_maskstore_ps(p, tail_mask(n), v); }
+  // n bytes of 0/1 flags as 0.0 / 1.0
+  static VF load_flags(const uint8_t* p, int n) {
+    alignas(8) uint8_t tmp[8] = {};
+    for (int i = 0; i < n; ++i) tmp[i] = p[i];
+    const __m128i b = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(tmp));
+    const __m256i w = _mm256_cvtepu8_epi32(b);
+    return _mm256_cvtepi32_ps(_mm256_min_epi32(w, _mm256_set1_epi32(1)));
+  }
+  static __m256i tail_mask(int n) {
+    const __m256i idx = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    return _mm256_cmpgt_epi32(_mm256_set1_epi32(n), idx);
+  }
+  // lanes where a < b take x, others y
+  float sum() const {
+    __m128 lo = _mm256_castps256_ps128(v), hi = _mm256_extractf128_ps(v, 1);
+    lo = _mm_add_ps(lo, hi);
+    lo = _mm_add_ps(lo, _mm_movehl_ps(lo, lo));
+    lo = _mm_add_ss(lo, _mm_shuffle_ps(lo, lo, 1));
+    return _mm_cvtss_f32(lo);
+  }
+};
+inline VF operator+(VF a, VF b) { return _mm256_add_ps(a.v, b.v); }
+inline VF operator-(VF a, VF b) { return _mm256_sub_ps(a.v, b.v); }
+inline VF operator*(VF a, VF b) { return _mm256_mul_ps(a.v, b.v); }
+inline VF fma(VF a, VF b, VF c) { return _mm256_fmadd_ps(a.v, b.v, c.v); }   // a*b + c
+inline VF fnma(VF a, VF b, VF c) { return _mm256_fnmadd_ps(a.v, b.v, c.v); } // c - a*b
+inline VF sqrt(VF a) { return _mm256_sqrt_ps(a.v); }
+inline VF abs(VF a) { return _mm256_andnot_ps(_mm256_set1_ps(-0.0f), a.v); }
+inline VF round_nearest(VF a) { return _mm256_round_ps(a.v, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC); }
+inline VF select_lt(VF a, VF b, VF x, VF y) { return _mm256_blendv_ps(y.v, x.v, _mm256_cmp_ps(a.v, b.v, _CMP_LT_OQ)); }
+
+struct VI {
+  static constexpr int N = 8;
+  __m256i v;
+  VI() = default;
+  VI(__m256i x) : v(x) {}
+  static VI set1(uint32_t x) { return _mm256_set1_epi32(static_cast<int>(x)); }
+  static VI iota(uint32_t base) { return _mm256_add_epi32(_mm256_set1_epi32(static_cast<int>(base)), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7)); }
+  VI shr(int k) const { return _mm256_srli_epi32(v, k); }
+  VI shl(int k) const { return _mm256_slli_epi32(v, k); }
+  VF to_float() const { return _mm256_cvtepi32_ps(v); }  // exact for values < 2^24
+  static VI from_bits(VF f) { return _mm256_castps_si256(f.v); }
+  VF as_float() const { return _mm256_castsi256_ps(v); }
+  VI sub(VI b) const { return _mm256_sub_epi32(v, b.v); }
+};
+inline VI operator+(VI a, VI b) { return _mm256_add_epi32(a.v, b.v); }
+inline VI operator*(VI a, VI b) { return _mm256_mullo_epi32(a.v, b.v); }
+inline VI operator^(VI a, VI b) { return _mm256_xor_si256(a.v, b.v); }
+inline VI operator&(VI a, VI b) { return _mm256_and_si256(a.v, b.v); }
+inline VI operator|(VI a, VI b) { return _mm256_or_si256(a.v, b.v); }
+
+}  // namespace trajrobust::kernels::avx2

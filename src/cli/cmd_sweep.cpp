@@ -1,0 +1,147 @@
+#include <tbb/global_control.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <iostream>
+#include <nlohmann/json.hpp>
+
+#include "kernels/isa.h"
+#include "src/cli/args.h"
+#include "src/cli/commands.h"
+#include "src/cli/progress.h"
+#include "trajrobust/error.h"
+#include "trajrobust/io.h"
+#include "trajrobust/shard.h"
+#include "trajrobust/sweep.h"
+
+namespace trajrobust::cli {
+
+namespace {
+
+const CommandSpec kSpec{
+    "sweep",
+    "Run models on original and perturbed inputs of every track to predict and write\n"
+    "summary.json, per_trajectory.csv, histograms.csv, table.md, run.json and density plots\n"
+    "into the run folder. See docs/outputs.md and docs/metrics.md.",
+    "",
+    {{"data", "PATH[,PATH]", "shard files or folders", ""},
+     {"models", "M[,M]", "models to run", "cv"},
+     {"perturbations", "P[,P]", "perturbations (trajrobust perturbations lists them)",
+      "original,missing_road,late_detection,noisy_heading"},
+     {"out", "RUN", "run folder (created if missing)", ""},
+     {"threads", "N", "worker threads (0 = all cores)", "0"},
+     {"seed", "S", "seed of the random perturbations", "0"},
+     {"batch", "N", "targets per batch (a power of two)", "64"},
+     {"metric-compat", "MODE", "standard, or ifac23 for the reference implementation's minADE", "standard"},
+     {"bin-width", "M", "width of the delta histogram bins over [-2, 2] m", "0.05"},
+     {"no-plots", "", "skip the density plots (they need python3-matplotlib)", ""},
+     {"quiet", "", "no progress on stderr", ""}}};
+
+std::vector<std::string> split_commas(const std::string& s) {
+  std::vector<std::string> out;
+  std::size_t start = 0;
+  while (start <= s.size()) {
+    const auto comma = std::min(s.find(',', start), s.size());
+    out.push_back(s.substr(start, comma - start));
+    start = comma + 1;
+  }
+  return out;
+}
+
+double parse_positive(const std::string& flag, const std::string& text) {
+  char* end = nullptr;
+  const double v = std::strtod(text.c_str(), &end);
+  if (text.empty() || end != text.c_str() + text.size() || !(v > 0) || !std::isfinite(v))
+    throw UsageError("--" + flag + ": '" + text + "' is not a positive number");
+  return v;
+}
+
+void make_plots(const std::string& run) {
+  const char* py = std::getenv("TRAJROBUST_PYTHON");
+  const std::string python = py != nullptr && *py != '\0' ? py : "/usr/bin/python3";
+  const std::string script = std::string(TRAJROBUST_SOURCE_DIR) + "/tools/plot_density.py";
+  const std::string cmd = "MPLBACKEND=Agg '" + python + "' '" + script + "' '" + run + "' 2>&1";
+  if (std::system(cmd.c_str()) != 0)
+    throw Error(run + ": the density plots failed (" + cmd +
+                "); the other outputs are written; install python3-matplotlib or pass --no-plots");
+}
+
+}  // namespace
+
+int cmd_sweep(int argc, char** argv) {
+  const auto args = Args::parse(kSpec, argc, argv);
+  if (!args) return 0;
+  SweepConfig cfg;
+  const std::string data = args->required("data");
+  const std::string out = args->required("out");
+  for (const auto& m : split_commas(args->str("models"))) {
+    if (m.empty()) throw UsageError("--models: empty model name in '" + args->str("models") + "'");
+    for (const auto& q : cfg.models)
+      if (q == m) throw UsageError("--models: '" + m + "' listed twice");
+    cfg.models.push_back(m);
+  }
+  cfg.perturbations = parse_perturbation_list(args->str("perturbations"));
+  const auto threads = args->integer("threads", 0, 1024);
+  cfg.seed = args->seed("seed");
+  cfg.batch_size = static_cast<int>(args->integer("batch", 1, 1 << 16));
+  if ((cfg.batch_size & (cfg.batch_size - 1)) != 0) throw UsageError("--batch: " + args->str("batch") + " is not a power of two");
+  const std::string compat = args->str("metric-compat");
+  if (compat == "standard") cfg.compat = MetricCompat::kStandard;
+  else if (compat == "ifac23") cfg.compat = MetricCompat::kIfac23;
+  else throw UsageError("--metric-compat: '" + compat + "' is not standard or ifac23");
+  cfg.reducer.bin_width = parse_positive("bin-width", args->str("bin-width"));
+  if (cfg.reducer.bin_width > 4) throw UsageError("--bin-width: at most 4 (the histogram spans [-2, 2] m)");
+  for (const auto& m : cfg.models) make_predictor(m);  // unknown names fail before any work
+  cfg.shards = list_shards(split_commas(data));
+
+  tbb::global_control limit(tbb::global_control::max_allowed_parallelism,
+                            threads > 0 ? static_cast<std::size_t>(threads)
+                                        : tbb::global_control::active_value(tbb::global_control::max_allowed_parallelism));
+  Progress progress("sweep", "targets", !args->has("quiet"));
+  cfg.progress = [&](uint64_t done, uint64_t total) { progress.update(done, total); };
+
+  const auto start = std::chrono::steady_clock::now();
+  const Reducer reducer = run_sweep(cfg);
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+
+  // The configuration that determines the results (summary.json must be the same
+  // bytes with any thread count, so threads and timings go to run.json).
+  nlohmann::ordered_json config;
+  config["data"] = split_commas(data);
+  config["shards"] = cfg.shards.size();
+  config["models"] = cfg.models;
+  std::vector<std::string> labels;
+  for (const auto& p : reducer.perturbations()) labels.push_back(p.name);
+  config["perturbations"] = labels;
+  config["seed"] = cfg.seed;
+  config["batch"] = cfg.batch_size;
+  config["metric_compat"] = compat;
+  config["bin_width"] = cfg.reducer.bin_width;
+  config["trajrobust_version"] = TRAJROBUST_VERSION;
+  const RunOutputs outputs = reducer.render(config.dump());
+
+  std::error_code ec;
+  std::filesystem::create_directories(out, ec);
+  if (ec) throw Error(out + ": cannot create run folder: " + ec.message());
+  const std::filesystem::path dir(out);
+  write_file_atomic((dir / "summary.json").string(), outputs.summary_json);
+  write_file_atomic((dir / "per_trajectory.csv").string(), outputs.per_trajectory_csv);
+  write_file_atomic((dir / "histograms.csv").string(), outputs.histograms_csv);
+  write_file_atomic((dir / "table.md").string(), outputs.table_md);
+  nlohmann::ordered_json run;
+  run["threads"] = tbb::global_control::active_value(tbb::global_control::max_allowed_parallelism);
+  run["isa"] = std::string(kernels::isa_name(kernels::active_isa()));
+  run["seconds"] = seconds;
+  run["trajectories"] = reducer.size();
+  run["trajectories_per_second"] = seconds > 0 ? static_cast<double>(reducer.size()) / seconds : 0.0;
+  write_file_atomic((dir / "run.json").string(), run.dump(2) + "\n");
+  if (!args->has("no-plots")) make_plots(out);
+  std::cout << outputs.table_md << "\nwrote " << out << "/{summary.json,per_trajectory.csv,histograms.csv,table.md,run.json"
+            << (args->has("no-plots") ? "" : ",density_delta.png") << "} (" << reducer.size() << " trajectories, " << seconds
+            << " s)\n";
+  return 0;
+}
+
+}  // namespace trajrobust::cli

@@ -1,0 +1,266 @@
+#include "trajrobust/reducer.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <nlohmann/json.hpp>
+#include <numeric>
+#include <sstream>
+
+#include "trajrobust/error.h"
+#include "trajrobust/types.h"
+
+namespace trajrobust {
+
+namespace {
+
+// numpy's default ("linear") percentile of sorted values.
+double percentile(const std::vector<double>& sorted, double q) {
+  if (sorted.empty()) return std::nan("");
+  const double pos = q * static_cast<double>(sorted.size() - 1);
+  const auto lo = static_cast<std::size_t>(std::floor(pos));
+  const std::size_t hi = std::min(lo + 1, sorted.size() - 1);
+  return sorted[lo] + (sorted[hi] - sorted[lo]) * (pos - static_cast<double>(lo));
+}
+
+std::string fmt(double v, const char* f = "%.9g") {
+  if (!std::isfinite(v)) return "";
+  char buf[64];
+  std::snprintf(buf, sizeof buf, f, v);
+  return buf;
+}
+
+nlohmann::ordered_json number(double v) { return std::isfinite(v) ? nlohmann::ordered_json(v) : nlohmann::ordered_json(); }
+
+constexpr double kBinEdgeSlack = 1e-9;
+constexpr AgentType kReportedTypes[] = {AgentType::kVehicle, AgentType::kPedestrian, AgentType::kCyclist};
+
+}  // namespace
+
+Reducer::Reducer(std::vector<ReducerColumn> models, std::vector<ReducerColumn> perturbations, ReducerOptions options)
+    : models_(std::move(models)), perts_(std::move(perturbations)), options_(options) {
+  if (perts_.empty() || perts_[0].name != "original") throw Error("internal: the reducer's first perturbation must be original");
+  if (!(options_.bin_width > 0) || options_.bin_width > options_.hist_hi - options_.hist_lo)
+    throw Error("--bin-width: must be > 0 and at most the histogram range (4 m)");
+}
+
+std::size_t Reducer::bin_index(double d) const {
+  // Bin i is [lo + i w, lo + (i+1) w); the tiny bias keeps values on an edge, like 1.0 for
+  // w = 0.05, in the upper bin despite 0.05 having no exact binary form.
+  const double pos = (d - options_.hist_lo) / options_.bin_width + kBinEdgeSlack;
+  return std::min(static_cast<std::size_t>(std::max(pos, 0.0)), static_cast<std::size_t>(histogram_bins() - 1));
+}
+
+int Reducer::histogram_bins() const {
+  return static_cast<int>(std::ceil((options_.hist_hi - options_.hist_lo) / options_.bin_width - 1e-9));
+}
+
+void Reducer::add(TrajectoryKey key, std::span<const TrajectoryMetrics> metrics) {
+  if (metrics.size() != models_.size() * perts_.size()) throw Error("internal: reducer got the wrong number of metrics");
+  keys_.push_back(std::move(key));
+  metrics_.insert(metrics_.end(), metrics.begin(), metrics.end());
+}
+
+void Reducer::merge(const Reducer& other) {
+  auto names = [](const std::vector<ReducerColumn>& c) {
+    std::vector<std::string> n;
+    for (const auto& x : c) n.push_back(x.name);
+    return n;
+  };
+  if (names(models_) != names(other.models_) || names(perts_) != names(other.perts_) ||
+      options_.bin_width != other.options_.bin_width)
+    throw Error("cannot merge reductions of different models, perturbations or histogram bins");
+  keys_.insert(keys_.end(), other.keys_.begin(), other.keys_.end());
+  metrics_.insert(metrics_.end(), other.metrics_.begin(), other.metrics_.end());
+}
+
+std::vector<std::size_t> Reducer::canonical_order() const {
+  std::vector<std::size_t> order(keys_.size());
+  std::iota(order.begin(), order.end(), std::size_t{0});
+  std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
+    if (keys_[a].scenario_id != keys_[b].scenario_id) return keys_[a].scenario_id < keys_[b].scenario_id;
+    return keys_[a].agent_id < keys_[b].agent_id;
+  });
+  return order;
+}
+
+RunOutputs Reducer::render(const std::string& config_json) const {
+  const auto order = canonical_order();
+  const int bins = histogram_bins();
+  RunOutputs out;
+  nlohmann::ordered_json summary;
+  summary["config"] = nlohmann::ordered_json::parse(config_json);
+  summary["trajectories"] = keys_.size();
+  nlohmann::ordered_json results = nlohmann::ordered_json::array();
+  std::ostringstream hist;
+  hist << "model,perturbation,bin_lo,bin_hi,count\n";
+
+  // table.md cells: [model][pert] = (minADE, delta, pct) or a dash.
+  std::vector<std::vector<nlohmann::ordered_json>> table(models_.size(), std::vector<nlohmann::ordered_json>(perts_.size()));
+
+  for (std::size_t mi = 0; mi < models_.size(); ++mi) {
+    for (std::size_t pi = 0; pi < perts_.size(); ++pi) {
+      // Trajectories scored both on original and on perturbed input, in canonical order.
+      double sum = 0, sum_orig = 0;
+      std::vector<double> deltas;
+      std::size_t excluded = 0, improved = 0, underflow = 0, overflow = 0;
+      std::vector<uint64_t> counts(static_cast<std::size_t>(bins), 0);
+      struct TypeAcc {
+        std::size_t n = 0;
+        double sum = 0, sum_orig = 0;
+      };
+      std::array<TypeAcc, kAgentTypeCount> by_type{};
+      struct HorizonAcc {
+        std::size_t n = 0, n_orig = 0, miss = 0, miss_orig = 0;
+        double fde = 0, fde_orig = 0;
+      };
+      std::array<HorizonAcc, kHorizons.size()> by_h{};
+      for (std::size_t t : order) {
+        const auto& p = at(t, mi, pi);
+        const auto& o = at(t, mi, 0);
+        if (!p.scored || !o.scored) {
+          ++excluded;
+          continue;
+        }
+        sum += p.min_ade;
+        sum_orig += o.min_ade;
+        const double d = static_cast<double>(p.min_ade) - static_cast<double>(o.min_ade);
+        deltas.push_back(d);
+        improved += d < 0;
+        if (d < options_.hist_lo) ++underflow;
+        else if (d >= options_.hist_hi) ++overflow;
+        else counts[bin_index(d)]++;
+        auto& ta = by_type[keys_[t].type < kAgentTypeCount ? keys_[t].type : 0];
+        ++ta.n;
+        ta.sum += p.min_ade;
+        ta.sum_orig += o.min_ade;
+        for (std::size_t h = 0; h < kHorizons.size(); ++h) {
+          if (p.miss[h] >= 0) {
+            ++by_h[h].n;
+            by_h[h].fde += p.min_fde[h];
+            by_h[h].miss += static_cast<std::size_t>(p.miss[h]);
+          }
+          if (o.miss[h] >= 0) {
+            ++by_h[h].n_orig;
+            by_h[h].fde_orig += o.min_fde[h];
+            by_h[h].miss_orig += static_cast<std::size_t>(o.miss[h]);
+          }
+        }
+      }
+      const std::size_t n = deltas.size();
+      const double mean = n ? sum / n : std::nan(""), mean_orig = n ? sum_orig / n : std::nan("");
+      const double delta = mean - mean_orig;
+      const double pct = mean_orig > 0 ? 100.0 * delta / mean_orig : std::nan("");
+      std::vector<double> sorted = deltas;
+      std::sort(sorted.begin(), sorted.end());
+
+      nlohmann::ordered_json r;
+      r["model"] = models_[mi].name;
+      r["perturbation"] = perts_[pi].name;
+      r["count"] = n;
+      r["excluded"] = excluded;
+      r["min_ade"] = number(mean);
+      r["min_ade_original"] = number(mean_orig);
+      r["delta"] = number(delta);
+      r["pct_delta"] = number(pct);
+      r["median_delta"] = number(percentile(sorted, 0.5));
+      r["p25_delta"] = number(percentile(sorted, 0.25));
+      r["p75_delta"] = number(percentile(sorted, 0.75));
+      r["share_improved"] = number(n ? static_cast<double>(improved) / n : std::nan(""));
+      r["model_uses_perturbed_input"] = (models_[mi].bits & perts_[pi].bits) != 0;
+      nlohmann::ordered_json types;
+      for (AgentType at_ : kReportedTypes) {
+        const auto& ta = by_type[static_cast<int>(at_)];
+        const double m = ta.n ? ta.sum / ta.n : std::nan(""), mo = ta.n ? ta.sum_orig / ta.n : std::nan("");
+        types[std::string(agent_type_name(at_))] = {{"count", ta.n},
+                                                    {"min_ade", number(m)},
+                                                    {"min_ade_original", number(mo)},
+                                                    {"delta", number(m - mo)},
+                                                    {"pct_delta", number(mo > 0 ? 100.0 * (m - mo) / mo : std::nan(""))}};
+      }
+      r["by_type"] = types;
+      nlohmann::ordered_json horizons;
+      for (std::size_t h = 0; h < kHorizons.size(); ++h) {
+        const auto& a = by_h[h];
+        horizons[kHorizons[h].label] = {
+            {"count", a.n},
+            {"min_fde", number(a.n ? a.fde / a.n : std::nan(""))},
+            {"min_fde_original", number(a.n_orig ? a.fde_orig / a.n_orig : std::nan(""))},
+            {"miss_rate", number(a.n ? static_cast<double>(a.miss) / a.n : std::nan(""))},
+            {"miss_rate_original", number(a.n_orig ? static_cast<double>(a.miss_orig) / a.n_orig : std::nan(""))}};
+      }
+      r["by_horizon"] = horizons;
+      r["histogram"] = {{"bin_lo", options_.hist_lo}, {"bin_width", options_.bin_width}, {"underflow", underflow},
+                        {"overflow", overflow}, {"counts", counts}};
+      results.push_back(r);
+      table[mi][pi] = r;
+
+      const std::string prefix = models_[mi].name + "," + perts_[pi].name + ",";
+      hist << prefix << "-inf," << fmt(options_.hist_lo) << "," << underflow << "\n";
+      for (int b = 0; b < bins; ++b)
+        hist << prefix << fmt(options_.hist_lo + b * options_.bin_width) << ","
+             << fmt(std::min(options_.hist_hi, options_.hist_lo + (b + 1) * options_.bin_width)) << "," << counts[b] << "\n";
+      hist << prefix << fmt(options_.hist_hi) << ",inf," << overflow << "\n";
+    }
+  }
+  summary["results"] = results;
+  out.summary_json = summary.dump(2) + "\n";
+  out.histograms_csv = hist.str();
+
+  // per_trajectory.csv, canonical order, model-major.
+  std::ostringstream csv;
+  csv << "model,perturbation,scenario_id,agent_id,agent_type,scored,min_ade,min_ade_original,delta,min_fde";
+  for (const auto& h : kHorizons) csv << ",min_fde_" << h.label;
+  for (const auto& h : kHorizons) csv << ",miss_" << h.label;
+  csv << ",valid_future_steps\n";
+  for (std::size_t mi = 0; mi < models_.size(); ++mi)
+    for (std::size_t pi = 0; pi < perts_.size(); ++pi)
+      for (std::size_t t : order) {
+        const auto& p = at(t, mi, pi);
+        const auto& o = at(t, mi, 0);
+        const bool scored = p.scored && o.scored;
+        csv << models_[mi].name << "," << perts_[pi].name << "," << keys_[t].scenario_id << "," << keys_[t].agent_id << ","
+            << agent_type_name(static_cast<AgentType>(keys_[t].type)) << "," << (scored ? 1 : 0) << ",";
+        if (scored)
+          csv << fmt(p.min_ade) << "," << fmt(o.min_ade) << ","
+              << fmt(static_cast<double>(p.min_ade) - static_cast<double>(o.min_ade));
+        else
+          csv << ",,";
+        csv << "," << (scored ? fmt(p.min_fde.back()) : "");
+        for (float f : p.min_fde) csv << "," << (scored ? fmt(f) : "");
+        for (int8_t m : p.miss) csv << "," << (scored && m >= 0 ? std::to_string(m) : "");
+        csv << "," << static_cast<int>(p.valid_future) << "\n";
+      }
+  out.per_trajectory_csv = csv.str();
+
+  // table.md: the study's Table 1 layout.
+  std::ostringstream md;
+  md << "| Model | Original |";
+  for (std::size_t pi = 1; pi < perts_.size(); ++pi) md << " " << perts_[pi].name << " | Δ | %Δ |";
+  md << "\n|---|---|";
+  for (std::size_t pi = 1; pi < perts_.size(); ++pi) md << "---|---|---|";
+  md << "\n";
+  auto cell = [](const nlohmann::ordered_json& v, const char* f) {
+    return v.is_number() ? fmt(v.get<double>(), f) : std::string("n/a");
+  };
+  for (std::size_t mi = 0; mi < models_.size(); ++mi) {
+    md << "| " << models_[mi].name << " | " << cell(table[mi][0]["min_ade"], "%.2f") << " |";
+    for (std::size_t pi = 1; pi < perts_.size(); ++pi) {
+      const auto& r = table[mi][pi];
+      if (!r["model_uses_perturbed_input"].get<bool>()) {
+        md << " - | - | - |";
+        continue;
+      }
+      md << " " << cell(r["min_ade"], "%.2f") << " | " << cell(r["delta"], "%.2f") << " | " << cell(r["pct_delta"], "%.2f")
+         << "% |";
+    }
+    md << "\n";
+  }
+  md << "\nminADE in metres over " << keys_.size()
+     << " trajectories; Δ = perturbed − original, %Δ = Δ / original. A dash: the model does not use the input the "
+        "perturbation changes (its numbers are still in summary.json).\n";
+  out.table_md = md.str();
+  return out;
+}
+
+}  // namespace trajrobust

@@ -1,0 +1,124 @@
+// The command-line program end to end: generate -> validate -> info, the
+// Python reader written from docs/shard-format.md, flags and their errors.
+#include <gtest/gtest.h>
+
+#include <nlohmann/json.hpp>
+
+#include "tests/test_util.h"
+#include "trajrobust/shard.h"
+
+namespace trajrobust {
+namespace {
+
+using testing::run_cli;
+using testing::TempDir;
+
+TEST(Cli, GenerateValidateInfo) {
+  TempDir tmp;
+  const std::string dir = tmp.file("d");
+  auto r = run_cli("generate --out " + dir + " --scenes 12 --seed 5 --scenes-per-shard 5 --quiet");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(list_shards({dir}).size(), 3u);
+
+  r = run_cli("validate " + dir);
+  EXPECT_EQ(r.exit_code, 0) << r.out << r.err;
+  EXPECT_NE(r.out.find("3 shards ok, 0 bad"), std::string::npos) << r.out;
+
+  r = run_cli("info --json " + dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["scenes"], 12);
+  EXPECT_EQ(j["shards"], 3);
+  EXPECT_GT(j["agents"].get<int>(), 12 * 10);
+  EXPECT_GE(j["targets"].get<int>(), 12);
+  EXPECT_LE(j["targets"].get<int>(), 12 * 8);
+  EXPECT_TRUE(j["checksums_ok"].get<bool>());
+  EXPECT_GT(j["map_features_by_kind"]["lane"].get<int>(), 0);
+  int by_type = 0;
+  for (const auto& [k, v] : j["targets_by_type"].items()) by_type += v.get<int>();
+  EXPECT_EQ(by_type, j["targets"].get<int>());
+
+  r = run_cli("info " + dir);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("checksums     ok"), std::string::npos) << r.out;
+}
+
+TEST(Cli, SameSeedGivesByteIdenticalShardsWithOneOrTwoThreads) {
+  TempDir tmp;
+  ASSERT_EQ(run_cli("generate --out " + tmp.file("a") + " --scenes 9 --seed 11 --scenes-per-shard 4 --threads 1 --quiet").exit_code, 0);
+  ASSERT_EQ(run_cli("generate --out " + tmp.file("b") + " --scenes 9 --seed 11 --scenes-per-shard 4 --threads 2 --quiet").exit_code, 0);
+  ASSERT_EQ(run_cli("generate --out " + tmp.file("c") + " --scenes 9 --seed 12 --scenes-per-shard 4 --quiet").exit_code, 0);
+  const auto a = list_shards({tmp.file("a")}), b = list_shards({tmp.file("b")}), c = list_shards({tmp.file("c")});
+  ASSERT_EQ(a.size(), 3u);
+  ASSERT_EQ(b.size(), 3u);
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    EXPECT_EQ(testing::read_bytes(a[i]), testing::read_bytes(b[i])) << a[i];
+    EXPECT_NE(testing::read_bytes(a[i]), testing::read_bytes(c[i])) << "another seed gave the same shard";
+  }
+}
+
+TEST(Cli, PythonReaderFollowsTheDocument) {
+  if (std::system("/usr/bin/python3 -c 'import numpy' >/dev/null 2>&1") != 0)
+    GTEST_SKIP() << "Debian's python3-numpy is not installed (make -f Makefile.ci deps installs it)";
+  TempDir tmp;
+  const std::string dir = tmp.file("d");
+  ASSERT_EQ(run_cli("generate --out " + dir + " --scenes 6 --seed 2 --scenes-per-shard 3 --quiet").exit_code, 0);
+  const auto engine = nlohmann::json::parse(run_cli("info --json " + dir).out);
+  std::string files;
+  for (const auto& p : list_shards({dir})) files += " " + p;
+  const std::string out = tmp.file("py.json");
+  const std::string cmd = "/usr/bin/python3 " + std::string(TRAJROBUST_SOURCE_DIR) + "/tools/read_shard.py" + files + " > " + out;
+  ASSERT_EQ(std::system(cmd.c_str()), 0) << cmd;
+  std::ifstream f(out);
+  const auto py = nlohmann::json::parse(f);
+  for (const char* key : {"shards", "scenes", "agents", "targets", "targets_by_type", "map_features_by_kind", "map_points", "signals"})
+    EXPECT_EQ(py[key], engine[key]) << key;
+  EXPECT_EQ(py["first_scenario_id"].get<std::string>(), std::string(Shard::open(list_shards({dir})[0])->scene(0).scenario_id()));
+}
+
+TEST(Cli, HelpForEveryCommand) {
+  for (const char* cmd : {"generate", "info", "validate"}) {
+    const auto r = run_cli(std::string(cmd) + " --help");
+    EXPECT_EQ(r.exit_code, 0) << cmd;
+    EXPECT_NE(r.out.find(std::string("usage: trajrobust ") + cmd), std::string::npos) << r.out;
+  }
+  EXPECT_EQ(run_cli("--help").exit_code, 0);
+  EXPECT_EQ(run_cli("").exit_code, 2);
+}
+
+struct BadFlag {
+  std::string args, message;
+};
+
+class CliBadFlags : public ::testing::TestWithParam<BadFlag> {};
+
+TEST_P(CliBadFlags, AreOneLineErrors) {
+  TempDir tmp;
+  std::string args = GetParam().args;
+  if (const auto at = args.find("@OUT"); at != std::string::npos) args.replace(at, 4, tmp.file("o"));
+  const auto r = run_cli(args);
+  EXPECT_NE(r.exit_code, 0) << args;
+  EXPECT_EQ(testing::count_lines(r.err), 1) << r.err;
+  EXPECT_NE(r.err.find(GetParam().message), std::string::npos) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(tmp.file("o"))) << "a failed command left output behind";
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    All, CliBadFlags,
+    ::testing::Values(BadFlag{"frobnicate", "unknown command 'frobnicate'"},
+                      BadFlag{"generate --out @OUT --scenes 3 --bogus", "unknown flag --bogus"},
+                      BadFlag{"generate --out @OUT --scenes abc", "--scenes: 'abc' is not an integer"},
+                      BadFlag{"generate --out @OUT --scenes 0", "--scenes: 0 is out of range"},
+                      BadFlag{"generate --out @OUT --scenes -4", "--scenes: -4 is out of range"},
+                      BadFlag{"generate --scenes 3", "--out is required"},
+                      BadFlag{"generate --out @OUT --scenes 3 --seed x1", "--seed: 'x1' is not a non-negative integer"},
+                      BadFlag{"generate --out @OUT --scenes 3 --scenes-per-shard 0", "--scenes-per-shard: 0 is out of range"},
+                      BadFlag{"generate --out @OUT --scenes 3 --threads many", "--threads: 'many' is not an integer"},
+                      BadFlag{"generate --out @OUT --scenes", "--scenes needs a value"},
+                      BadFlag{"generate --out @OUT --scenes 3 --scenes 4", "--scenes given twice"},
+                      BadFlag{"info", "needs at least one PATH"},
+                      BadFlag{"info --json=yes x", "--json takes no value"},
+                      BadFlag{"validate", "needs at least one PATH"}));
+
+}  // namespace
+}  // namespace trajrobust

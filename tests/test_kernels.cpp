@@ -1,0 +1,177 @@
+// Every kernel on every ISA this machine has, against its scalar twin, on
+// random inputs with ragged sizes, with named error budgets.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+#include <vector>
+
+#include "kernels/kernels.h"
+#include "kernels/rng_spec.h"
+
+namespace trajrobust::kernels {
+namespace {
+
+// Error budgets, relative to the magnitude of the values involved.
+constexpr float kFrameTolerance = 2e-6f;      // fma vs separate multiply-add, |coordinates| up to 5 km
+constexpr float kSumTolerance = 1e-5f;        // reassociated float sums
+constexpr float kGaussianTolerance = 2e-5f;   // polynomial log / cos against libm, in units of sigma
+constexpr float kCvTolerance = 1e-6f;
+
+const std::vector<std::size_t> kSizes = {0, 1, 7, 8, 9, 15, 16, 17, 31, 80, 91, 257};
+
+std::vector<Isa> simd_isas() {
+  std::vector<Isa> out;
+  for (Isa i : supported_isas())
+    if (i != Isa::kScalar) out.push_back(i);
+  return out;
+}
+
+std::vector<float> random_floats(std::size_t n, float lo, float hi, uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> d(lo, hi);
+  std::vector<float> v(n);
+  for (auto& x : v) x = d(rng);
+  return v;
+}
+
+std::vector<uint8_t> random_mask(std::size_t n, uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::vector<uint8_t> m(n);
+  for (auto& b : m) b = static_cast<uint8_t>(rng() % 3 == 0 ? 0 : 1 + rng() % 2);  // flags may be any non-zero byte
+  return m;
+}
+
+class KernelsVsScalar : public ::testing::TestWithParam<Isa> {
+ protected:
+  const KernelTable& simd() const { return kernels_for(GetParam()); }
+  const KernelTable& ref() const { return kernels_for(Isa::kScalar); }
+};
+
+TEST_P(KernelsVsScalar, FrameTransformsAndRotation) {
+  for (std::size_t n : kSizes) {
+    const auto x = random_floats(n, -5000, 5000, 1), y = random_floats(n, -5000, 5000, 2);
+    const Frame f{1234.5f, -2345.25f, std::cos(0.7f), std::sin(0.7f)};
+    std::vector<float> ax(n), ay(n), bx(n), by(n);
+    ref().to_frame(x.data(), y.data(), ax.data(), ay.data(), n, f);
+    simd().to_frame(x.data(), y.data(), bx.data(), by.data(), n, f);
+    for (std::size_t i = 0; i < n; ++i) {
+      EXPECT_NEAR(ax[i], bx[i], kFrameTolerance * 10000) << n << " " << i;
+      EXPECT_NEAR(ay[i], by[i], kFrameTolerance * 10000) << n << " " << i;
+    }
+    ref().from_frame(ax.data(), ay.data(), bx.data(), by.data(), n, f);
+    std::vector<float> cx(n), cy(n);
+    simd().from_frame(ax.data(), ay.data(), cx.data(), cy.data(), n, f);
+    for (std::size_t i = 0; i < n; ++i) {
+      EXPECT_NEAR(bx[i], cx[i], kFrameTolerance * 10000);
+      EXPECT_NEAR(by[i], cy[i], kFrameTolerance * 10000);
+    }
+    ref().rotate(x.data(), y.data(), ax.data(), ay.data(), n, f.cos_h, f.sin_h);
+    simd().rotate(x.data(), y.data(), bx.data(), by.data(), n, f.cos_h, f.sin_h);
+    for (std::size_t i = 0; i < n; ++i) EXPECT_NEAR(ax[i], bx[i], kFrameTolerance * 10000);
+  }
+}
+
+TEST_P(KernelsVsScalar, FrameRoundTrip) {
+  const std::size_t n = 91;
+  const auto x = random_floats(n, -5000, 5000, 3), y = random_floats(n, -5000, 5000, 4);
+  const Frame f{-3000.f, 4000.f, std::cos(-2.1f), std::sin(-2.1f)};
+  std::vector<float> ax(n), ay(n), bx(n), by(n);
+  for (const KernelTable* t : {&ref(), &simd()}) {
+    t->to_frame(x.data(), y.data(), ax.data(), ay.data(), n, f);
+    t->from_frame(ax.data(), ay.data(), bx.data(), by.data(), n, f);
+    for (std::size_t i = 0; i < n; ++i) {
+      EXPECT_NEAR(bx[i], x[i], kFrameTolerance * 10000);
+      EXPECT_NEAR(by[i], y[i], kFrameTolerance * 10000);
+    }
+  }
+}
+
+TEST_P(KernelsVsScalar, ConstantVelocity) {
+  for (std::size_t n : kSizes) {
+    std::vector<float> ax(n), ay(n), bx(n), by(n);
+    ref().cv_extrapolate(10.f, -20.f, 12.5f, -3.25f, 0.1f, 0.1f, ax.data(), ay.data(), n);
+    simd().cv_extrapolate(10.f, -20.f, 12.5f, -3.25f, 0.1f, 0.1f, bx.data(), by.data(), n);
+    for (std::size_t i = 0; i < n; ++i) {
+      EXPECT_NEAR(ax[i], bx[i], kCvTolerance * (10.f + 12.5f * (1 + i)));
+      EXPECT_NEAR(ay[i], by[i], kCvTolerance * (20.f + 3.25f * (1 + i)));
+    }
+  }
+}
+
+TEST_P(KernelsVsScalar, DistancesAndMaskedSums) {
+  for (std::size_t n : kSizes) {
+    const auto ax = random_floats(n, -50, 50, 5), ay = random_floats(n, -50, 50, 6);
+    const auto bx = random_floats(n, -50, 50, 7), by = random_floats(n, -50, 50, 8);
+    std::vector<float> d0(n), d1(n);
+    ref().distances(ax.data(), ay.data(), bx.data(), by.data(), d0.data(), n);
+    simd().distances(ax.data(), ay.data(), bx.data(), by.data(), d1.data(), n);
+    for (std::size_t i = 0; i < n; ++i) EXPECT_NEAR(d0[i], d1[i], 1e-6f * (1 + d0[i]));
+    const auto mask = random_mask(n, 9);
+    const float s0 = ref().masked_sum(d0.data(), mask.data(), n), s1 = simd().masked_sum(d0.data(), mask.data(), n);
+    EXPECT_NEAR(s0, s1, kSumTolerance * (1 + std::abs(s0))) << n;
+  }
+}
+
+TEST_P(KernelsVsScalar, GaussianNoiseFollowsTheSpec) {
+  for (std::size_t n : kSizes) {
+    auto a = random_floats(n, -100, 100, 10);
+    auto b = a;
+    const auto mask = random_mask(n, 11);
+    const RngKey key{0xDEADBEEFu, 0x12345u};
+    ref().add_gaussian(a.data(), mask.data(), n, key, 17, 0.5f);
+    simd().add_gaussian(b.data(), mask.data(), n, key, 17, 0.5f);
+    for (std::size_t i = 0; i < n; ++i) {
+      EXPECT_NEAR(a[i], b[i], kGaussianTolerance * 0.5f + 1e-5f * std::abs(a[i])) << n << " " << i;
+    }
+  }
+}
+
+TEST_P(KernelsVsScalar, DropoutIsExactlyTheSpec) {
+  for (std::size_t n : kSizes) {
+    std::vector<uint8_t> a(n, 1), b(n, 1);
+    const RngKey key{99u, 7u};
+    ref().dropout(a.data(), n, key, 3, 0.3f);
+    simd().dropout(b.data(), n, key, 3, 0.3f);
+    EXPECT_EQ(a, b);
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(EverySimdIsa, KernelsVsScalar, ::testing::ValuesIn(simd_isas()),
+                         [](const auto& info) { return std::string(isa_name(info.param)); });
+GTEST_ALLOW_UNINSTANTIATED_PARAMETERIZED_TEST(KernelsVsScalar);
+
+TEST(Rng, NormalsHaveUnitMomentsAndUniformsStayInside) {
+  constexpr int kN = 200000;
+  double sum = 0, sum2 = 0;
+  float lo = 1, hi = 0;
+  for (int i = 0; i < kN; ++i) {
+    const float z = rng::normal(1u, 2u, static_cast<uint32_t>(i));
+    sum += z;
+    sum2 += static_cast<double>(z) * z;
+    const float u = rng::uniform(3u, 4u, static_cast<uint32_t>(i));
+    lo = std::min(lo, u);
+    hi = std::max(hi, u);
+  }
+  EXPECT_NEAR(sum / kN, 0.0, 0.01);
+  EXPECT_NEAR(sum2 / kN, 1.0, 0.01);
+  EXPECT_GT(lo, 0.f);
+  EXPECT_LT(hi, 1.f);
+  // Different keys give different streams.
+  EXPECT_NE(rng::hash(1, 2, 0), rng::hash(1, 3, 0));
+  EXPECT_NE(rng::hash(1, 2, 0), rng::hash(2, 2, 0));
+}
+
+TEST(Isa, ForcedChoiceIsReallyActive) {
+  const Isa before = active_isa();
+  for (Isa isa : supported_isas()) {
+    set_active_isa(isa);
+    EXPECT_EQ(active_isa(), isa);
+    EXPECT_EQ(kernels().isa == Isa::kAvx512 && isa == Isa::kAvx512Vnni ? isa : kernels().isa, isa);
+  }
+  set_active_isa(before);
+  EXPECT_TRUE(isa_supported(Isa::kScalar));
+}
+
+}  // namespace
+}  // namespace trajrobust::kernels

@@ -1,0 +1,193 @@
+// Metrics against hand-computed cases, and the reducer's statistics and merge.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <nlohmann/json.hpp>
+
+#include "tests/test_util.h"
+#include "trajrobust/batch.h"
+#include "trajrobust/error.h"
+#include "trajrobust/metrics.h"
+#include "trajrobust/reducer.h"
+
+namespace trajrobust {
+namespace {
+
+// One target moving along +x at 10 m/s from (0, 0); ground truth x = v t.
+struct OneTarget {
+  testing::TempDir tmp;
+  AgentBatch batch{1};
+  ModelInput in{1};
+  Prediction pred;
+  explicit OneTarget(int modes, float speed = 10.f) : pred(1, modes) {
+    Scene s = testing::make_test_scene(1, 1, 0);
+    AgentTrack& a = s.agents[0];
+    a.predict = true;
+    for (int t = 0; t < kSteps; ++t) {
+      a.valid[t] = 1;
+      a.x[t] = speed * static_cast<float>((t - kCurrentStep) * kStepSeconds);
+      a.y[t] = 0;
+      a.heading[t] = 0;
+      a.vx[t] = speed;
+      a.vy[t] = 0;
+    }
+    scene = s;
+  }
+  Scene scene;
+  void load() {
+    const std::vector<Scene> v = {scene};
+    write_shard(tmp.file("m.trs"), v);
+    BatchReader reader({tmp.file("m.trs")}, 1);
+    reader.next(batch);
+    build_model_input(batch, parse_perturbation("original"), 0, in);
+  }
+  // Prediction = ground truth + (dx, dy) for mode m.
+  void offset(int m, float dx, float dy) {
+    for (int k = 0; k < kFutureSteps; ++k) {
+      pred.x[pred.at(0, m) + k] = scene.agents[0].x[kHistorySteps + k] + dx;
+      pred.y[pred.at(0, m) + k] = scene.agents[0].y[kHistorySteps + k] + dy;
+    }
+  }
+  TrajectoryMetrics run(MetricCompat c = MetricCompat::kStandard) {
+    TrajectoryMetrics m;
+    compute_metrics(batch, in, pred, c, &m);
+    return m;
+  }
+};
+
+TEST(Metrics, MinAdeIsTheBestModesMeanError) {
+  OneTarget f(3);
+  f.load();
+  f.offset(0, 3, 4);   // 5 m off
+  f.offset(1, 0, 1);   // 1 m off: the best
+  f.offset(2, -2, 0);  // 2 m off
+  const auto m = f.run();
+  ASSERT_TRUE(m.scored);
+  EXPECT_NEAR(m.min_ade, 1.0f, 1e-5f);
+  for (float fde : m.min_fde) EXPECT_NEAR(fde, 1.0f, 1e-5f);
+  EXPECT_EQ(m.valid_future, kFutureSteps);
+}
+
+TEST(Metrics, InvalidStepsAreSkippedOrCountedAsZeroInCompatMode) {
+  OneTarget f(1);
+  // Only the first 20 future steps are valid; the prediction is 2 m off there and 100 m off elsewhere.
+  for (int k = 20; k < kFutureSteps; ++k) f.scene.agents[0].valid[kHistorySteps + k] = 0;
+  f.load();
+  f.offset(0, 0, 2);
+  for (int k = 20; k < kFutureSteps; ++k) f.pred.y[f.pred.at(0, 0) + k] += 98;
+  auto m = f.run();
+  EXPECT_NEAR(m.min_ade, 2.0f, 1e-5f);
+  EXPECT_EQ(m.valid_future, 20);
+  EXPECT_EQ(m.miss[0], -1);  // 3 s is step 30: invalid
+  EXPECT_TRUE(std::isnan(m.min_fde[2]));
+  m = f.run(MetricCompat::kIfac23);
+  EXPECT_NEAR(m.min_ade, 2.0f * 20 / 80, 1e-5f);
+}
+
+TEST(Metrics, NoValidFutureIsExcludedUnlessCompat) {
+  OneTarget f(1);
+  for (int k = 0; k < kFutureSteps; ++k) f.scene.agents[0].valid[kHistorySteps + k] = 0;
+  f.load();
+  f.offset(0, 1, 1);
+  EXPECT_FALSE(f.run().scored);
+  const auto m = f.run(MetricCompat::kIfac23);
+  EXPECT_TRUE(m.scored);
+  EXPECT_EQ(m.min_ade, 0.f);
+}
+
+TEST(Metrics, MissRateUsesSpeedScaledLateralAndLongitudinalThresholds) {
+  OneTarget fast(1, 20.f);  // scale 1
+  fast.load();
+  fast.offset(0, 1.9f, 0.9f);  // inside 2.0 lon / 1.0 lat at 3 s
+  auto m = fast.run();
+  EXPECT_EQ(m.miss[0], 0);
+  fast.offset(0, 0.f, 1.1f);  // lateral 1.1 > 1.0 at 3 s, < 1.8 at 5 s
+  m = fast.run();
+  EXPECT_EQ(m.miss[0], 1);
+  EXPECT_EQ(m.miss[1], 0);
+  EXPECT_EQ(m.miss[2], 0);
+
+  OneTarget slow(1, 1.0f);  // below 1.4 m/s: thresholds halved
+  slow.load();
+  slow.offset(0, 0.f, 0.6f);  // > 0.5 lateral at 3 s
+  m = slow.run();
+  EXPECT_EQ(m.miss[0], 1);
+  EXPECT_EQ(m.miss[2], 0);  // 1.5 m lateral at 8 s
+  EXPECT_NEAR(miss_threshold_scale(6.2f), 0.75f, 1e-6f);
+  EXPECT_EQ(miss_threshold_scale(0.f), 0.5f);
+  EXPECT_EQ(miss_threshold_scale(30.f), 1.f);
+}
+
+TrajectoryMetrics ade(float v) {
+  TrajectoryMetrics m;
+  m.scored = true;
+  m.min_ade = v;
+  m.valid_future = kFutureSteps;
+  m.min_fde.fill(v);
+  m.miss.fill(0);
+  return m;
+}
+
+Reducer make_reducer() {
+  return Reducer({{"cv", kInputTargetVelocity}}, {{"original", 0}, {"late_detection", kInputTargetPast}}, {});
+}
+
+TEST(Reducer, StatisticsByHand) {
+  Reducer r = make_reducer();
+  // Deltas: -1, 0.5, 1, 3 (overflow).
+  const float orig[] = {2, 1, 1, 1}, pert[] = {1, 1.5, 2, 4};
+  for (int i = 0; i < 4; ++i) {
+    const TrajectoryMetrics m[2] = {ade(orig[i]), ade(pert[i])};
+    r.add({"s" + std::to_string(i), i, static_cast<uint8_t>(i == 0 ? 2 : 1)}, m);
+  }
+  TrajectoryMetrics none[2] = {ade(1), ade(1)};
+  none[1].scored = false;
+  r.add({"s9", 9, 1}, none);
+  const auto out = r.render("{}");
+  const auto j = nlohmann::json::parse(out.summary_json);
+  const auto& res = j["results"][1];
+  EXPECT_EQ(res["perturbation"], "late_detection");
+  EXPECT_EQ(res["count"], 4);
+  EXPECT_EQ(res["excluded"], 1);
+  EXPECT_DOUBLE_EQ(res["min_ade_original"].get<double>(), 1.25);
+  EXPECT_DOUBLE_EQ(res["min_ade"].get<double>(), 2.125);
+  EXPECT_DOUBLE_EQ(res["delta"].get<double>(), 0.875);
+  EXPECT_DOUBLE_EQ(res["pct_delta"].get<double>(), 70.0);
+  EXPECT_DOUBLE_EQ(res["median_delta"].get<double>(), 0.75);  // numpy.percentile([-1, .5, 1, 3], 50)
+  EXPECT_DOUBLE_EQ(res["p25_delta"].get<double>(), 0.125);
+  EXPECT_DOUBLE_EQ(res["p75_delta"].get<double>(), 1.5);
+  EXPECT_DOUBLE_EQ(res["share_improved"].get<double>(), 0.25);
+  EXPECT_EQ(res["histogram"]["overflow"], 1);
+  EXPECT_EQ(res["histogram"]["underflow"], 0);
+  const auto& counts = res["histogram"]["counts"];
+  ASSERT_EQ(counts.size(), 80u);
+  EXPECT_EQ(counts[20], 1);  // -1 falls in [-1.00, -0.95)
+  EXPECT_EQ(counts[50], 1);  // 0.5
+  EXPECT_EQ(counts[60], 1);  // 1.0
+  EXPECT_EQ(res["by_type"]["pedestrian"]["count"], 1);
+  EXPECT_EQ(res["by_type"]["vehicle"]["count"], 3);
+  // Original counts every trajectory scored on original input (5 here); the model does not use
+  // the target's past: a dash for late_detection.
+  EXPECT_NE(out.table_md.find("| cv | 1.20 | - | - | - |"), std::string::npos) << out.table_md;
+  EXPECT_NE(out.histograms_csv.find("cv,late_detection,2,inf,1"), std::string::npos);
+}
+
+TEST(Reducer, MergeOfPartsEqualsOneRunInAnyOrder) {
+  std::vector<std::pair<TrajectoryKey, std::array<TrajectoryMetrics, 2>>> all;
+  for (int i = 0; i < 50; ++i)
+    all.push_back({{"scene" + std::to_string(i % 7), i, 1}, {ade(0.1f * i), ade(0.07f * i + std::sin(float(i)))}});
+  Reducer one = make_reducer(), a = make_reducer(), b = make_reducer();
+  for (const auto& [k, m] : all) one.add(k, m);
+  for (std::size_t i = 0; i < all.size(); ++i) (i % 3 == 0 ? a : b).add(all[i].first, all[i].second);
+  b.merge(a);  // the parts arrive in the other order
+  const auto x = one.render("{\"k\":1}"), y = b.render("{\"k\":1}");
+  EXPECT_EQ(x.summary_json, y.summary_json);
+  EXPECT_EQ(x.per_trajectory_csv, y.per_trajectory_csv);
+  EXPECT_EQ(x.histograms_csv, y.histograms_csv);
+  EXPECT_EQ(x.table_md, y.table_md);
+  Reducer other({{"lstm", 0}}, {{"original", 0}}, {});
+  EXPECT_THROW(one.merge(other), Error);
+}
+
+}  // namespace
+}  // namespace trajrobust
