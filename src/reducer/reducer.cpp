@@ -33,6 +33,9 @@ std::string fmt(double v, const char* f = "%.9g") {
 nlohmann::ordered_json number(double v) { return std::isfinite(v) ? nlohmann::ordered_json(v) : nlohmann::ordered_json(); }
 
 constexpr double kBinEdgeSlack = 1e-9;
+// A per-trajectory change smaller than this (0.1 mm) is float rounding, not an
+// improvement: the frame transform and its inverse round differently.
+constexpr double kNoChangeTolerance = 1e-4;
 constexpr AgentType kReportedTypes[] = {AgentType::kVehicle, AgentType::kPedestrian, AgentType::kCyclist};
 
 }  // namespace
@@ -126,7 +129,7 @@ RunOutputs Reducer::render(const std::string& config_json) const {
         sum_orig += o.min_ade;
         const double d = static_cast<double>(p.min_ade) - static_cast<double>(o.min_ade);
         deltas.push_back(d);
-        improved += d < 0;
+        improved += d < -kNoChangeTolerance;
         if (d < options_.hist_lo) ++underflow;
         else if (d >= options_.hist_hi) ++overflow;
         else counts[bin_index(d)]++;
