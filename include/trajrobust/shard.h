@@ -91,7 +91,7 @@ class Shard {
   Shard() = default;
   void parse_directory(std::string_view json);
   void check_structure() const;
-  void check_checksums() const;
+  void check_contents() const;
   void check_values() const;
   void check_dtype(shard::Column c, shard::DType t) const;
 

@@ -28,7 +28,7 @@ struct SweepConfig {
 // does not depend on the number of threads.
 Reducer run_sweep(const SweepConfig& config);
 
-// Targets (tracks to predict) in the shards, from a structure-checked open.
-uint64_t count_targets(const std::vector<std::string>& shards);
+// Fully verifies every shard (checksums and values) and counts its tracks to predict.
+uint64_t verify_and_count_targets(const std::vector<std::string>& shards);
 
 }  // namespace trajrobust

@@ -9,6 +9,8 @@
 #include <cmath>
 #include <cstring>
 #include <nlohmann/json.hpp>
+#include <tbb/parallel_for.h>
+#include <tbb/parallel_invoke.h>
 
 #include "trajrobust/checksum.h"
 #include "trajrobust/error.h"
@@ -75,10 +77,7 @@ std::shared_ptr<const Shard> Shard::open(const std::string& path, Verify verify)
   if (crc32(dir.data(), dir.size()) != dir_crc) fail(path, "directory checksum mismatch");
   s->parse_directory(dir);
   s->check_structure();
-  if (verify == Verify::kFull) {
-    s->check_checksums();
-    s->check_values();
-  }
+  if (verify == Verify::kFull) s->check_contents();
   return s;
 }
 
@@ -190,12 +189,30 @@ void Shard::check_structure() const {
   }
 }
 
-void Shard::check_checksums() const {
-  for (int c = 0; c < shard::kColumnCount; ++c) {
-    const auto& info = columns_[c];
-    if (crc32(base_ + info.offset, info.nbytes) != info.crc32)
-      fail(path_, "column '" + info.name + "': checksum mismatch (data corrupted)");
-  }
+void Shard::check_contents() const {
+  // Checksums (column by column) and values in parallel: a full check is a pass
+  // over every byte, and the sweep pays it for every shard. Errors are reported
+  // in a fixed order (the first bad column, then the first bad value) whatever
+  // the threads did first.
+  std::array<bool, shard::kColumnCount> bad{};
+  std::string value_error;
+  tbb::parallel_invoke(
+      [&] {
+        tbb::parallel_for(0, static_cast<int>(shard::kColumnCount), [&](int c) {
+          const auto& info = columns_[c];
+          bad[c] = crc32(base_ + info.offset, info.nbytes) != info.crc32;
+        });
+      },
+      [&] {
+        try {
+          check_values();
+        } catch (const Error& e) {
+          value_error = e.what();
+        }
+      });
+  for (int c = 0; c < shard::kColumnCount; ++c)
+    if (bad[c]) fail(path_, "column '" + columns_[c].name + "': checksum mismatch (data corrupted)");
+  if (!value_error.empty()) throw Error(value_error);
 }
 
 void Shard::check_values() const {

@@ -1,6 +1,7 @@
 // shards -> batches -> perturbations -> model inputs -> inference -> metrics -> reducer
 #include "trajrobust/sweep.h"
 
+#include <tbb/parallel_for.h>
 #include <tbb/parallel_pipeline.h>
 #include <tbb/task_arena.h>
 
@@ -26,9 +27,22 @@ struct Work {
 
 }  // namespace
 
-uint64_t count_targets(const std::vector<std::string>& shards) {
+uint64_t verify_and_count_targets(const std::vector<std::string>& shards) {
+  // Every shard fully verified up front, in parallel across shards, so the
+  // streaming stage (which is serial) only maps and checks structure.
+  std::vector<uint64_t> counts(shards.size(), 0);
+  std::vector<std::string> errors(shards.size());
+  tbb::parallel_for(std::size_t{0}, shards.size(), [&](std::size_t i) {
+    try {
+      counts[i] = Shard::open(shards[i], Verify::kFull)->target_agents().size();
+    } catch (const Error& e) {
+      errors[i] = e.what();
+    }
+  });
+  for (const auto& e : errors)
+    if (!e.empty()) throw Error(e);  // the first bad shard in list order, whatever finished first
   uint64_t n = 0;
-  for (const auto& p : shards) n += Shard::open(p, Verify::kStructure)->target_agents().size();
+  for (uint64_t c : counts) n += c;
   return n;
 }
 
@@ -48,9 +62,9 @@ Reducer run_sweep(const SweepConfig& cfg) {
   for (const auto& p : perts) pert_cols.push_back({p.label, p.touches()});
   Reducer reducer(model_cols, pert_cols, cfg.reducer);
 
-  const uint64_t total = count_targets(cfg.shards);
+  const uint64_t total = verify_and_count_targets(cfg.shards);
   if (total == 0) throw Error(cfg.shards.front() + ": the data has no tracks to predict");
-  BatchReader reader(cfg.shards, cfg.batch_size, Verify::kFull);
+  BatchReader reader(cfg.shards, cfg.batch_size, Verify::kStructure);
   const std::size_t n_models = models.size(), n_perts = perts.size();
   uint64_t done = 0;
   // Batches are read in order, processed in parallel and reduced in order, so
