@@ -9,6 +9,7 @@
 #include "trajrobust/error.h"
 #include "trajrobust/model_input.h"
 #include "trajrobust/predictor.h"
+#include "trajrobust/scene_context.h"
 
 namespace trajrobust {
 namespace {
@@ -209,6 +210,57 @@ TEST(Perturbations, ParseLabelsAndErrors) {
               std::string::npos)
         << e.what();
   }
+}
+
+}  // namespace
+}  // namespace trajrobust
+
+namespace trajrobust {
+namespace {
+
+TEST(SceneContext, OtherAgentsAndMapInTheAgentFrameAfterFilters) {
+  Fixture fx;
+  ModelInput in(fx.batch.capacity());
+  build_model_input(fx.batch, parse_perturbation("original"), 0, in);
+  SceneContext ctx;
+  ctx.build(in, 0);
+  const Scene& scene = fx.scenes[0];
+  // Every other agent with a valid history step, never the target itself.
+  EXPECT_EQ(ctx.num_agents(), static_cast<int>(scene.agents.size()) - 1);
+  for (uint32_t row : ctx.agent_row) EXPECT_NE(row, fx.batch.refs[0].agent);
+  EXPECT_EQ(ctx.num_features(), static_cast<int>(scene.map.size()));
+  // Round trip back to the world frame.
+  const auto& k = kernels::kernels();
+  for (int f = 0; f < ctx.num_features(); ++f) {
+    const auto& src = scene.map[ctx.feature_row[f] - fx.batch.scene(0).feature_begin].points;
+    const uint32_t o = ctx.point_offsets[f];
+    ASSERT_EQ(ctx.point_offsets[f + 1] - o, src.size());
+    std::vector<float> wx(src.size()), wy(src.size());
+    k.from_frame(&ctx.px[o], &ctx.py[o], wx.data(), wy.data(), src.size(), in.frame[0]);
+    for (std::size_t p = 0; p < src.size(); ++p) {
+      EXPECT_NEAR(wx[p], src[p].x, kWorldTolerance);
+      EXPECT_NEAR(wy[p], src[p].y, kWorldTolerance);
+    }
+  }
+  const int a = 0;
+  const AgentTrack& other = scene.agents[ctx.agent_row[a] - fx.batch.scene(0).agent_begin];
+  std::vector<float> wx(kHistorySteps), wy(kHistorySteps);
+  k.from_frame(&ctx.ax[ctx.at(a, 0)], &ctx.ay[ctx.at(a, 0)], wx.data(), wy.data(), kHistorySteps, in.frame[0]);
+  for (int t = 0; t < kHistorySteps; ++t)
+    if (other.valid[t]) EXPECT_NEAR(wx[t], other.x[t], kWorldTolerance);
+
+  build_model_input(fx.batch, parse_perturbation("missing_road"), 0, in);
+  ctx.build(in, 0);
+  EXPECT_EQ(ctx.num_features(), 0);
+  EXPECT_EQ(ctx.num_agents(), static_cast<int>(scene.agents.size()) - 1);
+  build_model_input(fx.batch, parse_perturbation("agent_removal:fraction=1"), 0, in);
+  ctx.build(in, 0);
+  EXPECT_EQ(ctx.num_agents(), 0);
+  EXPECT_EQ(ctx.num_features(), static_cast<int>(scene.map.size()));
+  // A radius keeps only what is near.
+  build_model_input(fx.batch, parse_perturbation("original"), 0, in);
+  ctx.build(in, 0, 1.0f);
+  EXPECT_LT(ctx.num_agents(), static_cast<int>(scene.agents.size()) - 1);
 }
 
 }  // namespace
