@@ -2,6 +2,7 @@
 
 #include <cstdio>
 #include <map>
+#include <set>
 #include <vector>
 
 #include "bench/bench_main.h"
@@ -21,11 +22,18 @@ std::vector<Ratio>& ratios() {
 class RatioReporter : public benchmark::ConsoleReporter {
  public:
   void ReportRuns(const std::vector<Run>& runs) override {
-    for (const auto& r : runs)
-      if (r.run_type == Run::RT_Iteration || r.aggregate_name == "mean") times_[r.benchmark_name()] = r.GetAdjustedRealTime();
+    // Keyed by the name without an aggregate suffix; with repetitions the mean wins.
+    for (const auto& r : runs) {
+      if (r.error_occurred) continue;
+      if (r.run_type == Run::RT_Aggregate && r.aggregate_name != "mean") continue;
+      const std::string name = r.run_name.str();
+      if (r.run_type == Run::RT_Aggregate || !means_.count(name)) times_[name] = r.GetAdjustedRealTime();
+      if (r.run_type == Run::RT_Aggregate) means_.insert(name);
+    }
     ConsoleReporter::ReportRuns(runs);
   }
   std::map<std::string, double> times_;
+  std::set<std::string> means_;
 };
 }  // namespace
 

@@ -22,24 +22,43 @@ using shard::kColumns;
 // Growing byte buffers, one per column, filled scene by scene.
 class ColumnBuilder {
  public:
+  // Sizes every buffer for its final row count, then pushes write at a cursor.
+  explicit ColumnBuilder(const std::array<uint64_t, shard::kTableCount>& counts) {
+    for (int c = 0; c < shard::kColumnCount; ++c) {
+      const auto& spec = kColumns[c];
+      const uint64_t rows = counts[static_cast<int>(spec.table)] + (spec.offsets ? 1 : 0);
+      buffers_[c].resize(rows * static_cast<uint64_t>(spec.inner) * shard::dtype_size(spec.dtype));
+    }
+  }
   template <class T>
   void push(Column c, T value) {
-    auto& buf = buffers_[c];
-    const auto old = buf.size();
-    buf.resize(old + sizeof(T));
-    std::memcpy(buf.data() + old, &value, sizeof(T));
+    std::memcpy(slot(c, sizeof(T)), &value, sizeof(T));
   }
   template <class T, std::size_t N>
   void push_steps(Column c, const std::array<T, N>& values) {
-    auto& buf = buffers_[c];
-    const auto old = buf.size();
-    buf.resize(old + sizeof(T) * N);
-    std::memcpy(buf.data() + old, values.data(), sizeof(T) * N);
+    std::memcpy(slot(c, sizeof(T) * N), values.data(), sizeof(T) * N);
+  }
+  // Room for n values of T, to fill in place (buffers hold whole rows, so T-aligned).
+  template <class T>
+  T* take(Column c, std::size_t n) {
+    return reinterpret_cast<T*>(slot(c, sizeof(T) * n));
   }
   const std::vector<std::byte>& bytes(int c) const { return buffers_[c]; }
+  bool complete() const {
+    for (int c = 0; c < shard::kColumnCount; ++c)
+      if (cursor_[c] != buffers_[c].size()) return false;
+    return true;
+  }
 
  private:
+  std::byte* slot(Column c, std::size_t n) {
+    if (cursor_[c] + n > buffers_[c].size()) throw Error("internal: shard column overflow");
+    std::byte* p = buffers_[c].data() + cursor_[c];
+    cursor_[c] += n;
+    return p;
+  }
   std::array<std::vector<std::byte>, shard::kColumnCount> buffers_;
+  std::array<std::size_t, shard::kColumnCount> cursor_{};
 };
 
 uint64_t align_up(uint64_t v) { return (v + kColumnAlignment - 1) / kColumnAlignment * kColumnAlignment; }
@@ -72,7 +91,6 @@ void check_scene(const Scene& s) {
 
 std::vector<std::byte> encode_shard(std::span<const Scene> scenes, const std::string& producer) {
   if (scenes.empty()) throw Error("refusing to write a shard with no scenes");
-  ColumnBuilder b;
   std::array<uint64_t, shard::kTableCount> counts{};
   auto& n_agents = counts[static_cast<int>(shard::Table::kAgents)];
   auto& n_features = counts[static_cast<int>(shard::Table::kFeatures)];
@@ -80,6 +98,15 @@ std::vector<std::byte> encode_shard(std::span<const Scene> scenes, const std::st
   auto& n_signals = counts[static_cast<int>(shard::Table::kSignals)];
   auto& n_id_bytes = counts[static_cast<int>(shard::Table::kIdBytes)];
   counts[static_cast<int>(shard::Table::kScenes)] = scenes.size();
+  std::array<uint64_t, shard::kTableCount> final_counts = counts;
+  for (const Scene& s : scenes) {
+    final_counts[static_cast<int>(shard::Table::kAgents)] += s.agents.size();
+    final_counts[static_cast<int>(shard::Table::kFeatures)] += s.map.size();
+    final_counts[static_cast<int>(shard::Table::kSignals)] += s.signals.size();
+    final_counts[static_cast<int>(shard::Table::kIdBytes)] += s.scenario_id.size();
+    for (const auto& f : s.map) final_counts[static_cast<int>(shard::Table::kPoints)] += f.points.size();
+  }
+  ColumnBuilder b(final_counts);
 
   auto push_u32_offset = [&](Column c, uint64_t v) {
     if (v > UINT32_MAX) throw Error("shard too large: more than 2^32 rows in a table; use fewer scenes per shard");
@@ -122,10 +149,13 @@ std::vector<std::byte> encode_shard(std::span<const Scene> scenes, const std::st
       b.push<uint8_t>(shard::kFeatureKind, static_cast<uint8_t>(f.kind));
       b.push<uint8_t>(shard::kFeatureSubtype, f.subtype);
       b.push<float>(shard::kFeatureSpeedLimit, f.speed_limit_mph);
-      for (const MapPoint& p : f.points) {
-        b.push<float>(shard::kPointX, p.x);
-        b.push<float>(shard::kPointY, p.y);
-        b.push<float>(shard::kPointZ, p.z);
+      float* px = b.take<float>(shard::kPointX, f.points.size());
+      float* py = b.take<float>(shard::kPointY, f.points.size());
+      float* pz = b.take<float>(shard::kPointZ, f.points.size());
+      for (std::size_t i = 0; i < f.points.size(); ++i) {
+        px[i] = f.points[i].x;
+        py[i] = f.points[i].y;
+        pz[i] = f.points[i].z;
       }
       n_points += f.points.size();
       push_u32_offset(shard::kFeaturePointOffsets, n_points);
@@ -151,6 +181,8 @@ std::vector<std::byte> encode_shard(std::span<const Scene> scenes, const std::st
     n_signals += s.signals.size();
     push_u32_offset(shard::kSceneSignalOffsets, n_signals);
   }
+
+  if (!b.complete() || counts != final_counts) throw Error("internal: shard columns were not filled exactly");
 
   // Directory: every column's name, dtype, shape, offset, size and CRC-32.
   // Offsets are filled in after the directory's own size is known; each
