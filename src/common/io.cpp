@@ -10,12 +10,12 @@
 
 namespace trajrobust {
 
-void write_file_atomic(const std::string& path, const std::string& content) {
+void write_file_atomic(const std::string& path, const void* data, std::size_t size) {
   const std::string tmp = path + ".tmp." + std::to_string(::getpid());
   {
     std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
     if (!f) fail(path, "cannot create temporary file");
-    f.write(content.data(), static_cast<std::streamsize>(content.size()));
+    f.write(static_cast<const char*>(data), static_cast<std::streamsize>(size));
     f.flush();
     if (!f) {
       std::remove(tmp.c_str());

@@ -10,6 +10,7 @@
 
 #include "trajrobust/checksum.h"
 #include "trajrobust/error.h"
+#include "trajrobust/io.h"
 #include "trajrobust/shard.h"
 
 namespace trajrobust {
@@ -259,23 +260,7 @@ void write_shard(const std::string& path, std::span<const Scene> scenes, const s
   } catch (const Error& e) {
     fail(path, e.what());
   }
-  const std::string tmp = path + ".tmp." + std::to_string(::getpid());
-  {
-    std::ofstream f(tmp, std::ios::binary | std::ios::trunc);
-    if (!f) fail(path, "cannot create temporary file " + tmp);
-    f.write(reinterpret_cast<const char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
-    f.flush();
-    if (!f) {
-      std::remove(tmp.c_str());
-      fail(path, "write failed (disk full?)");
-    }
-  }
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) {
-    std::remove(tmp.c_str());
-    fail(path, "cannot rename temporary file: " + ec.message());
-  }
+  write_file_atomic(path, bytes.data(), bytes.size());
 }
 
 }  // namespace trajrobust
