@@ -20,6 +20,8 @@ find_package(ZLIB REQUIRED)
 find_package(TBB REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+# libtorch from Debian (libtorch-dev): training and the reference backend.
+find_package(Torch REQUIRED)
 
 # The engine: storage, batches, data sources. One library every front end links.
 file(GLOB TRAJROBUST_SOURCES CONFIGURE_DEPENDS
@@ -33,11 +35,14 @@ file(GLOB TRAJROBUST_SOURCES CONFIGURE_DEPENDS
   ${CMAKE_SOURCE_DIR}/src/metrics/*.cpp
   ${CMAKE_SOURCE_DIR}/src/reducer/*.cpp
   ${CMAKE_SOURCE_DIR}/src/sweep/*.cpp
+  ${CMAKE_SOURCE_DIR}/src/train/*.cpp
   ${CMAKE_SOURCE_DIR}/datasets/synthetic/*.cpp)
 add_library(trajrobust STATIC ${TRAJROBUST_SOURCES})
 target_include_directories(trajrobust PUBLIC ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR})
-target_link_libraries(trajrobust PUBLIC Threads::Threads ZLIB::ZLIB TBB::tbb nlohmann_json::nlohmann_json Eigen3::Eigen)
-target_compile_definitions(trajrobust PUBLIC TRAJROBUST_VERSION="${PROJECT_VERSION}")
+target_link_libraries(trajrobust PUBLIC Threads::Threads ZLIB::ZLIB TBB::tbb nlohmann_json::nlohmann_json Eigen3::Eigen
+  ${TORCH_LIBRARIES})
+target_compile_definitions(trajrobust PUBLIC TRAJROBUST_VERSION="${PROJECT_VERSION}"
+  TRAJROBUST_MODELS_DIR="${CMAKE_SOURCE_DIR}/models")
 
 file(GLOB TRAJROBUST_CLI_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/cli/*.cpp)
 add_executable(trajrobust_cli ${TRAJROBUST_CLI_SOURCES})

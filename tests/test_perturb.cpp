@@ -247,7 +247,9 @@ TEST(SceneContext, OtherAgentsAndMapInTheAgentFrameAfterFilters) {
   std::vector<float> wx(kHistorySteps), wy(kHistorySteps);
   k.from_frame(&ctx.ax[ctx.at(a, 0)], &ctx.ay[ctx.at(a, 0)], wx.data(), wy.data(), kHistorySteps, in.frame[0]);
   for (int t = 0; t < kHistorySteps; ++t)
-    if (other.valid[t]) EXPECT_NEAR(wx[t], other.x[t], kWorldTolerance);
+    if (other.valid[t]) {
+      EXPECT_NEAR(wx[t], other.x[t], kWorldTolerance);
+    }
 
   build_model_input(fx.batch, parse_perturbation("missing_road"), 0, in);
   ctx.build(in, 0);

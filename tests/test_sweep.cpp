@@ -48,7 +48,9 @@ TEST_F(SweepCli, WritesEveryOutputAndCvIsUnaffectedByTheStudysPerturbations) {
   ASSERT_EQ(r.exit_code, 0) << r.err;
   for (const char* f : {"summary.json", "per_trajectory.csv", "histograms.csv", "table.md", "run.json"})
     EXPECT_TRUE(std::filesystem::exists(run + "/" + f)) << f;
-  if (plots) EXPECT_GT(std::filesystem::file_size(run + "/density_delta.png"), 1000u);
+  if (plots) {
+    EXPECT_GT(std::filesystem::file_size(run + "/density_delta.png"), 1000u);
+  }
   const auto s = nlohmann::json::parse(slurp(run + "/summary.json"));
   EXPECT_EQ(s["config"]["models"][0], "cv");
   ASSERT_EQ(s["results"].size(), 5u);
@@ -77,7 +79,9 @@ TEST_F(SweepCli, WritesEveryOutputAndCvIsUnaffectedByTheStudysPerturbations) {
     std::vector<std::string> f;
     std::stringstream ls(line);
     for (std::string x; std::getline(ls, x, ',');) f.push_back(x);
-    if (f[1] != "position_noise:sigma=1" && f[5] == "1") EXPECT_LT(std::abs(std::stod(f[8])), kCvRoundingTolerance) << line;
+    if (f[1] != "position_noise:sigma=1" && f[5] == "1") {
+      EXPECT_LT(std::abs(std::stod(f[8])), kCvRoundingTolerance) << line;
+    }
   }
   EXPECT_EQ(rows, 5 * s["trajectories"].get<int>());
   const std::string table = slurp(run + "/table.md");

@@ -37,8 +37,19 @@ class Predictor {
   virtual void predict(const ModelInput& in, Prediction& out) const = 0;
 };
 
-// The models this build knows, by name ("cv", ...).
+enum class Backend { kEngine, kTorch };
+
+struct ModelOptions {
+  std::string weights_dir;  // learned models load <weights_dir>/<name>.safetensors
+  Backend backend = Backend::kEngine;
+};
+
+// The models this build knows, by name ("cv", "lstm", ...).
 std::vector<std::string> model_names();
-std::unique_ptr<Predictor> make_predictor(std::string_view name);
+bool is_learned(std::string_view name);
+// Throws Error naming --models or the weights file on any problem.
+std::unique_ptr<Predictor> make_predictor(std::string_view name, const ModelOptions& options = {});
+// The default weights folder: the project's shipped models/.
+std::string default_weights_dir();
 
 }  // namespace trajrobust

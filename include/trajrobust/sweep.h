@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "trajrobust/perturbation.h"
+#include "trajrobust/predictor.h"
 #include "trajrobust/reducer.h"
 
 namespace trajrobust {
@@ -15,6 +16,7 @@ namespace trajrobust {
 struct SweepConfig {
   std::vector<std::string> shards;
   std::vector<std::string> models;
+  ModelOptions model_options;  // weights folder, engine or torch backend
   std::vector<Perturbation> perturbations;  // "original" is added first if missing
   uint64_t seed = 0;
   int batch_size = kDefaultBatchSize;

@@ -27,7 +27,9 @@ const CommandSpec kSpec{
     "into the run folder. See docs/outputs.md and docs/metrics.md.",
     "",
     {{"data", "PATH[,PATH]", "shard files or folders", ""},
-     {"models", "M[,M]", "models to run", "cv"},
+     {"models", "M[,M]", "models to run: cv, lstm", "cv"},
+     {"weights", "DIR", "folder of the learned models' weights (<model>.safetensors)", "the shipped models/"},
+     {"backend", "B", "engine (the project's own inference) or torch (libtorch, the reference)", "engine"},
      {"perturbations", "P[,P]", "perturbations (trajrobust perturbations lists them)",
       "original,missing_road,late_detection,noisy_heading"},
      {"out", "RUN", "run folder (created if missing)", ""},
@@ -93,7 +95,12 @@ int cmd_sweep(int argc, char** argv) {
   else throw UsageError("--metric-compat: '" + compat + "' is not standard or ifac23");
   cfg.reducer.bin_width = parse_positive("bin-width", args->str("bin-width"));
   if (cfg.reducer.bin_width > 4) throw UsageError("--bin-width: at most 4 (the histogram spans [-2, 2] m)");
-  for (const auto& m : cfg.models) make_predictor(m);  // unknown names fail before any work
+  if (args->has("weights")) cfg.model_options.weights_dir = args->str("weights");
+  const std::string backend = args->str("backend");
+  if (backend == "engine") cfg.model_options.backend = Backend::kEngine;
+  else if (backend == "torch") cfg.model_options.backend = Backend::kTorch;
+  else throw UsageError("--backend: '" + backend + "' is not engine or torch");
+  for (const auto& m : cfg.models) make_predictor(m, cfg.model_options);  // unknown names, bad weights fail before any work
   cfg.shards = list_shards(split_commas(data));
 
   tbb::global_control limit(tbb::global_control::max_allowed_parallelism,
@@ -115,6 +122,8 @@ int cmd_sweep(int argc, char** argv) {
   std::vector<std::string> labels;
   for (const auto& p : reducer.perturbations()) labels.push_back(p.name);
   config["perturbations"] = labels;
+  config["backend"] = backend;
+  config["weights"] = cfg.model_options.weights_dir.empty() ? default_weights_dir() : cfg.model_options.weights_dir;
   config["seed"] = cfg.seed;
   config["batch"] = cfg.batch_size;
   config["metric_compat"] = compat;

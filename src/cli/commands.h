@@ -9,5 +9,6 @@ int cmd_info(int argc, char** argv);
 int cmd_validate(int argc, char** argv);
 int cmd_sweep(int argc, char** argv);
 int cmd_perturbations(int argc, char** argv);
+int cmd_train(int argc, char** argv);
 
 }  // namespace trajrobust::cli

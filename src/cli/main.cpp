@@ -22,6 +22,7 @@ constexpr Command kCommands[] = {
     {"validate", trajrobust::cli::cmd_validate, "check shards completely (structure, checksums, values)"},
     {"sweep", trajrobust::cli::cmd_sweep, "run models on original and perturbed inputs, write metrics and plots"},
     {"perturbations", trajrobust::cli::cmd_perturbations, "list the perturbations and their parameters"},
+    {"train", trajrobust::cli::cmd_train, "train a learned model with libtorch"},
 };
 
 constexpr int kExitError = 1;

@@ -1,5 +1,6 @@
 // The model registry and the prediction buffers every model fills.
 #include "trajrobust/error.h"
+#include "src/models/model_loading.h"
 #include "trajrobust/predictor.h"
 
 namespace trajrobust {
@@ -24,13 +25,39 @@ void Prediction::to_world(const ModelInput& in) {
   }
 }
 
-std::vector<std::string> model_names() { return {"cv"}; }
+std::vector<std::string> model_names() { return {"cv", "lstm"}; }
 
-std::unique_ptr<Predictor> make_predictor(std::string_view name) {
+bool is_learned(std::string_view name) { return name != "cv"; }
+
+std::string default_weights_dir() { return TRAJROBUST_MODELS_DIR; }
+
+nlohmann::json weights_architecture(const TensorFile& f, const std::string& where) {
+  const auto it = f.metadata.find(kMetaArchitecture);
+  if (it == f.metadata.end()) fail(where, "no '" + std::string(kMetaArchitecture) + "' in the metadata");
+  try {
+    return nlohmann::json::parse(it->second);
+  } catch (const std::exception& e) {
+    fail(where, std::string("metadata 'architecture' is not valid JSON: ") + e.what());
+  }
+}
+
+std::unique_ptr<Predictor> make_predictor(std::string_view name, const ModelOptions& options) {
   if (name == "cv") return make_constant_velocity();
-  std::string known;
-  for (const auto& n : model_names()) known += (known.empty() ? "" : ", ") + n;
-  throw Error("--models: unknown model '" + std::string(name) + "' (this build has " + known + ")");
+  bool known = false;
+  for (const auto& n : model_names()) known = known || n == name;
+  if (!known) {
+    std::string list;
+    for (const auto& n : model_names()) list += (list.empty() ? "" : ", ") + n;
+    throw Error("--models: unknown model '" + std::string(name) + "' (this build has " + list + ")");
+  }
+  const std::string dir = options.weights_dir.empty() ? default_weights_dir() : options.weights_dir;
+  const std::string path = dir + "/" + std::string(name) + ".safetensors";
+  const TensorFile f = read_safetensors(path);
+  if (const auto it = f.metadata.find(kMetaModel); it == f.metadata.end() || it->second != name)
+    fail(path, "holds weights of model '" + (it == f.metadata.end() ? std::string("?") : it->second) + "', not '" +
+                   std::string(name) + "'");
+  if (options.backend == Backend::kTorch) return make_torch_predictor(name, f, path);
+  return make_engine_lstm(f, path);
 }
 
 }  // namespace trajrobust

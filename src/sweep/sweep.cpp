@@ -55,7 +55,7 @@ Reducer run_sweep(const SweepConfig& cfg) {
   std::vector<std::unique_ptr<Predictor>> models;
   std::vector<ReducerColumn> model_cols, pert_cols;
   for (const auto& name : cfg.models) {
-    models.push_back(make_predictor(name));
+    models.push_back(make_predictor(name, cfg.model_options));
     model_cols.push_back({std::string(models.back()->name()), models.back()->uses()});
   }
   if (models.empty()) throw Error("--models: no models given");

@@ -1,0 +1,22 @@
+// Model architectures: one definition per configuration in
+// models/architectures.json, read by training, inference, tests and docs.
+// Trained weights carry their configuration in their metadata, so a weights
+// file is self-describing.
+#pragma once
+
+#include <nlohmann/json.hpp>
+#include <string>
+
+namespace trajrobust {
+
+// The configuration named `name` from models/architectures.json.
+nlohmann::json architecture(const std::string& name);
+std::string architectures_path();
+
+struct LstmConfig {
+  int hidden = 128, layers = 3, features = 13;
+  float position_scale = 0.1f, velocity_scale = 0.1f, size_scale = 0.2f;
+  static LstmConfig from_json(const nlohmann::json& j);
+};
+
+}  // namespace trajrobust

@@ -1,0 +1,42 @@
+// Training the learned models with libtorch (the study's protocol, plus
+// perturbation-augmented retraining).
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "trajrobust/perturbation.h"
+
+namespace trajrobust {
+
+struct TrainConfig {
+  std::string model;                    // "lstm", ...
+  std::string architecture;             // configuration name in models/architectures.json (default: model)
+  std::vector<std::string> train, val;  // shard paths
+  std::string out;                      // weights file (.safetensors); FILE.ckpt holds the resumable state
+  std::vector<Perturbation> augment;    // retraining: the training set plus perturbed copies
+  double augment_ratio = 1.0;           // perturbed copies per original sample, in [0, 1]
+  int epochs = 0;                       // 0: the architecture's default
+  int batch_size = 0;                   // 0: the architecture's default
+  double learning_rate = 0;             // 0: the architecture's default
+  uint64_t seed = 0;
+  std::string device = "cpu";
+  int threads = 0;                      // 0: all cores
+  std::string data_label;               // what --data / --val said, for the provenance
+  // Progress: (epoch, epochs, step, steps, running loss, seconds so far).
+  std::function<void(int, int, int, int, double, double)> progress;
+  // After each epoch: (epoch, train loss, val minADE, best so far, seconds).
+  std::function<void(int, double, double, bool, double)> epoch_done;
+};
+
+struct TrainResult {
+  int epochs_run = 0, best_epoch = 0;
+  double best_val_min_ade = 0, seconds = 0;
+  bool resumed = false;
+};
+
+TrainResult train_model(const TrainConfig& config);
+
+}  // namespace trajrobust

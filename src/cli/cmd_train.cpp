@@ -1,0 +1,99 @@
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <iostream>
+
+#include "src/cli/args.h"
+#include "src/cli/commands.h"
+#include "trajrobust/shard.h"
+#include "trajrobust/train.h"
+
+namespace trajrobust::cli {
+
+namespace {
+const CommandSpec kSpec{
+    "train",
+    "Train a learned model with libtorch on shards, keep the weights with the best validation\n"
+    "minADE (safetensors, with the configuration and provenance in the metadata) and a\n"
+    "checkpoint FILE.ckpt.* to resume from after an interruption.",
+    "",
+    {{"model", "M", "model to train (lstm)", ""},
+     {"architecture", "NAME", "configuration in models/architectures.json", "the model's name"},
+     {"data", "PATH[,PATH]", "training shards (files or folders)", ""},
+     {"val", "PATH[,PATH]", "validation shards", ""},
+     {"out", "FILE", "weights file to write (.safetensors)", ""},
+     {"augment", "P[,P]", "retrain with perturbed copies (e.g. late_detection)", ""},
+     {"augment-ratio", "R", "perturbed copies per original sample, 0..1", "1"},
+     {"epochs", "E", "epochs (0: the architecture's default)", "0"},
+     {"batch", "N", "minibatch size (0: the architecture's default)", "0"},
+     {"lr", "X", "learning rate (0: the architecture's default)", "0"},
+     {"seed", "S", "seed", "0"},
+     {"device", "D", "cpu, or cuda with a CUDA build of libtorch", "cpu"},
+     {"threads", "N", "libtorch threads (0: all cores)", "0"},
+     {"quiet", "", "no progress on stderr", ""}}};
+
+std::vector<std::string> split(const std::string& s) {
+  std::vector<std::string> out;
+  std::size_t start = 0;
+  while (start <= s.size()) {
+    const auto comma = std::min(s.find(',', start), s.size());
+    out.push_back(s.substr(start, comma - start));
+    start = comma + 1;
+  }
+  return out;
+}
+
+double parse_number(const std::string& flag, const std::string& text) {
+  char* end = nullptr;
+  const double v = std::strtod(text.c_str(), &end);
+  if (text.empty() || end != text.c_str() + text.size() || !std::isfinite(v) || v < 0)
+    throw UsageError("--" + flag + ": '" + text + "' is not a non-negative number");
+  return v;
+}
+}  // namespace
+
+int cmd_train(int argc, char** argv) {
+  const auto args = Args::parse(kSpec, argc, argv);
+  if (!args) return 0;
+  TrainConfig cfg;
+  cfg.model = args->required("model");
+  if (args->has("architecture")) cfg.architecture = args->str("architecture");
+  cfg.train = list_shards(split(args->required("data")));
+  cfg.val = list_shards(split(args->required("val")));
+  cfg.out = args->required("out");
+  cfg.data_label = args->str("data");
+  if (args->has("augment")) cfg.augment = parse_perturbation_list(args->str("augment"), "--augment");
+  cfg.augment_ratio = parse_number("augment-ratio", args->str("augment-ratio"));
+  if (cfg.augment_ratio > 1) throw UsageError("--augment-ratio: " + args->str("augment-ratio") + " is above 1");
+  cfg.epochs = static_cast<int>(args->integer("epochs", 0, 100000));
+  cfg.batch_size = static_cast<int>(args->integer("batch", 0, 1 << 16));
+  cfg.learning_rate = parse_number("lr", args->str("lr"));
+  cfg.seed = args->seed("seed");
+  cfg.device = args->str("device");
+  cfg.threads = static_cast<int>(args->integer("threads", 0, 1024));
+  const bool quiet = args->has("quiet");
+  const bool tty = isatty(2) != 0;
+  double last = -1e9;
+  cfg.progress = [&](int epoch, int epochs, int step, int steps, double loss, double secs) {
+    if (quiet || (secs - last < (tty ? 0.2 : 10.0) && step != steps)) return;
+    last = secs;
+    const double done = (epoch - 1 + static_cast<double>(step) / steps) / epochs;
+    const double eta = done > 0 ? secs / done - secs : 0;
+    std::fprintf(stderr, "%strain %s: epoch %d/%d step %d/%d loss %.4f  %.0f s, ETA %.0f s%s", tty ? "\r" : "",
+                 cfg.model.c_str(), epoch, epochs, step, steps, loss, secs, eta, tty ? "   " : "\n");
+  };
+  cfg.epoch_done = [&](int epoch, double loss, double val, bool best, double secs) {
+    if (quiet) return;
+    std::fprintf(stderr, "%strain %s: epoch %d done: train loss %.4f, val minADE %.4f m%s (%.0f s)\n", tty ? "\r" : "",
+                 cfg.model.c_str(), epoch, loss, val, best ? " (best, saved)" : "", secs);
+  };
+  const TrainResult r = train_model(cfg);
+  std::cout << "trained " << cfg.model << (r.resumed ? " (resumed)" : "") << ": best val minADE " << r.best_val_min_ade
+            << " m at epoch " << r.best_epoch << " of " << r.epochs_run << ", " << r.seconds << " s; weights in " << cfg.out
+            << "\n";
+  return 0;
+}
+
+}  // namespace trajrobust::cli

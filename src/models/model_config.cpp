@@ -1,0 +1,45 @@
+#include "trajrobust/model_config.h"
+
+#include <cstdlib>
+#include <fstream>
+
+#include "trajrobust/error.h"
+
+namespace trajrobust {
+
+std::string architectures_path() {
+  if (const char* p = std::getenv("TRAJROBUST_ARCHITECTURES"); p != nullptr && *p != '\0') return p;
+  return std::string(TRAJROBUST_MODELS_DIR) + "/architectures.json";
+}
+
+nlohmann::json architecture(const std::string& name) {
+  const std::string path = architectures_path();
+  std::ifstream f(path);
+  if (!f) fail(path, "cannot open the model architectures");
+  nlohmann::json all;
+  try {
+    all = nlohmann::json::parse(f);
+  } catch (const std::exception& e) {
+    fail(path, std::string("not valid JSON: ") + e.what());
+  }
+  if (!all.contains(name)) fail(path, "no architecture named '" + name + "'");
+  return all[name];
+}
+
+LstmConfig LstmConfig::from_json(const nlohmann::json& j) {
+  LstmConfig c;
+  try {
+    c.hidden = j.at("hidden").get<int>();
+    c.layers = j.at("layers").get<int>();
+    c.features = static_cast<int>(j.at("features").size());
+    c.position_scale = j.at("position_scale").get<float>();
+    c.velocity_scale = j.at("velocity_scale").get<float>();
+    c.size_scale = j.at("size_scale").get<float>();
+  } catch (const std::exception& e) {
+    throw Error(std::string("lstm architecture: ") + e.what());
+  }
+  if (c.hidden <= 0 || c.layers <= 0 || c.features != 13) throw Error("lstm architecture: bad sizes");
+  return c;
+}
+
+}  // namespace trajrobust

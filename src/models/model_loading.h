@@ -1,0 +1,27 @@
+// Internal to src/models and src/train: what a weights file must hold, and
+// its architecture from the metadata.
+#pragma once
+
+#include <map>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <string>
+
+#include "trajrobust/model_config.h"
+#include "trajrobust/predictor.h"
+#include "trajrobust/safetensors.h"
+
+namespace trajrobust {
+
+// Metadata keys every shipped weights file carries.
+inline constexpr const char* kMetaModel = "model";                // "lstm", ...
+inline constexpr const char* kMetaArchitecture = "architecture";  // the JSON configuration
+inline constexpr const char* kMetaProvenance = "provenance";      // JSON: data, seed, epochs, augmentation, ...
+
+nlohmann::json weights_architecture(const TensorFile& f, const std::string& where);
+std::map<std::string, TensorSpec> lstm_tensor_specs(const LstmConfig& c);
+std::unique_ptr<Predictor> make_engine_lstm(const TensorFile& f, const std::string& where);
+// The same weights through libtorch (src/train/torch_backend.cpp).
+std::unique_ptr<Predictor> make_torch_predictor(std::string_view name, const TensorFile& f, const std::string& where);
+
+}  // namespace trajrobust

@@ -1,0 +1,145 @@
+// The learned models: engine inference equals libtorch on the same weights,
+// training reduces the loss, weights files are checked.
+#include <gtest/gtest.h>
+
+#include "datasets/synthetic/generator.h"
+#include "src/models/model_loading.h"
+#include "src/train/torch_models.h"
+#include "tests/test_util.h"
+#include "trajrobust/batch.h"
+#include "trajrobust/dataset_writer.h"
+#include "trajrobust/error.h"
+#include "trajrobust/train.h"
+
+namespace trajrobust {
+namespace {
+
+// Engine fp32 against libtorch fp32: relative to the size of the prediction.
+constexpr float kEngineVsTorchRelative = 1e-4f;
+
+class Learned : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = new testing::TempDir();
+    DatasetWriteOptions opt;
+    opt.scenes_per_shard = 10;
+    write_dataset(dir_->file("train"), 20, [](uint64_t i) { return synth::generate_scene(5, i); }, opt);
+    write_dataset(dir_->file("val"), 6, [](uint64_t i) { return synth::generate_scene(6, i); }, opt);
+  }
+  static void TearDownTestSuite() {
+    delete dir_;
+    dir_ = nullptr;
+  }
+  // Freshly initialised (seeded) weights written as the sweep would find them.
+  static std::string random_weights(const std::string& model) {
+    torch::manual_seed(3);
+    const auto arch = architecture(model);
+    torchm::LstmNet net(LstmConfig::from_json(arch));
+    TensorFile f = torchm::to_tensors(*net);
+    f.metadata[kMetaModel] = model;
+    f.metadata[kMetaArchitecture] = arch.dump();
+    const std::string wdir = dir_->file("weights");
+    std::filesystem::create_directories(wdir);
+    write_safetensors(wdir + "/" + model + ".safetensors", f);
+    return wdir;
+  }
+  static testing::TempDir* dir_;
+};
+testing::TempDir* Learned::dir_ = nullptr;
+
+void expect_engine_matches_torch(const std::string& model, const std::string& weights, const char* perturbation) {
+  ModelOptions eng{weights, Backend::kEngine}, ref{weights, Backend::kTorch};
+  const auto a = make_predictor(model, eng), b = make_predictor(model, ref);
+  BatchReader reader(list_shards({weights + "/../val"}), 32);
+  AgentBatch batch(32);
+  ASSERT_TRUE(reader.next(batch));
+  ModelInput in(32);
+  build_model_input(batch, parse_perturbation(perturbation), 0, in);
+  Prediction pa(32, a->modes()), pb(32, b->modes());
+  a->predict(in, pa);
+  b->predict(in, pb);
+  float max_rel = 0;
+  for (int s = 0; s < batch.size(); ++s)
+    for (int m = 0; m < a->modes(); ++m)
+      for (int k = 0; k < kFutureSteps; ++k) {
+        const std::size_t i = pa.at(s, m) + k;
+        const float scale = 1.f + std::max(std::abs(pb.x[i]), std::abs(pb.y[i]));
+        max_rel = std::max({max_rel, std::abs(pa.x[i] - pb.x[i]) / scale, std::abs(pa.y[i] - pb.y[i]) / scale});
+      }
+  EXPECT_LT(max_rel, kEngineVsTorchRelative) << model << " / " << perturbation;
+}
+
+TEST_F(Learned, LstmEngineEqualsTorch) {
+  const std::string w = random_weights("lstm");
+  for (const char* p : {"original", "late_detection", "noisy_heading", "observation_dropout:p=1"})
+    expect_engine_matches_torch("lstm", w, p);
+}
+
+TEST_F(Learned, TrainingReducesTheLossAndWritesSelfDescribingWeights) {
+  TrainConfig cfg;
+  cfg.model = "lstm";
+  cfg.train = list_shards({dir_->file("train")});
+  cfg.val = list_shards({dir_->file("val")});
+  cfg.out = dir_->file("trained.safetensors");
+  cfg.epochs = 3;
+  cfg.batch_size = 32;
+  cfg.learning_rate = 3e-3;
+  cfg.seed = 1;
+  cfg.threads = 2;
+  std::vector<double> losses;
+  cfg.epoch_done = [&](int, double loss, double, bool, double) { losses.push_back(loss); };
+  const auto r = train_model(cfg);
+  ASSERT_EQ(losses.size(), 3u);
+  EXPECT_LT(losses.back(), losses.front());
+  EXPECT_GT(r.best_epoch, 0);
+  const auto f = read_safetensors(cfg.out);
+  EXPECT_EQ(f.metadata.at(kMetaModel), "lstm");
+  const auto prov = nlohmann::json::parse(f.metadata.at(kMetaProvenance));
+  EXPECT_EQ(prov["seed"], 1);
+  EXPECT_EQ(prov["epochs"], 3);
+  // A rerun with the same arguments resumes from the checkpoint and has nothing left to do.
+  losses.clear();
+  const auto again = train_model(cfg);
+  EXPECT_TRUE(again.resumed);
+  EXPECT_TRUE(losses.empty());
+  EXPECT_EQ(again.best_epoch, r.best_epoch);
+}
+
+TEST_F(Learned, AugmentedTrainingRecordsItsPerturbation) {
+  TrainConfig cfg;
+  cfg.model = "lstm";
+  cfg.train = list_shards({dir_->file("train")});
+  cfg.val = list_shards({dir_->file("val")});
+  cfg.out = dir_->file("aug.safetensors");
+  cfg.epochs = 1;
+  cfg.batch_size = 64;
+  cfg.augment = parse_perturbation_list("late_detection");
+  cfg.augment_ratio = 0.5;
+  train_model(cfg);
+  const auto prov = nlohmann::json::parse(read_safetensors(cfg.out).metadata.at(kMetaProvenance));
+  EXPECT_EQ(prov["augment"][0], "late_detection");
+  EXPECT_DOUBLE_EQ(prov["augment_ratio"].get<double>(), 0.5);
+}
+
+TEST_F(Learned, WeightsThatDoNotFitAreNamed) {
+  const std::string w = random_weights("lstm");
+  const std::string path = w + "/lstm.safetensors";
+  TensorFile f = read_safetensors(path);
+  f.tensors.erase("decoder.weight_hh_l2");
+  f.tensors["head.bias"] = Tensor::f32({3}, {0, 0, 0});
+  write_safetensors(path, f);
+  try {
+    make_predictor("lstm", {w, Backend::kEngine});
+    FAIL() << "loaded broken weights";
+  } catch (const Error& e) {
+    const std::string m = e.what();
+    EXPECT_NE(m.find(path + ": "), std::string::npos) << m;
+    EXPECT_NE(m.find("missing tensor 'decoder.weight_hh_l2'"), std::string::npos) << m;
+    EXPECT_NE(m.find("tensor 'head.bias' has shape [3], expected [2]"), std::string::npos) << m;
+  }
+  EXPECT_THROW(make_predictor("lstm", {w, Backend::kTorch}), Error);
+  EXPECT_THROW(make_predictor("lstm", {dir_->file("nowhere"), Backend::kEngine}), Error);
+}
+
+}  // namespace
+}  // namespace trajrobust
