@@ -34,8 +34,23 @@ class Learned : public ::testing::Test {
   static std::string random_weights(const std::string& model) {
     torch::manual_seed(3);
     const auto arch = architecture(model);
-    torchm::LstmNet net(LstmConfig::from_json(arch));
-    TensorFile f = torchm::to_tensors(*net);
+    TensorFile f;
+    if (model == "lstm") {
+      torchm::LstmNet net(LstmConfig::from_json(arch));
+      f = torchm::to_tensors(*net);
+    } else {
+      torchm::MotionCnnNet net(MotionCnnConfig::from_json(arch));
+      // Non-trivial batch-norm statistics, so the engine's folding is exercised.
+      torch::NoGradGuard guard;
+      for (auto& b : net->named_buffers()) {
+        if (b.key().find("running_mean") != std::string::npos) b.value().uniform_(-0.5, 0.5);
+        if (b.key().find("running_var") != std::string::npos) b.value().uniform_(0.5, 2.0);
+      }
+      for (auto& p : net->named_parameters())
+        if (p.key().find("b") != std::string::npos && p.key().find(".weight") != std::string::npos && p.value().dim() == 1)
+          p.value().uniform_(0.5, 1.5);
+      f = torchm::to_tensors(*net);
+    }
     f.metadata[kMetaModel] = model;
     f.metadata[kMetaArchitecture] = arch.dump();
     const std::string wdir = dir_->file("weights");
@@ -50,12 +65,12 @@ testing::TempDir* Learned::dir_ = nullptr;
 void expect_engine_matches_torch(const std::string& model, const std::string& weights, const char* perturbation) {
   ModelOptions eng{weights, Backend::kEngine}, ref{weights, Backend::kTorch};
   const auto a = make_predictor(model, eng), b = make_predictor(model, ref);
-  BatchReader reader(list_shards({weights + "/../val"}), 32);
-  AgentBatch batch(32);
+  BatchReader reader(list_shards({weights + "/../val"}), 8);
+  AgentBatch batch(8);
   ASSERT_TRUE(reader.next(batch));
-  ModelInput in(32);
+  ModelInput in(8);
   build_model_input(batch, parse_perturbation(perturbation), 0, in);
-  Prediction pa(32, a->modes()), pb(32, b->modes());
+  Prediction pa(8, a->modes()), pb(8, b->modes());
   a->predict(in, pa);
   b->predict(in, pb);
   float max_rel = 0;
@@ -67,12 +82,21 @@ void expect_engine_matches_torch(const std::string& model, const std::string& we
         max_rel = std::max({max_rel, std::abs(pa.x[i] - pb.x[i]) / scale, std::abs(pa.y[i] - pb.y[i]) / scale});
       }
   EXPECT_LT(max_rel, kEngineVsTorchRelative) << model << " / " << perturbation;
+  for (int s = 0; s < batch.size(); ++s)
+    for (int m = 0; m < a->modes(); ++m)
+      EXPECT_NEAR(pa.prob[static_cast<std::size_t>(s) * a->modes() + m], pb.prob[static_cast<std::size_t>(s) * a->modes() + m], 1e-5f);
 }
 
 TEST_F(Learned, LstmEngineEqualsTorch) {
   const std::string w = random_weights("lstm");
   for (const char* p : {"original", "late_detection", "noisy_heading", "observation_dropout:p=1"})
     expect_engine_matches_torch("lstm", w, p);
+}
+
+TEST_F(Learned, MotionCnnEngineEqualsTorch) {
+  const std::string w = random_weights("motioncnn");
+  for (const char* p : {"original", "missing_road", "noisy_heading", "agent_removal:fraction=1"})
+    expect_engine_matches_torch("motioncnn", w, p);
 }
 
 TEST_F(Learned, TrainingReducesTheLossAndWritesSelfDescribingWeights) {

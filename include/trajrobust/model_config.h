@@ -6,6 +6,7 @@
 
 #include <nlohmann/json.hpp>
 #include <string>
+#include <vector>
 
 namespace trajrobust {
 
@@ -17,6 +18,17 @@ struct LstmConfig {
   int hidden = 128, layers = 3, features = 13;
   float position_scale = 0.1f, velocity_scale = 0.1f, size_scale = 0.2f;
   static LstmConfig from_json(const nlohmann::json& j);
+};
+
+struct MotionCnnConfig {
+  struct Stage {
+    int channels = 16, blocks = 1, stride = 1;
+  };
+  int stem_channels = 16, stem_kernel = 4, stem_stride = 4, modes = 6;
+  float output_scale = 10.f;
+  std::vector<Stage> stages;
+  int head_outputs() const;  // modes * 80 * 2 trajectory values + modes confidences
+  static MotionCnnConfig from_json(const nlohmann::json& j);
 };
 
 }  // namespace trajrobust

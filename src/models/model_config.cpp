@@ -42,4 +42,22 @@ LstmConfig LstmConfig::from_json(const nlohmann::json& j) {
   return c;
 }
 
+int MotionCnnConfig::head_outputs() const { return modes * 80 * 2 + modes; }
+
+MotionCnnConfig MotionCnnConfig::from_json(const nlohmann::json& j) {
+  MotionCnnConfig c;
+  try {
+    c.stem_channels = j.at("stem_channels").get<int>();
+    c.stem_kernel = j.at("stem_kernel").get<int>();
+    c.stem_stride = j.at("stem_stride").get<int>();
+    c.modes = j.at("modes").get<int>();
+    c.output_scale = j.at("output_scale").get<float>();
+    for (const auto& s : j.at("stages")) c.stages.push_back({s.at("channels").get<int>(), s.at("blocks").get<int>(), s.at("stride").get<int>()});
+  } catch (const std::exception& e) {
+    throw Error(std::string("motioncnn architecture: ") + e.what());
+  }
+  if (c.stages.empty() || c.modes <= 0 || c.modes > 6 || c.stem_channels <= 0) throw Error("motioncnn architecture: bad sizes");
+  return c;
+}
+
 }  // namespace trajrobust

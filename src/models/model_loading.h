@@ -21,6 +21,8 @@ inline constexpr const char* kMetaProvenance = "provenance";      // JSON: data,
 nlohmann::json weights_architecture(const TensorFile& f, const std::string& where);
 std::map<std::string, TensorSpec> lstm_tensor_specs(const LstmConfig& c);
 std::unique_ptr<Predictor> make_engine_lstm(const TensorFile& f, const std::string& where);
+std::map<std::string, TensorSpec> motioncnn_tensor_specs(const MotionCnnConfig& c);
+std::unique_ptr<Predictor> make_engine_motioncnn(const TensorFile& f, const std::string& where);
 // The same weights through libtorch (src/train/torch_backend.cpp).
 std::unique_ptr<Predictor> make_torch_predictor(std::string_view name, const TensorFile& f, const std::string& where);
 

@@ -25,7 +25,7 @@ void Prediction::to_world(const ModelInput& in) {
   }
 }
 
-std::vector<std::string> model_names() { return {"cv", "lstm"}; }
+std::vector<std::string> model_names() { return {"cv", "lstm", "motioncnn"}; }
 
 bool is_learned(std::string_view name) { return name != "cv"; }
 
@@ -57,6 +57,7 @@ std::unique_ptr<Predictor> make_predictor(std::string_view name, const ModelOpti
     fail(path, "holds weights of model '" + (it == f.metadata.end() ? std::string("?") : it->second) + "', not '" +
                    std::string(name) + "'");
   if (options.backend == Backend::kTorch) return make_torch_predictor(name, f, path);
+  if (name == "motioncnn") return make_engine_motioncnn(f, path);
   return make_engine_lstm(f, path);
 }
 

@@ -4,6 +4,7 @@
 #include "src/train/torch_models.h"
 #include "trajrobust/error.h"
 #include "trajrobust/features.h"
+#include "trajrobust/rasterizer.h"
 
 namespace trajrobust {
 
@@ -53,10 +54,56 @@ class TorchLstm final : public Predictor {
   mutable torchm::LstmNet net_;
 };
 
+class TorchMotionCnn final : public Predictor {
+ public:
+  TorchMotionCnn(const TensorFile& f, const std::string& where)
+      : c_(MotionCnnConfig::from_json(weights_architecture(f, where))), net_(c_) {
+    torchm::load_tensors(*net_, f, where);
+    net_->eval();
+    torch::set_num_threads(1);
+  }
+  std::string_view name() const override { return "motioncnn"; }
+  uint32_t uses() const override {
+    return kInputMap | kInputOtherAgents | kInputTargetPast | kInputTargetCurrentPosition | kInputTargetHeading;
+  }
+  int modes() const override { return c_.modes; }
+  void predict(const ModelInput& in, Prediction& out) const override {
+    const int B = in.batch->size();
+    if (B == 0) return;
+    torch::NoGradGuard guard;
+    auto rasters = torch::zeros({B, raster::kChannels, raster::kSize, raster::kSize});
+    SceneContext ctx;
+    for (int s = 0; s < B; ++s) {
+      if (!in.observed(s)) continue;
+      ctx.build(in, s, raster::kContextRadius);
+      rasterize_opencv(in, s, ctx, rasters[s].data_ptr<float>());
+    }
+    auto [pos, logits] = net_->forward(rasters);
+    pos = pos.contiguous();
+    const auto prob = torch::softmax(logits, 1).contiguous();
+    const float* p = pos.data_ptr<float>();
+    const float* q = prob.data_ptr<float>();
+    for (int s = 0; s < B; ++s)
+      for (int m = 0; m < c_.modes; ++m) {
+        for (int k = 0; k < kFutureSteps; ++k) {
+          const std::size_t i = ((static_cast<std::size_t>(s) * c_.modes + m) * kFutureSteps + k) * 2;
+          out.x[out.at(s, m) + k] = p[i];
+          out.y[out.at(s, m) + k] = p[i + 1];
+        }
+        out.prob[static_cast<std::size_t>(s) * c_.modes + m] = q[s * c_.modes + m];
+      }
+  }
+
+ private:
+  MotionCnnConfig c_;
+  mutable torchm::MotionCnnNet net_;
+};
+
 }  // namespace
 
 std::unique_ptr<Predictor> make_torch_predictor(std::string_view name, const TensorFile& f, const std::string& where) {
   if (name == "lstm") return std::make_unique<TorchLstm>(f, where);
+  if (name == "motioncnn") return std::make_unique<TorchMotionCnn>(f, where);
   fail(where, "no torch backend for model '" + std::string(name) + "'");
 }
 

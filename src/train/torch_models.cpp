@@ -30,6 +30,50 @@ torch::Tensor LstmNetImpl::forward(const torch::Tensor& features, const torch::T
   return torch::stack(steps, 1) / config.position_scale;
 }
 
+ResBlockImpl::ResBlockImpl(int in, int out, int stride) {
+  namespace nn = torch::nn;
+  c1 = register_module("c1", nn::Conv2d(nn::Conv2dOptions(in, out, 3).stride(stride).padding(1).bias(false)));
+  b1 = register_module("b1", nn::BatchNorm2d(out));
+  c2 = register_module("c2", nn::Conv2d(nn::Conv2dOptions(out, out, 3).padding(1).bias(false)));
+  b2 = register_module("b2", nn::BatchNorm2d(out));
+  if (stride != 1 || in != out) {
+    sc = register_module("sc", nn::Conv2d(nn::Conv2dOptions(in, out, 1).stride(stride).bias(false)));
+    bs = register_module("bs", nn::BatchNorm2d(out));
+  }
+}
+
+torch::Tensor ResBlockImpl::forward(const torch::Tensor& x) {
+  auto y = torch::relu(b1(c1(x)));
+  y = b2(c2(y));
+  return torch::relu(y + (sc ? bs(sc(x)) : x));
+}
+
+MotionCnnNetImpl::MotionCnnNetImpl(const MotionCnnConfig& c) : config(c) {
+  namespace nn = torch::nn;
+  stem_conv = register_module(
+      "stem_conv", nn::Conv2d(nn::Conv2dOptions(25, c.stem_channels, c.stem_kernel).stride(c.stem_stride).bias(false)));
+  stem_bn = register_module("stem_bn", nn::BatchNorm2d(c.stem_channels));
+  int in = c.stem_channels;
+  for (std::size_t i = 0; i < c.stages.size(); ++i)
+    for (int j = 0; j < c.stages[i].blocks; ++j) {
+      const int stride = j == 0 ? c.stages[i].stride : 1;
+      blocks.push_back(register_module("s" + std::to_string(i) + "b" + std::to_string(j), ResBlock(in, c.stages[i].channels, stride)));
+      in = c.stages[i].channels;
+    }
+  head = register_module("head", nn::Linear(in, c.head_outputs()));
+}
+
+std::pair<torch::Tensor, torch::Tensor> MotionCnnNetImpl::forward(const torch::Tensor& raster) {
+  auto x = torch::relu(stem_bn(stem_conv(raster)));
+  for (auto& b : blocks) x = b->forward(x);
+  x = x.mean({2, 3});
+  const auto out = head->forward(x);
+  const int64_t B = raster.size(0), M = config.modes;
+  auto pos = out.narrow(1, 0, M * kFutureSteps * 2).reshape({B, M, kFutureSteps, 2}) * config.output_scale;
+  auto logits = out.narrow(1, M * kFutureSteps * 2, M);
+  return {pos, logits};
+}
+
 TensorFile to_tensors(torch::nn::Module& m) {
   TensorFile f;
   auto add = [&](const std::string& name, const torch::Tensor& t) {

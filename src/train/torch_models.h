@@ -23,6 +23,29 @@ struct LstmNetImpl : torch::nn::Module {
 };
 TORCH_MODULE(LstmNet);
 
+// MotionCNN: a residual CNN over the 224 x 224 x 25 raster; a head of
+// modes x 80 x 2 positions (agent frame, in units of output_scale metres) and
+// modes confidence logits.
+struct ResBlockImpl : torch::nn::Module {
+  ResBlockImpl(int in, int out, int stride);
+  torch::Tensor forward(const torch::Tensor& x);
+  torch::nn::Conv2d c1{nullptr}, c2{nullptr}, sc{nullptr};
+  torch::nn::BatchNorm2d b1{nullptr}, b2{nullptr}, bs{nullptr};
+};
+TORCH_MODULE(ResBlock);
+
+struct MotionCnnNetImpl : torch::nn::Module {
+  explicit MotionCnnNetImpl(const MotionCnnConfig& c);
+  // raster [B, 25, 224, 224] -> (positions [B, modes, 80, 2] in metres, logits [B, modes])
+  std::pair<torch::Tensor, torch::Tensor> forward(const torch::Tensor& raster);
+  MotionCnnConfig config;
+  torch::nn::Conv2d stem_conv{nullptr};
+  torch::nn::BatchNorm2d stem_bn{nullptr};
+  std::vector<ResBlock> blocks;
+  torch::nn::Linear head{nullptr};
+};
+TORCH_MODULE(MotionCnnNet);
+
 // Module parameters and buffers <-> safetensors tensors (F32, same names).
 TensorFile to_tensors(torch::nn::Module& m);
 void load_tensors(torch::nn::Module& m, const TensorFile& f, const std::string& where);

@@ -3,6 +3,7 @@
 #include "trajrobust/train.h"
 
 #include <chrono>
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <numeric>
@@ -14,6 +15,7 @@
 #include "trajrobust/error.h"
 #include "trajrobust/features.h"
 #include "trajrobust/io.h"
+#include "trajrobust/rasterizer.h"
 
 namespace trajrobust {
 
@@ -45,41 +47,111 @@ std::vector<std::size_t> permutation(std::size_t n, uint64_t key) {
   return p;
 }
 
-// One minibatch's tensors for the LSTM.
-struct LstmBatch {
-  torch::Tensor features, start, future, valid;
-};
-
-LstmBatch lstm_tensors(const AgentBatch& b, const Perturbation& pert, uint64_t seed, const LstmConfig& c) {
-  ModelInput in(b.capacity());
-  build_model_input(b, pert, seed, in);
-  const int n = b.size();
-  LstmBatch t{torch::zeros({n, kHistorySteps, kLstmFeatures}), torch::zeros({n, 2}), torch::zeros({n, kFutureSteps, 2}),
-              torch::zeros({n, kFutureSteps})};
+// The ground-truth future of a minibatch in each target's agent frame.
+void future_tensors(const ModelInput& in, torch::Tensor& future, torch::Tensor& valid) {
+  const int n = in.batch->size();
+  future = torch::zeros({n, kFutureSteps, 2});
+  valid = torch::zeros({n, kFutureSteps});
   std::vector<float> fx(kFutureSteps), fy(kFutureSteps), fv(kFutureSteps);
   for (int s = 0; s < n; ++s) {
-    lstm_features(in, s, c, t.features[s].data_ptr<float>());
-    float x = 0, y = 0;
-    last_position(in, s, x, y);
-    t.start[s][0] = x * c.position_scale;
-    t.start[s][1] = y * c.position_scale;
     future_in_frame(in, s, fx.data(), fy.data(), fv.data());
-    float* fut = t.future[s].data_ptr<float>();
-    float* val = t.valid[s].data_ptr<float>();
+    float* fut = future[s].data_ptr<float>();
+    float* val = valid[s].data_ptr<float>();
     for (int k = 0; k < kFutureSteps; ++k) {
       fut[2 * k] = fx[k];
       fut[2 * k + 1] = fy[k];
-      // A target never observed has no frame to learn in.
-      val[k] = in.observed(s) ? fv[k] : 0.f;
+      val[k] = in.observed(s) ? fv[k] : 0.f;  // a target never observed has no frame to learn in
     }
   }
-  return t;
 }
 
-// Mean L2 error over valid steps (the training loss, and minADE for one mode).
-torch::Tensor masked_ade(const torch::Tensor& pred, const torch::Tensor& future, const torch::Tensor& valid) {
-  const auto err = (pred - future).pow(2).sum(-1).add(1e-9).sqrt();  // [B, 80]
-  return (err * valid).sum() / valid.sum().clamp_min(1.0);
+// minADE per target over valid steps, [B] (pos [B, M, 80, 2]), and whether it has any valid step.
+std::pair<torch::Tensor, torch::Tensor> min_ade(const torch::Tensor& pos, const torch::Tensor& future, const torch::Tensor& valid) {
+  const auto err = (pos - future.unsqueeze(1)).pow(2).sum(-1).add(1e-9).sqrt();  // [B, M, 80]
+  const auto n = valid.sum(1).clamp_min(1.0);                                     // [B]
+  const auto ade = (err * valid.unsqueeze(1)).sum(-1) / n.unsqueeze(1);            // [B, M]
+  return {std::get<0>(ade.min(1)), (valid.sum(1) > 0).to(torch::kFloat32)};
+}
+
+// What differs between models in training: inputs, forward pass, loss.
+class Task {
+ public:
+  virtual ~Task() = default;
+  virtual torch::nn::Module& module() = 0;
+  // Positions [B, M, 80, 2] (metres, agent frame) and mode logits [B, M] (zeros for one mode).
+  virtual std::pair<torch::Tensor, torch::Tensor> forward(const ModelInput& in, torch::Device d) = 0;
+  // Training loss of a forward pass against the ground truth.
+  virtual torch::Tensor loss(const torch::Tensor& pos, const torch::Tensor& logits, const torch::Tensor& future,
+                             const torch::Tensor& valid) = 0;
+  virtual void save(const std::string& path) = 0;
+  virtual void load(const std::string& path) = 0;
+};
+
+class LstmTask final : public Task {
+ public:
+  explicit LstmTask(const nlohmann::json& arch) : c_(LstmConfig::from_json(arch)), net_(c_) {}
+  torch::nn::Module& module() override { return *net_; }
+  std::pair<torch::Tensor, torch::Tensor> forward(const ModelInput& in, torch::Device d) override {
+    const int n = in.batch->size();
+    auto features = torch::zeros({n, kHistorySteps, kLstmFeatures}), start = torch::zeros({n, 2});
+    for (int s = 0; s < n; ++s) {
+      lstm_features(in, s, c_, features[s].data_ptr<float>());
+      float x = 0, y = 0;
+      last_position(in, s, x, y);
+      start[s][0] = x * c_.position_scale;
+      start[s][1] = y * c_.position_scale;
+    }
+    auto pos = net_->forward(features.to(d), start.to(d)).unsqueeze(1);
+    return {pos, torch::zeros({n, 1}, pos.options())};
+  }
+  // The mean L2 error over valid steps: ADE, which is what the study measures.
+  torch::Tensor loss(const torch::Tensor& pos, const torch::Tensor&, const torch::Tensor& future,
+                     const torch::Tensor& valid) override {
+    const auto err = (pos.squeeze(1) - future).pow(2).sum(-1).add(1e-9).sqrt();
+    return (err * valid).sum() / valid.sum().clamp_min(1.0);
+  }
+  void save(const std::string& p) override { torch::save(net_, p); }
+  void load(const std::string& p) override { torch::load(net_, p); }
+
+ private:
+  LstmConfig c_;
+  torchm::LstmNet net_;
+};
+
+class MotionCnnTask final : public Task {
+ public:
+  explicit MotionCnnTask(const nlohmann::json& arch) : c_(MotionCnnConfig::from_json(arch)), net_(c_) {}
+  torch::nn::Module& module() override { return *net_; }
+  std::pair<torch::Tensor, torch::Tensor> forward(const ModelInput& in, torch::Device d) override {
+    const int n = in.batch->size();
+    auto rasters = torch::zeros({n, raster::kChannels, raster::kSize, raster::kSize});
+    SceneContext ctx;
+    for (int s = 0; s < n; ++s) {
+      if (!in.observed(s)) continue;
+      ctx.build(in, s, raster::kContextRadius);
+      rasterize_opencv(in, s, ctx, rasters[s].data_ptr<float>());
+    }
+    return net_->forward(rasters.to(d));
+  }
+  // MotionCNN's multimodal negative log-likelihood with unit variance, per valid step.
+  torch::Tensor loss(const torch::Tensor& pos, const torch::Tensor& logits, const torch::Tensor& future,
+                     const torch::Tensor& valid) override {
+    const auto err2 = ((pos - future.unsqueeze(1)).pow(2).sum(-1) * valid.unsqueeze(1)).sum(-1);  // [B, M]
+    const auto ll = torch::log_softmax(logits, 1) - 0.5 * err2;
+    return -torch::logsumexp(ll, 1).sum() / valid.sum().clamp_min(1.0);
+  }
+  void save(const std::string& p) override { torch::save(net_, p); }
+  void load(const std::string& p) override { torch::load(net_, p); }
+
+ private:
+  MotionCnnConfig c_;
+  torchm::MotionCnnNet net_;
+};
+
+std::unique_ptr<Task> make_task(const std::string& model, const nlohmann::json& arch) {
+  if (model == "lstm") return std::make_unique<LstmTask>(arch);
+  if (model == "motioncnn") return std::make_unique<MotionCnnTask>(arch);
+  throw Error("--model: training '" + model + "' is not supported (lstm, motioncnn)");
 }
 
 AgentBatch gather(const std::vector<Sample>& samples, const std::vector<std::size_t>& idx, std::size_t begin, std::size_t end,
@@ -98,10 +170,11 @@ int pow2_at_least(std::size_t n) {
 }  // namespace
 
 TrainResult train_model(const TrainConfig& cfg) {
-  if (cfg.model != "lstm") throw Error("--model: training '" + cfg.model + "' is not supported yet (lstm is)");
   const std::string arch_name = cfg.architecture.empty() ? cfg.model : cfg.architecture;
   const nlohmann::json arch = architecture(arch_name);
-  const LstmConfig c = LstmConfig::from_json(arch);
+  if (arch.value("type", "") != cfg.model)
+    throw Error("--architecture: '" + arch_name + "' is a " + arch.value("type", "?") + ", not a " + cfg.model);
+  const auto task = make_task(cfg.model, arch);
   const nlohmann::json train_defaults = arch.value("training", nlohmann::json::object());
   const int epochs = cfg.epochs > 0 ? cfg.epochs : train_defaults.value("epochs", 8);
   const int batch = cfg.batch_size > 0 ? cfg.batch_size : train_defaults.value("batch", 128);
@@ -122,9 +195,8 @@ TrainResult train_model(const TrainConfig& cfg) {
   if (train.empty()) throw Error(cfg.train.front() + ": the training data has no tracks to predict");
   if (val.empty()) throw Error(cfg.val.front() + ": the validation data has no tracks to predict");
 
-  torchm::LstmNet net(c);
-  net->to(device);
-  torch::optim::Adam opt(net->parameters(), torch::optim::AdamOptions(lr));
+  task->module().to(device);
+  torch::optim::Adam opt(task->module().parameters(), torch::optim::AdamOptions(lr));
 
   // Provenance and configuration travel with the weights.
   nlohmann::ordered_json prov;
@@ -150,7 +222,7 @@ TrainResult train_model(const TrainConfig& cfg) {
     std::ifstream f(ckpt + ".json");
     const auto state = nlohmann::json::parse(f, nullptr, false);
     if (!state.is_discarded() && state.value("identity", "") == identity) {
-      torch::load(net, ckpt + ".model.pt");
+      task->load(ckpt + ".model.pt");
       torch::load(opt, ckpt + ".optim.pt");
       start_epoch = state["next_epoch"].get<int>();
       best = state["best"].get<double>();
@@ -165,7 +237,10 @@ TrainResult train_model(const TrainConfig& cfg) {
   const int cap = pow2_at_least(static_cast<std::size_t>(batch));
 
   for (int epoch = start_epoch; epoch < epochs; ++epoch) {
-    net->train();
+    task->module().train();
+    // Cosine learning-rate decay over the epochs: the late epochs settle instead of jumping around.
+    const double epoch_lr = lr * 0.5 * (1.0 + std::cos(3.14159265358979 * epoch / epochs));
+    for (auto& group : opt.param_groups()) static_cast<torch::optim::AdamOptions&>(group.options()).lr(epoch_lr);
     // Minibatches: every original sample, plus perturbed copies of a share of
     // them; each minibatch holds one kind, their order is shuffled.
     struct Job {
@@ -193,12 +268,15 @@ TrainResult train_model(const TrainConfig& cfg) {
       const Job& job = jobs[order[j]];
       const AgentBatch b = gather(train, lists[job.list], job.begin, job.end, cap);
       const Perturbation& p = job.pert < 0 ? original : cfg.augment[static_cast<std::size_t>(job.pert)];
-      const auto t = lstm_tensors(b, p, cfg.seed + static_cast<uint64_t>(epoch), c);
+      ModelInput in(b.capacity());
+      build_model_input(b, p, cfg.seed + static_cast<uint64_t>(epoch), in);
+      torch::Tensor future, valid;
+      future_tensors(in, future, valid);
       opt.zero_grad();
-      const auto pred = net->forward(t.features.to(device), t.start.to(device));
-      const auto loss = masked_ade(pred, t.future.to(device), t.valid.to(device));
+      const auto [pos, logits] = task->forward(in, device);
+      const auto loss = task->loss(pos, logits, future.to(device), valid.to(device));
       loss.backward();
-      torch::nn::utils::clip_grad_norm_(net->parameters(), 1.0);
+      torch::nn::utils::clip_grad_norm_(task->module().parameters(), 1.0);
       opt.step();
       loss_sum += loss.item<double>();
       ++steps;
@@ -206,7 +284,7 @@ TrainResult train_model(const TrainConfig& cfg) {
     }
 
     // Validation minADE on original input.
-    net->eval();
+    task->module().eval();
     double ade_sum = 0, weight = 0;
     {
       torch::NoGradGuard guard;
@@ -214,12 +292,13 @@ TrainResult train_model(const TrainConfig& cfg) {
       std::iota(all.begin(), all.end(), std::size_t{0});
       for (std::size_t b0 = 0; b0 < val.size(); b0 += static_cast<std::size_t>(batch)) {
         const auto b = gather(val, all, b0, std::min(val.size(), b0 + static_cast<std::size_t>(batch)), cap);
-        const auto t = lstm_tensors(b, original, 0, c);
-        const auto pred = net->forward(t.features.to(device), t.start.to(device)).cpu();
-        const auto err = (pred - t.future).pow(2).sum(-1).sqrt();
-        const auto per = (err * t.valid).sum(1) / t.valid.sum(1).clamp_min(1.0);
-        const auto has = (t.valid.sum(1) > 0).to(torch::kFloat32);
-        ade_sum += (per * has).sum().item<double>();
+        ModelInput in(b.capacity());
+        build_model_input(b, original, 0, in);
+        torch::Tensor future, valid;
+        future_tensors(in, future, valid);
+        const auto [pos, logits] = task->forward(in, device);
+        const auto [ade, has] = min_ade(pos.cpu(), future, valid);
+        ade_sum += (ade * has).sum().item<double>();
         weight += has.sum().item<double>();
       }
     }
@@ -228,7 +307,7 @@ TrainResult train_model(const TrainConfig& cfg) {
     if (improved) {
       best = val_ade;
       result.best_epoch = epoch + 1;
-      TensorFile f = torchm::to_tensors(*net);
+      TensorFile f = torchm::to_tensors(task->module());
       nlohmann::ordered_json p = prov;
       p["best_epoch"] = epoch + 1;
       p["val_min_ade"] = val_ade;
@@ -239,7 +318,7 @@ TrainResult train_model(const TrainConfig& cfg) {
     }
     // The resumable state: model, optimiser, where to go on.
     // Each part goes to a temp file first, the JSON that points at them last.
-    torch::save(net, ckpt + ".model.pt.tmp");
+    task->save(ckpt + ".model.pt.tmp");
     torch::save(opt, ckpt + ".optim.pt.tmp");
     std::filesystem::rename(ckpt + ".model.pt.tmp", ckpt + ".model.pt");
     std::filesystem::rename(ckpt + ".optim.pt.tmp", ckpt + ".optim.pt");
