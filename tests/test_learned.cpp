@@ -38,6 +38,9 @@ class Learned : public ::testing::Test {
     if (model == "lstm") {
       torchm::LstmNet net(LstmConfig::from_json(arch));
       f = torchm::to_tensors(*net);
+    } else if (model.rfind("multipath", 0) == 0) {
+      torchm::MultipathNet net(MultipathConfig::from_json(arch));
+      f = torchm::to_tensors(*net);
     } else {
       torchm::MotionCnnNet net(MotionCnnConfig::from_json(arch));
       // Non-trivial batch-norm statistics, so the engine's folding is exercised.
@@ -97,6 +100,14 @@ TEST_F(Learned, MotionCnnEngineEqualsTorch) {
   const std::string w = random_weights("motioncnn");
   for (const char* p : {"original", "missing_road", "noisy_heading", "agent_removal:fraction=1"})
     expect_engine_matches_torch("motioncnn", w, p);
+}
+
+TEST_F(Learned, MultipathEngineEqualsTorch) {
+  for (const char* model : {"multipath", "multipath_ens"}) {
+    const std::string w = random_weights(model);
+    for (const char* p : {"original", "missing_road", "late_detection", "agent_removal:fraction=1"})
+      expect_engine_matches_torch(model, w, p);
+  }
 }
 
 TEST_F(Learned, TrainingReducesTheLossAndWritesSelfDescribingWeights) {

@@ -4,6 +4,7 @@
 
 #include "trajrobust/model_config.h"
 #include "trajrobust/model_input.h"
+#include "trajrobust/scene_context.h"
 
 namespace trajrobust {
 
@@ -18,5 +19,26 @@ void last_position(const ModelInput& in, int slot, float& x, float& y);
 
 // Ground-truth future in the target's agent frame, for training: [kFutureSteps] each.
 void future_in_frame(const ModelInput& in, int slot, float* x, float* y, float* valid);
+
+}  // namespace trajrobust
+
+namespace trajrobust {
+
+// MultiPath++'s inputs for one target (sets padded to the configured maxima).
+inline constexpr int kMpTargetFeatures = 18;  // x, y, cos, sin, speed, w, l, valid, type(5), dx, dy, dheading, dspeed, dvalid
+inline constexpr int kMpStateFeatures = 13;   // the first 13: the state LSTM's input
+inline constexpr int kMpAgentFeatures = 16;   // x, y, cos, sin, vx, vy, w, l, type(5), observed share, dx, dy
+inline constexpr int kMpSegmentFeatures = 31; // x0, y0, x1, y1, cos, sin, length, roadgraph type(21), signal(3)
+
+struct MultipathInputs {
+  std::vector<float> target;    // [kHistorySteps][kMpTargetFeatures]
+  std::vector<float> agents;    // [max_agents][kMpAgentFeatures]
+  std::vector<float> segments;  // [max_segments][kMpSegmentFeatures]
+  int n_agents = 0, n_segments = 0;
+};
+
+// `ctx` is rebuilt for the target. Agents: the nearest max_agents by distance at
+// their last observation; segments: the nearest max_segments within the radius.
+void multipath_features(const ModelInput& in, int slot, const MultipathConfig& c, SceneContext& ctx, MultipathInputs& out);
 
 }  // namespace trajrobust

@@ -31,4 +31,10 @@ struct MotionCnnConfig {
   static MotionCnnConfig from_json(const nlohmann::json& j);
 };
 
+struct MultipathConfig {
+  int hidden = 64, mcg_blocks = 2, max_agents = 16, max_segments = 96, modes = 6, decoders = 1, attention_heads = 4;
+  float road_radius_m = 60.f, position_scale = 0.1f, velocity_scale = 0.1f, size_scale = 0.2f;
+  static MultipathConfig from_json(const nlohmann::json& j);
+};
+
 }  // namespace trajrobust

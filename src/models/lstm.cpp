@@ -1,6 +1,6 @@
 // The LSTM encoder-decoder on the engine's own code (Eigen, fp32), from the
 // same safetensors the torch model writes.
-#include <Eigen/Core>
+#include "src/models/eigen_layers.h"
 
 #include "src/models/model_loading.h"
 #include "trajrobust/error.h"
@@ -11,58 +11,20 @@ namespace trajrobust {
 
 namespace {
 
-using Mat = Eigen::MatrixXf;
-using Vec = Eigen::VectorXf;
-using RowMajor = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
-
-struct LstmLayer {
-  Mat w_ih, w_hh;  // [4H, in], [4H, H]
-  Vec bias;        // b_ih + b_hh
-};
-
-Mat matrix(const TensorFile& f, const std::string& name) {
-  const Tensor& t = f.tensors.at(name);
-  return Eigen::Map<const RowMajor>(t.f32_data(), t.shape[0], t.shape.size() > 1 ? t.shape[1] : 1);
-}
-
-std::vector<LstmLayer> load_lstm(const TensorFile& f, const std::string& prefix, int layers) {
-  std::vector<LstmLayer> out;
-  for (int l = 0; l < layers; ++l) {
-    const std::string s = std::to_string(l);
-    LstmLayer L;
-    L.w_ih = matrix(f, prefix + ".weight_ih_l" + s);
-    L.w_hh = matrix(f, prefix + ".weight_hh_l" + s);
-    L.bias = matrix(f, prefix + ".bias_ih_l" + s) + matrix(f, prefix + ".bias_hh_l" + s);
-    out.push_back(std::move(L));
-  }
-  return out;
-}
-
-// One step of a stacked LSTM over a batch (columns). PyTorch's gate order: i, f, g, o.
-void lstm_step(const std::vector<LstmLayer>& layers, const Mat& input, std::vector<Mat>& h, std::vector<Mat>& c) {
-  const Mat* x = &input;
-  for (std::size_t l = 0; l < layers.size(); ++l) {
-    const auto& L = layers[l];
-    const Eigen::Index H = L.w_hh.cols();
-    Mat g = L.w_ih * *x + L.w_hh * h[l];
-    g.colwise() += L.bias;
-    auto sig = [](const auto& v) { return (1.0f + (-v.array()).exp()).inverse(); };
-    const Mat i = sig(g.middleRows(0, H)), f = sig(g.middleRows(H, H)), o = sig(g.middleRows(3 * H, H));
-    const Mat gg = g.middleRows(2 * H, H).array().tanh();
-    c[l] = (f.array() * c[l].array() + i.array() * gg.array()).matrix();
-    h[l] = (o.array() * c[l].array().tanh()).matrix();
-    x = &h[l];
-  }
-}
+using layers::lstm_step;
+using layers::LstmLayer;
+using layers::Mat;
+using layers::matrix;
+using layers::Vec;
 
 class EngineLstm final : public Predictor {
  public:
   EngineLstm(const TensorFile& f, const LstmConfig& c, const std::string& where) : c_(c) {
     check_tensors(f, lstm_tensor_specs(c), where);
-    enc_ = load_lstm(f, "encoder", c.layers);
-    dec_ = load_lstm(f, "decoder", c.layers);
+    enc_ = layers::load_lstm(f, "encoder", c.layers);
+    dec_ = layers::load_lstm(f, "decoder", c.layers);
     head_w_ = matrix(f, "head.weight");
-    head_b_ = matrix(f, "head.bias");
+    head_b_ = layers::vector(f, "head.bias");
   }
   std::string_view name() const override { return "lstm"; }
   uint32_t uses() const override {

@@ -60,4 +60,27 @@ MotionCnnConfig MotionCnnConfig::from_json(const nlohmann::json& j) {
   return c;
 }
 
+MultipathConfig MultipathConfig::from_json(const nlohmann::json& j) {
+  MultipathConfig c;
+  try {
+    c.hidden = j.at("hidden").get<int>();
+    c.mcg_blocks = j.at("mcg_blocks").get<int>();
+    c.max_agents = j.at("max_agents").get<int>();
+    c.max_segments = j.at("max_segments").get<int>();
+    c.modes = j.at("modes").get<int>();
+    c.decoders = j.at("decoders").get<int>();
+    c.attention_heads = j.at("attention_heads").get<int>();
+    c.road_radius_m = j.at("road_radius_m").get<float>();
+    c.position_scale = j.at("position_scale").get<float>();
+    c.velocity_scale = j.at("velocity_scale").get<float>();
+    c.size_scale = j.at("size_scale").get<float>();
+  } catch (const std::exception& e) {
+    throw Error(std::string("multipath architecture: ") + e.what());
+  }
+  if (c.hidden <= 0 || c.mcg_blocks <= 0 || c.modes <= 0 || c.modes > 6 || c.decoders <= 0 || c.attention_heads <= 0 ||
+      c.hidden % c.attention_heads != 0)
+    throw Error("multipath architecture: bad sizes");
+  return c;
+}
+
 }  // namespace trajrobust

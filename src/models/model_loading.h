@@ -23,6 +23,8 @@ std::map<std::string, TensorSpec> lstm_tensor_specs(const LstmConfig& c);
 std::unique_ptr<Predictor> make_engine_lstm(const TensorFile& f, const std::string& where);
 std::map<std::string, TensorSpec> motioncnn_tensor_specs(const MotionCnnConfig& c);
 std::unique_ptr<Predictor> make_engine_motioncnn(const TensorFile& f, const std::string& where);
+std::map<std::string, TensorSpec> multipath_tensor_specs(const MultipathConfig& c);
+std::unique_ptr<Predictor> make_engine_multipath(const TensorFile& f, const std::string& name, const std::string& where);
 // The same weights through libtorch (src/train/torch_backend.cpp).
 std::unique_ptr<Predictor> make_torch_predictor(std::string_view name, const TensorFile& f, const std::string& where);
 

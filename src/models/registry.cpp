@@ -25,7 +25,7 @@ void Prediction::to_world(const ModelInput& in) {
   }
 }
 
-std::vector<std::string> model_names() { return {"cv", "lstm", "motioncnn"}; }
+std::vector<std::string> model_names() { return {"cv", "lstm", "motioncnn", "multipath", "multipath_ens"}; }
 
 bool is_learned(std::string_view name) { return name != "cv"; }
 
@@ -58,6 +58,7 @@ std::unique_ptr<Predictor> make_predictor(std::string_view name, const ModelOpti
                    std::string(name) + "'");
   if (options.backend == Backend::kTorch) return make_torch_predictor(name, f, path);
   if (name == "motioncnn") return make_engine_motioncnn(f, path);
+  if (name == "multipath" || name == "multipath_ens") return make_engine_multipath(f, std::string(name), path);
   return make_engine_lstm(f, path);
 }
 

@@ -99,11 +99,53 @@ class TorchMotionCnn final : public Predictor {
   mutable torchm::MotionCnnNet net_;
 };
 
+class TorchMultipath final : public Predictor {
+ public:
+  TorchMultipath(const TensorFile& f, std::string name, const std::string& where)
+      : c_(MultipathConfig::from_json(weights_architecture(f, where))), net_(c_), name_(std::move(name)) {
+    torchm::load_tensors(*net_, f, where);
+    net_->eval();
+    torch::set_num_threads(1);
+  }
+  std::string_view name() const override { return name_; }
+  uint32_t uses() const override {
+    return kInputMap | kInputOtherAgents | kInputTargetPast | kInputTargetCurrentPosition | kInputTargetVelocity |
+           kInputTargetHeading;
+  }
+  int modes() const override { return c_.modes; }
+  void predict(const ModelInput& in, Prediction& out) const override {
+    const int B = in.batch->size();
+    if (B == 0) return;
+    torch::NoGradGuard guard;
+    const auto t = torchm::multipath_tensors(in, c_);
+    auto [mean, log_sigma, rho, logits] = net_->forward(t.target, t.agents, t.agent_mask, t.segments, t.segment_mask);
+    mean = mean.contiguous();
+    const auto prob = torch::softmax(logits, 1).contiguous();
+    const float* p = mean.data_ptr<float>();
+    const float* q = prob.data_ptr<float>();
+    for (int s = 0; s < B; ++s)
+      for (int m = 0; m < c_.modes; ++m) {
+        for (int k = 0; k < kFutureSteps; ++k) {
+          const std::size_t i = ((static_cast<std::size_t>(s) * c_.modes + m) * kFutureSteps + k) * 2;
+          out.x[out.at(s, m) + k] = p[i];
+          out.y[out.at(s, m) + k] = p[i + 1];
+        }
+        out.prob[static_cast<std::size_t>(s) * c_.modes + m] = q[s * c_.modes + m];
+      }
+  }
+
+ private:
+  MultipathConfig c_;
+  mutable torchm::MultipathNet net_;
+  std::string name_;
+};
+
 }  // namespace
 
 std::unique_ptr<Predictor> make_torch_predictor(std::string_view name, const TensorFile& f, const std::string& where) {
   if (name == "lstm") return std::make_unique<TorchLstm>(f, where);
   if (name == "motioncnn") return std::make_unique<TorchMotionCnn>(f, where);
+  if (name == "multipath" || name == "multipath_ens") return std::make_unique<TorchMultipath>(f, std::string(name), where);
   fail(where, "no torch backend for model '" + std::string(name) + "'");
 }
 

@@ -3,6 +3,7 @@
 #include <cstring>
 
 #include "trajrobust/error.h"
+#include "trajrobust/features.h"
 #include "trajrobust/types.h"
 
 namespace trajrobust::torchm {
@@ -72,6 +73,117 @@ std::pair<torch::Tensor, torch::Tensor> MotionCnnNetImpl::forward(const torch::T
   auto pos = out.narrow(1, 0, M * kFutureSteps * 2).reshape({B, M, kFutureSteps, 2}) * config.output_scale;
   auto logits = out.narrow(1, M * kFutureSteps * 2, M);
   return {pos, logits};
+}
+
+MlpImpl::MlpImpl(int in, int hidden, int out) {
+  l1 = register_module("l1", torch::nn::Linear(in, hidden));
+  l2 = register_module("l2", torch::nn::Linear(hidden, out));
+}
+
+torch::Tensor MlpImpl::forward(const torch::Tensor& x) { return l2(torch::relu(l1(x))); }
+
+McgImpl::McgImpl(int dim, int blocks) {
+  for (int k = 0; k < blocks; ++k) {
+    set_mlp.push_back(register_module("s" + std::to_string(k), Mlp(dim, dim, dim)));
+    ctx_mlp.push_back(register_module("c" + std::to_string(k), Mlp(dim, dim, dim)));
+  }
+}
+
+std::pair<torch::Tensor, torch::Tensor> McgImpl::forward(torch::Tensor set, const torch::Tensor& mask, torch::Tensor context) {
+  const auto m = mask.unsqueeze(-1);  // [B, N, 1]
+  const auto any = (mask.sum(1, true) > 0).to(set.dtype());  // [B, 1]
+  for (std::size_t k = 0; k < set_mlp.size(); ++k) {
+    // Context gating: each element is gated by the context; the new context is the max over the set.
+    const auto gated = set_mlp[k]->forward(set) * ctx_mlp[k]->forward(context).unsqueeze(1);
+    const auto pooled = std::get<0>(gated.masked_fill(m == 0, -1e30).max(1)) * any;
+    set = (set + gated) * m;
+    context = context + pooled;
+  }
+  return {set, context};
+}
+
+MultipathNetImpl::MultipathNetImpl(const MultipathConfig& c) : config(c) {
+  namespace nn = torch::nn;
+  const int D = c.hidden;
+  state_lstm = register_module("state_lstm", nn::LSTM(nn::LSTMOptions(13, D).batch_first(true)));
+  diff_lstm = register_module("diff_lstm", nn::LSTM(nn::LSTMOptions(5, D).batch_first(true)));
+  step_proj = register_module("step_proj", nn::Linear(18, D));
+  step_mcg = register_module("step_mcg", Mcg(D, c.mcg_blocks));
+  target_mlp = register_module("target_mlp", Mlp(3 * D, D, D));
+  agent_proj = register_module("agent_proj", nn::Linear(16, D));
+  agent_mcg = register_module("agent_mcg", Mcg(D, c.mcg_blocks));
+  road_proj = register_module("road_proj", nn::Linear(31, D));
+  road_mcg = register_module("road_mcg", Mcg(D, c.mcg_blocks));
+  context_mlp = register_module("context_mlp", Mlp(3 * D, D, D));
+  for (int d = 0; d < c.decoders; ++d) {
+    anchors.push_back(register_parameter("anchors" + std::to_string(d), torch::randn({c.modes, D}) * 0.5));
+    decoder_mcg.push_back(register_module("decoder_mcg" + std::to_string(d), Mcg(D, c.mcg_blocks)));
+  }
+  if (c.decoders > 1) {
+    queries = register_parameter("queries", torch::randn({c.modes, D}) * 0.5);
+    attention = register_module("attention", nn::MultiheadAttention(nn::MultiheadAttentionOptions(D, c.attention_heads)));
+  }
+  head = register_module("head", Mlp(D, D, kFutureSteps * 5 + 1));
+}
+
+std::tuple<torch::Tensor, torch::Tensor, torch::Tensor, torch::Tensor> MultipathNetImpl::forward(
+    const torch::Tensor& target, const torch::Tensor& agents, const torch::Tensor& agent_mask, const torch::Tensor& segments,
+    const torch::Tensor& segment_mask) {
+  const int64_t B = target.size(0), M = config.modes;
+  auto [state_out, state_hc] = state_lstm->forward(target.narrow(2, 0, 13));
+  auto [diff_out, diff_hc] = diff_lstm->forward(target.narrow(2, 13, 5));
+  (void)state_out;
+  (void)diff_out;
+  const auto h_state = std::get<0>(state_hc)[0], h_diff = std::get<0>(diff_hc)[0];  // [B, D]
+  const auto step_mask = target.select(2, 7);                                     // valid
+  auto [steps, step_ctx] = step_mcg->forward(step_proj->forward(target), step_mask, h_state);
+  (void)steps;
+  const auto e = target_mlp->forward(torch::cat({h_state, h_diff, step_ctx}, 1));
+  auto [ag, a] = agent_mcg->forward(agent_proj->forward(agents), agent_mask, e);
+  auto [rd, r] = road_mcg->forward(road_proj->forward(segments), segment_mask, e);
+  (void)ag;
+  (void)rd;
+  const auto ctx = context_mlp->forward(torch::cat({e, a, r}, 1));
+  std::vector<torch::Tensor> modes;
+  const auto ones = torch::ones({B, M}, target.options());
+  for (int d = 0; d < config.decoders; ++d) {
+    auto [z, zc] = decoder_mcg[static_cast<std::size_t>(d)]->forward(anchors[static_cast<std::size_t>(d)].unsqueeze(0).expand({B, M, config.hidden}), ones, ctx);
+    (void)zc;
+    modes.push_back(z);
+  }
+  torch::Tensor z = modes.front();
+  if (config.decoders > 1) {
+    const auto kv = torch::cat(modes, 1).transpose(0, 1);            // [E*M, B, D]
+    const auto q = queries.unsqueeze(1).expand({M, B, config.hidden});  // [M, B, D]
+    z = std::get<0>(attention->forward(q, kv, kv)).transpose(0, 1);   // [B, M, D]
+  }
+  const auto out = head->forward(z);  // [B, M, 401]
+  const auto traj = out.narrow(2, 0, kFutureSteps * 5).reshape({B, M, kFutureSteps, 5});
+  const auto mean = traj.narrow(3, 0, 2) * kMultipathOutputScale;
+  const auto log_sigma = traj.narrow(3, 2, 2).clamp(kMultipathLogSigmaMin, kMultipathLogSigmaMax);
+  const auto rho = torch::tanh(traj.select(3, 4)) * 0.95;
+  const auto logits = out.select(2, kFutureSteps * 5);
+  return {mean, log_sigma, rho, logits};
+}
+
+MultipathTensors multipath_tensors(const ModelInput& in, const MultipathConfig& c) {
+  const int n = in.batch->size();
+  MultipathTensors t{torch::zeros({n, kHistorySteps, kMpTargetFeatures}), torch::zeros({n, c.max_agents, kMpAgentFeatures}),
+                     torch::zeros({n, c.max_agents}), torch::zeros({n, c.max_segments, kMpSegmentFeatures}),
+                     torch::zeros({n, c.max_segments})};
+  SceneContext ctx;
+  MultipathInputs x;
+  for (int s = 0; s < n; ++s) {
+    multipath_features(in, s, c, ctx, x);
+    std::memcpy(t.target[s].data_ptr<float>(), x.target.data(), x.target.size() * sizeof(float));
+    std::memcpy(t.agents[s].data_ptr<float>(), x.agents.data(), x.agents.size() * sizeof(float));
+    std::memcpy(t.segments[s].data_ptr<float>(), x.segments.data(), x.segments.size() * sizeof(float));
+    if (in.observed(s)) {
+      t.agent_mask[s].narrow(0, 0, x.n_agents).fill_(1.f);
+      t.segment_mask[s].narrow(0, 0, x.n_segments).fill_(1.f);
+    }
+  }
+  return t;
 }
 
 TensorFile to_tensors(torch::nn::Module& m) {

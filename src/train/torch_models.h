@@ -46,8 +46,67 @@ struct MotionCnnNetImpl : torch::nn::Module {
 };
 TORCH_MODULE(MotionCnnNet);
 
+// MultiPath++: context-gated encoders of the target's history (an LSTM over
+// states, an LSTM over their changes, multi-context gating over the steps), of
+// the other agents and of the nearest road segments; learned anchors decoded by
+// multi-context gating into modes of 80 Gaussian steps and a probability. With
+// several decoders (multipath_ens), learned queries aggregate their mode
+// embeddings by multi-head attention.
+struct MlpImpl : torch::nn::Module {
+  MlpImpl(int in, int hidden, int out);
+  torch::Tensor forward(const torch::Tensor& x);
+  torch::nn::Linear l1{nullptr}, l2{nullptr};
+};
+TORCH_MODULE(Mlp);
+
+struct McgImpl : torch::nn::Module {
+  McgImpl(int dim, int blocks);
+  // set [B, N, D], mask [B, N], context [B, D] -> (set, context)
+  std::pair<torch::Tensor, torch::Tensor> forward(torch::Tensor set, const torch::Tensor& mask, torch::Tensor context);
+  std::vector<Mlp> set_mlp, ctx_mlp;
+};
+TORCH_MODULE(Mcg);
+
+struct MultipathNetImpl : torch::nn::Module {
+  explicit MultipathNetImpl(const MultipathConfig& c);
+  // target [B, 11, 18], agents [B, A, 16] + mask [B, A], segments [B, S, 31] + mask [B, S]
+  // -> (means [B, M, 80, 2] metres, log sigmas [B, M, 80, 2], rho [B, M, 80], logits [B, M])
+  std::tuple<torch::Tensor, torch::Tensor, torch::Tensor, torch::Tensor> forward(
+      const torch::Tensor& target, const torch::Tensor& agents, const torch::Tensor& agent_mask,
+      const torch::Tensor& segments, const torch::Tensor& segment_mask);
+  MultipathConfig config;
+  torch::nn::LSTM state_lstm{nullptr}, diff_lstm{nullptr};
+  torch::nn::Linear step_proj{nullptr}, agent_proj{nullptr}, road_proj{nullptr};
+  Mcg step_mcg{nullptr}, agent_mcg{nullptr}, road_mcg{nullptr};
+  Mlp target_mlp{nullptr}, context_mlp{nullptr};
+  std::vector<torch::Tensor> anchors;
+  std::vector<Mcg> decoder_mcg;
+  torch::Tensor queries;
+  torch::nn::MultiheadAttention attention{nullptr};
+  Mlp head{nullptr};
+};
+TORCH_MODULE(MultipathNet);
+
+inline constexpr float kMultipathOutputScale = 10.f;  // metres per unit of the mean outputs
+inline constexpr float kMultipathLogSigmaMin = -3.f, kMultipathLogSigmaMax = 5.f;
+
 // Module parameters and buffers <-> safetensors tensors (F32, same names).
 TensorFile to_tensors(torch::nn::Module& m);
 void load_tensors(torch::nn::Module& m, const TensorFile& f, const std::string& where);
+
+}  // namespace trajrobust::torchm
+
+namespace trajrobust {
+struct MultipathInputs;
+class ModelInput;
+}  // namespace trajrobust
+
+namespace trajrobust::torchm {
+
+// A minibatch of MultiPath++ inputs as tensors.
+struct MultipathTensors {
+  torch::Tensor target, agents, agent_mask, segments, segment_mask;
+};
+MultipathTensors multipath_tensors(const ModelInput& in, const MultipathConfig& c);
 
 }  // namespace trajrobust::torchm

@@ -148,10 +148,44 @@ class MotionCnnTask final : public Task {
   torchm::MotionCnnNet net_;
 };
 
+class MultipathTask final : public Task {
+ public:
+  explicit MultipathTask(const nlohmann::json& arch) : c_(MultipathConfig::from_json(arch)), net_(c_) {}
+  torch::nn::Module& module() override { return *net_; }
+  std::pair<torch::Tensor, torch::Tensor> forward(const ModelInput& in, torch::Device d) override {
+    const auto t = torchm::multipath_tensors(in, c_);
+    auto [mean, log_sigma, rho, logits] =
+        net_->forward(t.target.to(d), t.agents.to(d), t.agent_mask.to(d), t.segments.to(d), t.segment_mask.to(d));
+    last_log_sigma_ = log_sigma;
+    last_rho_ = rho;
+    return {mean, logits};
+  }
+  // Gaussian-mixture negative log-likelihood over the valid steps (the last forward's covariances).
+  torch::Tensor loss(const torch::Tensor& mean, const torch::Tensor& logits, const torch::Tensor& future,
+                     const torch::Tensor& valid) override {
+    const auto d = future.unsqueeze(1) - mean;  // [B, M, 80, 2]
+    const auto sx = last_log_sigma_.select(3, 0), sy = last_log_sigma_.select(3, 1);
+    const auto zx = d.select(3, 0) / sx.exp(), zy = d.select(3, 1) / sy.exp();
+    const auto one_m_r2 = 1 - last_rho_.pow(2);
+    const auto nll = std::log(2 * 3.14159265358979) + sx + sy + 0.5 * one_m_r2.log() +
+                     (zx.pow(2) + zy.pow(2) - 2 * last_rho_ * zx * zy) / (2 * one_m_r2);  // [B, M, 80]
+    const auto ll = torch::log_softmax(logits, 1) - (nll * valid.unsqueeze(1)).sum(-1);
+    return -torch::logsumexp(ll, 1).sum() / valid.sum().clamp_min(1.0);
+  }
+  void save(const std::string& p) override { torch::save(net_, p); }
+  void load(const std::string& p) override { torch::load(net_, p); }
+
+ private:
+  MultipathConfig c_;
+  torchm::MultipathNet net_;
+  torch::Tensor last_log_sigma_, last_rho_;
+};
+
 std::unique_ptr<Task> make_task(const std::string& model, const nlohmann::json& arch) {
   if (model == "lstm") return std::make_unique<LstmTask>(arch);
   if (model == "motioncnn") return std::make_unique<MotionCnnTask>(arch);
-  throw Error("--model: training '" + model + "' is not supported (lstm, motioncnn)");
+  if (model == "multipath" || model == "multipath_ens") return std::make_unique<MultipathTask>(arch);
+  throw Error("--model: training '" + model + "' is not supported (lstm, motioncnn, multipath, multipath_ens)");
 }
 
 AgentBatch gather(const std::vector<Sample>& samples, const std::vector<std::size_t>& idx, std::size_t begin, std::size_t end,
@@ -172,7 +206,8 @@ int pow2_at_least(std::size_t n) {
 TrainResult train_model(const TrainConfig& cfg) {
   const std::string arch_name = cfg.architecture.empty() ? cfg.model : cfg.architecture;
   const nlohmann::json arch = architecture(arch_name);
-  if (arch.value("type", "") != cfg.model)
+  const std::string model_type = cfg.model == "multipath_ens" ? "multipath" : cfg.model;
+  if (arch.value("type", "") != model_type)
     throw Error("--architecture: '" + arch_name + "' is a " + arch.value("type", "?") + ", not a " + cfg.model);
   const auto task = make_task(cfg.model, arch);
   const nlohmann::json train_defaults = arch.value("training", nlohmann::json::object());
