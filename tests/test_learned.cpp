@@ -2,6 +2,9 @@
 // training reduces the loss, weights files are checked.
 #include <gtest/gtest.h>
 
+#include <fstream>
+#include <nlohmann/json.hpp>
+
 #include "datasets/synthetic/generator.h"
 #include "src/models/model_loading.h"
 #include "src/train/torch_models.h"
@@ -108,6 +111,41 @@ TEST_F(Learned, MultipathEngineEqualsTorch) {
     for (const char* p : {"original", "missing_road", "late_detection", "agent_removal:fraction=1"})
       expect_engine_matches_torch(model, w, p);
   }
+}
+
+TEST_F(Learned, SweepRunsEveryModelOnBothBackends) {
+  std::string w;
+  for (const char* m : {"lstm", "motioncnn", "multipath", "multipath_ens"}) w = random_weights(m);
+  const std::string common = "sweep --data " + dir_->file("val") + " --weights " + w +
+                             " --models cv,lstm,motioncnn,multipath,multipath_ens --no-plots --quiet "
+                             "--perturbations original,missing_road,late_detection,noisy_heading --out ";
+  auto r = testing::run_cli(common + dir_->file("run_engine"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  r = testing::run_cli(common + dir_->file("run_torch") + " --backend torch");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto load = [](const std::string& p) {
+    std::ifstream f(p);
+    return nlohmann::json::parse(f);
+  };
+  const auto a = load(dir_->file("run_engine") + "/summary.json"), b = load(dir_->file("run_torch") + "/summary.json");
+  ASSERT_EQ(a["results"].size(), 5u * 4u);
+  for (std::size_t i = 0; i < a["results"].size(); ++i) {
+    const auto& x = a["results"][i];
+    EXPECT_NEAR(x["min_ade"].get<double>(), b["results"][i]["min_ade"].get<double>(), 1e-3 * (1 + x["min_ade"].get<double>()))
+        << x["model"] << " " << x["perturbation"];
+    const bool uses = x["model_uses_perturbed_input"].get<bool>();
+    if (x["model"] == "lstm" && x["perturbation"] == "missing_road") EXPECT_FALSE(uses);
+    if (x["model"] == "motioncnn" && x["perturbation"] == "missing_road") EXPECT_TRUE(uses);
+  }
+  std::ifstream t(dir_->file("run_engine") + "/table.md");
+  const std::string table((std::istreambuf_iterator<char>(t)), std::istreambuf_iterator<char>());
+  EXPECT_NE(table.find("| multipath_ens |"), std::string::npos) << table;
+  // A weights folder without the model's file is a one-line error naming it.
+  r = testing::run_cli("sweep --data " + dir_->file("val") + " --weights " + dir_->file("val") + " --models lstm --out " +
+                       dir_->file("x") + " --quiet");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_EQ(testing::count_lines(r.err), 1) << r.err;
+  EXPECT_NE(r.err.find("lstm.safetensors: cannot open"), std::string::npos) << r.err;
 }
 
 TEST_F(Learned, TrainingReducesTheLossAndWritesSelfDescribingWeights) {
