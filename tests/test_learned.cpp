@@ -178,6 +178,24 @@ TEST_F(Learned, TrainingReducesTheLossAndWritesSelfDescribingWeights) {
   EXPECT_EQ(again.best_epoch, r.best_epoch);
 }
 
+TEST_F(Learned, TrainingIsDeterministicForASeed) {
+  TrainConfig cfg;
+  cfg.model = "multipath";
+  cfg.train = list_shards({dir_->file("train")});
+  cfg.val = list_shards({dir_->file("val")});
+  cfg.epochs = 1;
+  cfg.batch_size = 32;
+  cfg.seed = 4;
+  cfg.threads = 2;
+  cfg.out = dir_->file("det_a.safetensors");
+  train_model(cfg);
+  cfg.out = dir_->file("det_b.safetensors");
+  train_model(cfg);
+  const auto a = read_safetensors(dir_->file("det_a.safetensors")), b = read_safetensors(dir_->file("det_b.safetensors"));
+  ASSERT_EQ(a.tensors.size(), b.tensors.size());
+  for (const auto& [name, t] : a.tensors) EXPECT_EQ(t.data, b.tensors.at(name).data) << name;
+}
+
 TEST_F(Learned, AugmentedTrainingRecordsItsPerturbation) {
   TrainConfig cfg;
   cfg.model = "lstm";

@@ -1,5 +1,7 @@
 // trajrobust: the command-line front end. Dispatches to one subcommand and
 // turns every error into one line on stderr and a non-zero exit.
+#include <malloc.h>
+
 #include <cstring>
 #include <iostream>
 #include <string_view>
@@ -26,6 +28,7 @@ constexpr Command kCommands[] = {
 };
 
 constexpr int kExitError = 1;
+constexpr int kKeepFreedBytes = 1 << 30;
 constexpr int kExitUsage = 2;
 
 void print_usage(std::ostream& os) {
@@ -37,6 +40,12 @@ void print_usage(std::ostream& os) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  // Keep large buffers (rasters, tensors, shards' batches) on the heap and reuse
+  // them: by default glibc maps and unmaps every block over 32 MB, and on a VM
+  // the page faults of that churn cost more than the arithmetic (training
+  // MotionCNN ran 5x slower).
+  mallopt(M_MMAP_MAX, 0);
+  mallopt(M_TRIM_THRESHOLD, kKeepFreedBytes);
   if (argc < 2) {
     print_usage(std::cerr);
     return kExitUsage;

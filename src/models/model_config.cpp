@@ -57,6 +57,8 @@ MotionCnnConfig MotionCnnConfig::from_json(const nlohmann::json& j) {
     throw Error(std::string("motioncnn architecture: ") + e.what());
   }
   if (c.stages.empty() || c.modes <= 0 || c.modes > 6 || c.stem_channels <= 0) throw Error("motioncnn architecture: bad sizes");
+  if (c.stem_kernel != c.stem_stride || 224 % c.stem_kernel != 0)
+    throw Error("motioncnn architecture: the stem is a patchify convolution: stem_kernel = stem_stride, dividing 224");
   return c;
 }
 

@@ -71,14 +71,7 @@ class TorchMotionCnn final : public Predictor {
     const int B = in.batch->size();
     if (B == 0) return;
     torch::NoGradGuard guard;
-    auto rasters = torch::zeros({B, raster::kChannels, raster::kSize, raster::kSize});
-    SceneContext ctx;
-    for (int s = 0; s < B; ++s) {
-      if (!in.observed(s)) continue;
-      ctx.build(in, s, raster::kContextRadius);
-      rasterize_opencv(in, s, ctx, rasters[s].data_ptr<float>());
-    }
-    auto [pos, logits] = net_->forward(rasters);
+    auto [pos, logits] = net_->forward(net_->patches(in));
     pos = pos.contiguous();
     const auto prob = torch::softmax(logits, 1).contiguous();
     const float* p = pos.data_ptr<float>();

@@ -4,6 +4,7 @@
 
 #include "trajrobust/error.h"
 #include "trajrobust/features.h"
+#include "trajrobust/rasterizer.h"
 #include "trajrobust/types.h"
 
 namespace trajrobust::torchm {
@@ -64,12 +65,29 @@ MotionCnnNetImpl::MotionCnnNetImpl(const MotionCnnConfig& c) : config(c) {
   head = register_module("head", nn::Linear(in, c.head_outputs()));
 }
 
-std::pair<torch::Tensor, torch::Tensor> MotionCnnNetImpl::forward(const torch::Tensor& raster) {
-  auto x = torch::relu(stem_bn(stem_conv(raster)));
+torch::Tensor MotionCnnNetImpl::patches(const ModelInput& in) const {
+  const int n = in.batch->size(), k = config.stem_kernel, side = raster::kSize / k;
+  auto out = torch::zeros({n, raster::kChannels * k * k, side, side});
+  std::vector<float> r(raster::kFloats);
+  SceneContext ctx;
+  for (int s = 0; s < n; ++s) {
+    if (!in.observed(s)) continue;
+    ctx.build(in, s, raster::kContextRadius);
+    rasterize_opencv(in, s, ctx, r.data());
+    raster::space_to_depth(r.data(), out[s].data_ptr<float>(), k);
+  }
+  return out;
+}
+
+std::pair<torch::Tensor, torch::Tensor> MotionCnnNetImpl::forward(const torch::Tensor& patches) {
+  const int64_t B = patches.size(0), side = patches.size(2);
+  const auto w = stem_conv->weight.view({config.stem_channels, -1});  // [C, 25*k*k]
+  auto x = torch::matmul(w, patches.view({B, patches.size(1), side * side})).view({B, config.stem_channels, side, side});
+  x = torch::relu(stem_bn(x));
   for (auto& b : blocks) x = b->forward(x);
   x = x.mean({2, 3});
   const auto out = head->forward(x);
-  const int64_t B = raster.size(0), M = config.modes;
+  const int64_t M = config.modes;
   auto pos = out.narrow(1, 0, M * kFutureSteps * 2).reshape({B, M, kFutureSteps, 2}) * config.output_scale;
   auto logits = out.narrow(1, M * kFutureSteps * 2, M);
   return {pos, logits};

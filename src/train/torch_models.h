@@ -34,10 +34,20 @@ struct ResBlockImpl : torch::nn::Module {
 };
 TORCH_MODULE(ResBlock);
 
+}  // namespace trajrobust::torchm
+namespace trajrobust {
+class ModelInput;
+}
+namespace trajrobust::torchm {
+
 struct MotionCnnNetImpl : torch::nn::Module {
   explicit MotionCnnNetImpl(const MotionCnnConfig& c);
-  // raster [B, 25, 224, 224] -> (positions [B, modes, 80, 2] in metres, logits [B, modes])
-  std::pair<torch::Tensor, torch::Tensor> forward(const torch::Tensor& raster);
+  // The raster after raster::space_to_depth(stem_kernel): [B, 25*k*k, 224/k, 224/k]
+  // -> (positions [B, modes, 80, 2] in metres, logits [B, modes]). The stem is the
+  // k x k, stride k convolution done as one matrix product (much faster on CPU).
+  std::pair<torch::Tensor, torch::Tensor> forward(const torch::Tensor& patches);
+  // Rasters of a minibatch, ready for forward().
+  torch::Tensor patches(const ModelInput& in) const;
   MotionCnnConfig config;
   torch::nn::Conv2d stem_conv{nullptr};
   torch::nn::BatchNorm2d stem_bn{nullptr};

@@ -123,15 +123,7 @@ class MotionCnnTask final : public Task {
   explicit MotionCnnTask(const nlohmann::json& arch) : c_(MotionCnnConfig::from_json(arch)), net_(c_) {}
   torch::nn::Module& module() override { return *net_; }
   std::pair<torch::Tensor, torch::Tensor> forward(const ModelInput& in, torch::Device d) override {
-    const int n = in.batch->size();
-    auto rasters = torch::zeros({n, raster::kChannels, raster::kSize, raster::kSize});
-    SceneContext ctx;
-    for (int s = 0; s < n; ++s) {
-      if (!in.observed(s)) continue;
-      ctx.build(in, s, raster::kContextRadius);
-      rasterize_opencv(in, s, ctx, rasters[s].data_ptr<float>());
-    }
-    return net_->forward(rasters.to(d));
+    return net_->forward(net_->patches(in).to(d));
   }
   // MotionCNN's multimodal negative log-likelihood with unit variance, per valid step.
   torch::Tensor loss(const torch::Tensor& pos, const torch::Tensor& logits, const torch::Tensor& future,
