@@ -201,6 +201,7 @@ TrainResult train_model(const TrainConfig& cfg) {
   const std::string model_type = cfg.model == "multipath_ens" ? "multipath" : cfg.model;
   if (arch.value("type", "") != model_type)
     throw Error("--architecture: '" + arch_name + "' is a " + arch.value("type", "?") + ", not a " + cfg.model);
+  torch::manual_seed(cfg.seed);  // before the model's random initialisation
   const auto task = make_task(cfg.model, arch);
   const nlohmann::json train_defaults = arch.value("training", nlohmann::json::object());
   const int epochs = cfg.epochs > 0 ? cfg.epochs : train_defaults.value("epochs", 8);
@@ -216,7 +217,6 @@ TrainResult train_model(const TrainConfig& cfg) {
     throw Error("--device: '" + cfg.device + "' is not cpu or cuda");
   }
   if (cfg.threads > 0) torch::set_num_threads(cfg.threads);
-  torch::manual_seed(cfg.seed);
 
   const auto train = load_samples(cfg.train), val = load_samples(cfg.val);
   if (train.empty()) throw Error(cfg.train.front() + ": the training data has no tracks to predict");
