@@ -1,10 +1,22 @@
 #include "src/cli/args.h"
 
+#include <algorithm>
 #include <charconv>
 #include <iostream>
 #include <sstream>
 
 namespace trajrobust::cli {
+
+std::vector<std::string> split_commas(const std::string& s) {
+  std::vector<std::string> out;
+  std::size_t start = 0;
+  while (start <= s.size()) {
+    const auto comma = std::min(s.find(',', start), s.size());
+    out.push_back(s.substr(start, comma - start));
+    start = comma + 1;
+  }
+  return out;
+}
 
 std::string help_text(const CommandSpec& spec) {
   std::ostringstream os;

@@ -50,4 +50,7 @@ class Args {
 
 std::string help_text(const CommandSpec& spec);
 
+// "a,b,c" -> {"a", "b", "c"} (empty items kept, so callers can reject them).
+std::vector<std::string> split_commas(const std::string& s);
+
 }  // namespace trajrobust::cli

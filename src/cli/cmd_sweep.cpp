@@ -41,17 +41,6 @@ const CommandSpec kSpec{
      {"no-plots", "", "skip the density plots (they need python3-matplotlib)", ""},
      {"quiet", "", "no progress on stderr", ""}}};
 
-std::vector<std::string> split_commas(const std::string& s) {
-  std::vector<std::string> out;
-  std::size_t start = 0;
-  while (start <= s.size()) {
-    const auto comma = std::min(s.find(',', start), s.size());
-    out.push_back(s.substr(start, comma - start));
-    start = comma + 1;
-  }
-  return out;
-}
-
 double parse_positive(const std::string& flag, const std::string& text) {
   char* end = nullptr;
   const double v = std::strtod(text.c_str(), &end);

@@ -34,17 +34,6 @@ const CommandSpec kSpec{
      {"threads", "N", "libtorch threads (0: all cores)", "0"},
      {"quiet", "", "no progress on stderr", ""}}};
 
-std::vector<std::string> split(const std::string& s) {
-  std::vector<std::string> out;
-  std::size_t start = 0;
-  while (start <= s.size()) {
-    const auto comma = std::min(s.find(',', start), s.size());
-    out.push_back(s.substr(start, comma - start));
-    start = comma + 1;
-  }
-  return out;
-}
-
 double parse_number(const std::string& flag, const std::string& text) {
   char* end = nullptr;
   const double v = std::strtod(text.c_str(), &end);
@@ -60,8 +49,8 @@ int cmd_train(int argc, char** argv) {
   TrainConfig cfg;
   cfg.model = args->required("model");
   if (args->has("architecture")) cfg.architecture = args->str("architecture");
-  cfg.train = list_shards(split(args->required("data")));
-  cfg.val = list_shards(split(args->required("val")));
+  cfg.train = list_shards(split_commas(args->required("data")));
+  cfg.val = list_shards(split_commas(args->required("val")));
   cfg.out = args->required("out");
   cfg.data_label = args->str("data");
   if (args->has("augment")) cfg.augment = parse_perturbation_list(args->str("augment"), "--augment");

@@ -27,9 +27,7 @@ class EngineLstm final : public Predictor {
     head_b_ = layers::vector(f, "head.bias");
   }
   std::string_view name() const override { return "lstm"; }
-  uint32_t uses() const override {
-    return kInputTargetPast | kInputTargetCurrentPosition | kInputTargetVelocity | kInputTargetHeading;
-  }
+  uint32_t uses() const override { return learned_model_uses("lstm"); }
   int modes() const override { return 1; }
 
   void predict(const ModelInput& in, Prediction& out) const override {

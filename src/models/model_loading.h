@@ -18,6 +18,12 @@ inline constexpr const char* kMetaModel = "model";                // "lstm", ...
 inline constexpr const char* kMetaArchitecture = "architecture";  // the JSON configuration
 inline constexpr const char* kMetaProvenance = "provenance";      // JSON: data, seed, epochs, augmentation, ...
 
+// What each learned model reads (InputBits): one place for the engine and the torch backend.
+uint32_t learned_model_uses(std::string_view name);
+
+// Copies per-target modes ([B][M][80][2] positions, [B][M] probabilities) into a Prediction.
+void copy_modes(const float* positions, const float* probabilities, int targets, Prediction& out);
+
 nlohmann::json weights_architecture(const TensorFile& f, const std::string& where);
 std::map<std::string, TensorSpec> lstm_tensor_specs(const LstmConfig& c);
 std::unique_ptr<Predictor> make_engine_lstm(const TensorFile& f, const std::string& where);

@@ -96,9 +96,7 @@ class EngineMotionCnn final : public Predictor {
     head_b_ = Eigen::Map<const Vec>(data(f, "head.bias"), outputs);
   }
   std::string_view name() const override { return "motioncnn"; }
-  uint32_t uses() const override {
-    return kInputMap | kInputOtherAgents | kInputTargetPast | kInputTargetCurrentPosition | kInputTargetHeading;
-  }
+  uint32_t uses() const override { return learned_model_uses("motioncnn"); }
   int modes() const override { return c_.modes; }
 
   // One raster -> positions [modes][80][2] (metres, agent frame) and softmax probabilities.

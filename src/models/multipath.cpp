@@ -80,10 +80,7 @@ class EngineMultipath final : public Predictor {
     head_ = Mlp(f, "head");
   }
   std::string_view name() const override { return name_; }
-  uint32_t uses() const override {
-    return kInputMap | kInputOtherAgents | kInputTargetPast | kInputTargetCurrentPosition | kInputTargetVelocity |
-           kInputTargetHeading;
-  }
+  uint32_t uses() const override { return learned_model_uses(name_); }
   int modes() const override { return c_.modes; }
 
   void predict(const ModelInput& in, Prediction& out) const override {

@@ -31,6 +31,28 @@ bool is_learned(std::string_view name) { return name != "cv"; }
 
 std::string default_weights_dir() { return TRAJROBUST_MODELS_DIR; }
 
+uint32_t learned_model_uses(std::string_view name) {
+  constexpr uint32_t kTargetState = kInputTargetPast | kInputTargetCurrentPosition | kInputTargetVelocity | kInputTargetHeading;
+  if (name == "lstm") return kTargetState;
+  // MotionCNN sees boxes, not velocities: its raster holds positions and headings only.
+  if (name == "motioncnn") return kInputMap | kInputOtherAgents | (kTargetState & ~kInputTargetVelocity);
+  if (name == "multipath" || name == "multipath_ens") return kInputMap | kInputOtherAgents | kTargetState;
+  throw Error("internal: no input list for model '" + std::string(name) + "'");
+}
+
+void copy_modes(const float* positions, const float* probabilities, int targets, Prediction& out) {
+  const int M = out.modes;
+  for (int s = 0; s < targets; ++s)
+    for (int m = 0; m < M; ++m) {
+      const float* p = positions + (static_cast<std::size_t>(s) * M + m) * kFutureSteps * 2;
+      for (int k = 0; k < kFutureSteps; ++k) {
+        out.x[out.at(s, m) + k] = p[2 * k];
+        out.y[out.at(s, m) + k] = p[2 * k + 1];
+      }
+      out.prob[static_cast<std::size_t>(s) * M + m] = probabilities[static_cast<std::size_t>(s) * M + m];
+    }
+}
+
 nlohmann::json weights_architecture(const TensorFile& f, const std::string& where) {
   const auto it = f.metadata.find(kMetaArchitecture);
   if (it == f.metadata.end()) fail(where, "no '" + std::string(kMetaArchitecture) + "' in the metadata");

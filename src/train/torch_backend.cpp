@@ -21,9 +21,7 @@ class TorchLstm final : public Predictor {
     torch::set_num_threads(1);
   }
   std::string_view name() const override { return "lstm"; }
-  uint32_t uses() const override {
-    return kInputTargetPast | kInputTargetCurrentPosition | kInputTargetVelocity | kInputTargetHeading;
-  }
+  uint32_t uses() const override { return learned_model_uses("lstm"); }
   int modes() const override { return 1; }
   void predict(const ModelInput& in, Prediction& out) const override {
     const int B = in.batch->size();
@@ -63,9 +61,7 @@ class TorchMotionCnn final : public Predictor {
     torch::set_num_threads(1);
   }
   std::string_view name() const override { return "motioncnn"; }
-  uint32_t uses() const override {
-    return kInputMap | kInputOtherAgents | kInputTargetPast | kInputTargetCurrentPosition | kInputTargetHeading;
-  }
+  uint32_t uses() const override { return learned_model_uses("motioncnn"); }
   int modes() const override { return c_.modes; }
   void predict(const ModelInput& in, Prediction& out) const override {
     const int B = in.batch->size();
@@ -74,17 +70,7 @@ class TorchMotionCnn final : public Predictor {
     auto [pos, logits] = net_->forward(net_->patches(in));
     pos = pos.contiguous();
     const auto prob = torch::softmax(logits, 1).contiguous();
-    const float* p = pos.data_ptr<float>();
-    const float* q = prob.data_ptr<float>();
-    for (int s = 0; s < B; ++s)
-      for (int m = 0; m < c_.modes; ++m) {
-        for (int k = 0; k < kFutureSteps; ++k) {
-          const std::size_t i = ((static_cast<std::size_t>(s) * c_.modes + m) * kFutureSteps + k) * 2;
-          out.x[out.at(s, m) + k] = p[i];
-          out.y[out.at(s, m) + k] = p[i + 1];
-        }
-        out.prob[static_cast<std::size_t>(s) * c_.modes + m] = q[s * c_.modes + m];
-      }
+    copy_modes(pos.data_ptr<float>(), prob.data_ptr<float>(), B, out);
   }
 
  private:
@@ -101,10 +87,7 @@ class TorchMultipath final : public Predictor {
     torch::set_num_threads(1);
   }
   std::string_view name() const override { return name_; }
-  uint32_t uses() const override {
-    return kInputMap | kInputOtherAgents | kInputTargetPast | kInputTargetCurrentPosition | kInputTargetVelocity |
-           kInputTargetHeading;
-  }
+  uint32_t uses() const override { return learned_model_uses(name_); }
   int modes() const override { return c_.modes; }
   void predict(const ModelInput& in, Prediction& out) const override {
     const int B = in.batch->size();
@@ -114,17 +97,7 @@ class TorchMultipath final : public Predictor {
     auto [mean, log_sigma, rho, logits] = net_->forward(t.target, t.agents, t.agent_mask, t.segments, t.segment_mask);
     mean = mean.contiguous();
     const auto prob = torch::softmax(logits, 1).contiguous();
-    const float* p = mean.data_ptr<float>();
-    const float* q = prob.data_ptr<float>();
-    for (int s = 0; s < B; ++s)
-      for (int m = 0; m < c_.modes; ++m) {
-        for (int k = 0; k < kFutureSteps; ++k) {
-          const std::size_t i = ((static_cast<std::size_t>(s) * c_.modes + m) * kFutureSteps + k) * 2;
-          out.x[out.at(s, m) + k] = p[i];
-          out.y[out.at(s, m) + k] = p[i + 1];
-        }
-        out.prob[static_cast<std::size_t>(s) * c_.modes + m] = q[s * c_.modes + m];
-      }
+    copy_modes(mean.data_ptr<float>(), prob.data_ptr<float>(), B, out);
   }
 
  private:
