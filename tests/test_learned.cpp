@@ -134,8 +134,12 @@ TEST_F(Learned, SweepRunsEveryModelOnBothBackends) {
     EXPECT_NEAR(x["min_ade"].get<double>(), b["results"][i]["min_ade"].get<double>(), 1e-3 * (1 + x["min_ade"].get<double>()))
         << x["model"] << " " << x["perturbation"];
     const bool uses = x["model_uses_perturbed_input"].get<bool>();
-    if (x["model"] == "lstm" && x["perturbation"] == "missing_road") EXPECT_FALSE(uses);
-    if (x["model"] == "motioncnn" && x["perturbation"] == "missing_road") EXPECT_TRUE(uses);
+    if (x["model"] == "lstm" && x["perturbation"] == "missing_road") {
+      EXPECT_FALSE(uses);
+    }
+    if (x["model"] == "motioncnn" && x["perturbation"] == "missing_road") {
+      EXPECT_TRUE(uses);
+    }
   }
   std::ifstream t(dir_->file("run_engine") + "/table.md");
   const std::string table((std::istreambuf_iterator<char>(t)), std::istreambuf_iterator<char>());

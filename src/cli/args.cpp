@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <charconv>
+#include <cmath>
+#include <cstdlib>
 #include <iostream>
 #include <sstream>
 
@@ -95,6 +97,15 @@ int64_t Args::integer(const std::string& flag, int64_t min, int64_t max) const {
   if (ec != std::errc() || p != s.data() + s.size()) throw UsageError("--" + flag + ": '" + s + "' is not an integer");
   if (v < min || v > max)
     throw UsageError("--" + flag + ": " + s + " is out of range [" + std::to_string(min) + ", " + std::to_string(max) + "]");
+  return v;
+}
+
+double Args::number(const std::string& flag, bool positive) const {
+  const std::string s = str(flag);
+  char* end = nullptr;
+  const double v = std::strtod(s.c_str(), &end);
+  const bool ok = !s.empty() && end == s.c_str() + s.size() && std::isfinite(v) && (positive ? v > 0 : v >= 0);
+  if (!ok) throw UsageError("--" + flag + ": '" + s + "' is not a " + (positive ? "positive" : "non-negative") + " number");
   return v;
 }
 

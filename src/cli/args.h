@@ -40,6 +40,8 @@ class Args {
   std::string required(const std::string& flag) const;
   int64_t integer(const std::string& flag, int64_t min, int64_t max) const;
   uint64_t seed(const std::string& flag) const;
+  // A finite number >= 0 (> 0 with `positive`), the value or the declared default.
+  double number(const std::string& flag, bool positive) const;
   const std::vector<std::string>& positional() const { return positional_; }
 
  private:

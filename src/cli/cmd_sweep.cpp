@@ -41,14 +41,6 @@ const CommandSpec kSpec{
      {"no-plots", "", "skip the density plots (they need python3-matplotlib)", ""},
      {"quiet", "", "no progress on stderr", ""}}};
 
-double parse_positive(const std::string& flag, const std::string& text) {
-  char* end = nullptr;
-  const double v = std::strtod(text.c_str(), &end);
-  if (text.empty() || end != text.c_str() + text.size() || !(v > 0) || !std::isfinite(v))
-    throw UsageError("--" + flag + ": '" + text + "' is not a positive number");
-  return v;
-}
-
 void make_plots(const std::string& run) {
   const char* py = std::getenv("TRAJROBUST_PYTHON");
   const std::string python = py != nullptr && *py != '\0' ? py : "/usr/bin/python3";
@@ -82,7 +74,7 @@ int cmd_sweep(int argc, char** argv) {
   if (compat == "standard") cfg.compat = MetricCompat::kStandard;
   else if (compat == "ifac23") cfg.compat = MetricCompat::kIfac23;
   else throw UsageError("--metric-compat: '" + compat + "' is not standard or ifac23");
-  cfg.reducer.bin_width = parse_positive("bin-width", args->str("bin-width"));
+  cfg.reducer.bin_width = args->number("bin-width", true);
   if (cfg.reducer.bin_width > 4) throw UsageError("--bin-width: at most 4 (the histogram spans [-2, 2] m)");
   if (args->has("weights")) cfg.model_options.weights_dir = args->str("weights");
   const std::string backend = args->str("backend");

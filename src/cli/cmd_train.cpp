@@ -34,13 +34,6 @@ const CommandSpec kSpec{
      {"threads", "N", "libtorch threads (0: all cores)", "0"},
      {"quiet", "", "no progress on stderr", ""}}};
 
-double parse_number(const std::string& flag, const std::string& text) {
-  char* end = nullptr;
-  const double v = std::strtod(text.c_str(), &end);
-  if (text.empty() || end != text.c_str() + text.size() || !std::isfinite(v) || v < 0)
-    throw UsageError("--" + flag + ": '" + text + "' is not a non-negative number");
-  return v;
-}
 }  // namespace
 
 int cmd_train(int argc, char** argv) {
@@ -54,11 +47,11 @@ int cmd_train(int argc, char** argv) {
   cfg.out = args->required("out");
   cfg.data_label = args->str("data");
   if (args->has("augment")) cfg.augment = parse_perturbation_list(args->str("augment"), "--augment");
-  cfg.augment_ratio = parse_number("augment-ratio", args->str("augment-ratio"));
+  cfg.augment_ratio = args->number("augment-ratio", false);
   if (cfg.augment_ratio > 1) throw UsageError("--augment-ratio: " + args->str("augment-ratio") + " is above 1");
   cfg.epochs = static_cast<int>(args->integer("epochs", 0, 100000));
   cfg.batch_size = static_cast<int>(args->integer("batch", 0, 1 << 16));
-  cfg.learning_rate = parse_number("lr", args->str("lr"));
+  cfg.learning_rate = args->number("lr", false);
   cfg.seed = args->seed("seed");
   cfg.device = args->str("device");
   cfg.threads = static_cast<int>(args->integer("threads", 0, 1024));

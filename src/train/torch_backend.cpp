@@ -27,15 +27,7 @@ class TorchLstm final : public Predictor {
     const int B = in.batch->size();
     if (B == 0) return;
     torch::NoGradGuard guard;
-    auto feat = torch::zeros({B, kHistorySteps, kLstmFeatures});
-    auto start = torch::zeros({B, 2});
-    for (int s = 0; s < B; ++s) {
-      lstm_features(in, s, c_, feat[s].data_ptr<float>());
-      float x = 0, y = 0;
-      last_position(in, s, x, y);
-      start[s][0] = x * c_.position_scale;
-      start[s][1] = y * c_.position_scale;
-    }
+    const auto [feat, start] = net_->inputs(in);
     const auto pos = net_->forward(feat, start).contiguous();
     const float* p = pos.data_ptr<float>();
     for (int s = 0; s < B; ++s) {

@@ -204,6 +204,19 @@ MultipathTensors multipath_tensors(const ModelInput& in, const MultipathConfig& 
   return t;
 }
 
+std::pair<torch::Tensor, torch::Tensor> LstmNetImpl::inputs(const ModelInput& in) const {
+  const int n = in.batch->size();
+  auto features = torch::zeros({n, kHistorySteps, kLstmFeatures}), start = torch::zeros({n, 2});
+  for (int s = 0; s < n; ++s) {
+    lstm_features(in, s, config, features[s].data_ptr<float>());
+    float x = 0, y = 0;
+    last_position(in, s, x, y);
+    start[s][0] = x * config.position_scale;
+    start[s][1] = y * config.position_scale;
+  }
+  return {features, start};
+}
+
 TensorFile to_tensors(torch::nn::Module& m) {
   TensorFile f;
   auto add = [&](const std::string& name, const torch::Tensor& t) {

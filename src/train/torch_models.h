@@ -8,6 +8,10 @@
 #include "trajrobust/model_config.h"
 #include "trajrobust/safetensors.h"
 
+namespace trajrobust {
+class ModelInput;
+}
+
 namespace trajrobust::torchm {
 
 // LSTM encoder-decoder (the study's LSTM): 3 x 128 encoder over the 11 history
@@ -17,6 +21,8 @@ struct LstmNetImpl : torch::nn::Module {
   explicit LstmNetImpl(const LstmConfig& c);
   // features [B, 11, 13], start [B, 2] (scaled agent-frame position) -> positions [B, 80, 2] in metres
   torch::Tensor forward(const torch::Tensor& features, const torch::Tensor& start);
+  // (features, start) of a minibatch, ready for forward().
+  std::pair<torch::Tensor, torch::Tensor> inputs(const ModelInput& in) const;
   LstmConfig config;
   torch::nn::LSTM encoder{nullptr}, decoder{nullptr};
   torch::nn::Linear head{nullptr};
@@ -33,12 +39,6 @@ struct ResBlockImpl : torch::nn::Module {
   torch::nn::BatchNorm2d b1{nullptr}, b2{nullptr}, bs{nullptr};
 };
 TORCH_MODULE(ResBlock);
-
-}  // namespace trajrobust::torchm
-namespace trajrobust {
-class ModelInput;
-}
-namespace trajrobust::torchm {
 
 struct MotionCnnNetImpl : torch::nn::Module {
   explicit MotionCnnNetImpl(const MotionCnnConfig& c);
@@ -105,11 +105,6 @@ TensorFile to_tensors(torch::nn::Module& m);
 void load_tensors(torch::nn::Module& m, const TensorFile& f, const std::string& where);
 
 }  // namespace trajrobust::torchm
-
-namespace trajrobust {
-struct MultipathInputs;
-class ModelInput;
-}  // namespace trajrobust
 
 namespace trajrobust::torchm {
 

@@ -92,17 +92,9 @@ class LstmTask final : public Task {
   explicit LstmTask(const nlohmann::json& arch) : c_(LstmConfig::from_json(arch)), net_(c_) {}
   torch::nn::Module& module() override { return *net_; }
   std::pair<torch::Tensor, torch::Tensor> forward(const ModelInput& in, torch::Device d) override {
-    const int n = in.batch->size();
-    auto features = torch::zeros({n, kHistorySteps, kLstmFeatures}), start = torch::zeros({n, 2});
-    for (int s = 0; s < n; ++s) {
-      lstm_features(in, s, c_, features[s].data_ptr<float>());
-      float x = 0, y = 0;
-      last_position(in, s, x, y);
-      start[s][0] = x * c_.position_scale;
-      start[s][1] = y * c_.position_scale;
-    }
+    const auto [features, start] = net_->inputs(in);
     auto pos = net_->forward(features.to(d), start.to(d)).unsqueeze(1);
-    return {pos, torch::zeros({n, 1}, pos.options())};
+    return {pos, torch::zeros({in.batch->size(), 1}, pos.options())};
   }
   // The mean L2 error over valid steps: ADE, which is what the study measures.
   torch::Tensor loss(const torch::Tensor& pos, const torch::Tensor&, const torch::Tensor& future,
