@@ -22,6 +22,7 @@ find_package(nlohmann_json 3 REQUIRED)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 # libtorch from Debian (libtorch-dev): training and the reference backend.
 find_package(Torch REQUIRED)
+find_package(embree 3.13 REQUIRED)
 # OpenCV's component -dev packages (core, imgproc, imgcodecs) ship no CMake
 # config (that comes with the whole libopencv-dev), so find them directly.
 find_path(OpenCV_INCLUDE_DIRS opencv2/imgproc.hpp PATH_SUFFIXES opencv4 REQUIRED)
@@ -46,7 +47,7 @@ file(GLOB TRAJROBUST_SOURCES CONFIGURE_DEPENDS
   ${CMAKE_SOURCE_DIR}/datasets/synthetic/*.cpp)
 add_library(trajrobust STATIC ${TRAJROBUST_SOURCES})
 target_include_directories(trajrobust PUBLIC ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR})
-target_link_libraries(trajrobust PUBLIC Threads::Threads ZLIB::ZLIB TBB::tbb nlohmann_json::nlohmann_json Eigen3::Eigen
+target_link_libraries(trajrobust PUBLIC embree Threads::Threads ZLIB::ZLIB TBB::tbb nlohmann_json::nlohmann_json Eigen3::Eigen
   ${TORCH_LIBRARIES} ${OpenCV_LIBS})
 target_include_directories(trajrobust PUBLIC ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(trajrobust PUBLIC TRAJROBUST_VERSION="${PROJECT_VERSION}"

@@ -1,5 +1,8 @@
 #include "kernels/kernels.h"
 
+#include <algorithm>
+#include <cmath>
+
 #include "kernels/kernels_impl.h"
 #include "trajrobust/error.h"
 
@@ -15,6 +18,22 @@ const KernelTable& kernels_for(Isa isa) {
     case Isa::kAvx512Vnni: return avx512::kTable;
   }
   return scalar::kTable;
+}
+
+PixelRect box_pixel_rect(const BoxPx& b, int size) {
+  // Half extents of the box's bounding rectangle, plus the one-pixel coverage ramp.
+  const float ex = std::fabs(b.ux) * b.half_length + std::fabs(b.uy) * b.half_width + 1.f;
+  const float ey = std::fabs(b.uy) * b.half_length + std::fabs(b.ux) * b.half_width + 1.f;
+  PixelRect r;
+  if (!(std::isfinite(b.cx) && std::isfinite(b.cy) && std::isfinite(ex) && std::isfinite(ey))) return r;
+  const auto lo = [](float v) { return static_cast<int>(std::clamp(std::floor(v), -1.f, 1e6f)); };
+  const auto hi = [size](float v) { return static_cast<int>(std::clamp(std::ceil(v), -1.f, static_cast<float>(size - 1))) + 1; };
+  r.c0 = std::max(lo(b.cx - ex), 0);
+  r.c1 = std::min(hi(b.cx + ex), size);
+  r.r0 = std::max(lo(b.cy - ey), 0);
+  r.r1 = std::min(hi(b.cy + ey), size);
+  if (r.c0 >= r.c1 || r.r0 >= r.r1) return PixelRect{};
+  return r;
 }
 
 const KernelTable& kernels() { return kernels_for(active_isa()); }

@@ -21,6 +21,21 @@ struct RngKey {
   uint32_t lo = 0, hi = 0;
 };
 
+// An oriented box in pixel coordinates (col, row) for the raster's scan converter:
+// centre, unit axis along its length, half length and half width, all in pixels.
+struct BoxPx {
+  float cx = 0, cy = 0, ux = 1, uy = 0, half_length = 0, half_width = 0;
+};
+
+// The one coverage rule every rasterised shape follows (roads and boxes alike):
+// a pixel's value is clamp(0.5 - d, 0, 1), d the signed distance in pixels from
+// its centre to the shape (negative inside): a one-pixel box prefilter across
+// the edge, the same at every rotation.
+inline float edge_coverage(float signed_distance_px) {
+  const float c = 0.5f - signed_distance_px;
+  return c <= 0.f ? 0.f : (c >= 1.f ? 1.f : c);
+}
+
 struct KernelTable {
   Isa isa;
   // Points into / out of an agent frame; vectors (velocities) are only rotated.
@@ -37,7 +52,17 @@ struct KernelTable {
   void (*add_gaussian)(float* v, const uint8_t* mask, std::size_t n, RngKey key, uint32_t counter0, float sigma);
   // mask[i] = 0 where U(0,1)[key, counter0 + i] < p
   void (*dropout)(uint8_t* mask, std::size_t n, RngKey key, uint32_t counter0, float p);
+  // Scan-converts `box` into a size x size row-major channel: every pixel within
+  // one pixel of the box becomes max(old, edge_coverage(signed distance)).
+  void (*draw_box)(float* channel, int size, const BoxPx& box);
 };
+
+// The rows and columns draw_box touches: [c0, c1) x [r0, r1), clipped to the channel.
+// Empty (c0 >= c1 or r0 >= r1) for a box off the channel or with a non-finite value.
+struct PixelRect {
+  int c0 = 0, c1 = 0, r0 = 0, r1 = 0;
+};
+PixelRect box_pixel_rect(const BoxPx& box, int size);
 
 const KernelTable& kernels();             // the active ISA's table
 const KernelTable& kernels_for(Isa isa);  // a given ISA's (throws if this CPU cannot run it)

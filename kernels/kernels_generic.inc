@@ -149,7 +149,27 @@ void dropout(uint8_t* mask, std::size_t n, RngKey key, uint32_t counter0, float 
   });
 }
 
+void draw_box(float* channel, int size, const BoxPx& b) {
+  const PixelRect r = box_pixel_rect(b, size);
+  const F ux = F::set1(b.ux), uy = F::set1(b.uy), hl = F::set1(b.half_length), hw = F::set1(b.half_width);
+  const F zero = F::set1(0.f), half = F::set1(0.5f), one = F::set1(1.f);
+  for (int row = r.r0; row < r.r1; ++row) {
+    const F dy = F::set1(static_cast<float>(row) - b.cy);
+    float* line = channel + static_cast<std::size_t>(row) * size;
+    for_lanes(static_cast<std::size_t>(r.c1 - r.c0), [&](std::size_t i, int lanes) {
+      const int c = r.c0 + static_cast<int>(i);
+      const F dx = I::iota(static_cast<uint32_t>(c)).to_float() - F::set1(b.cx);
+      // Box frame: along = u . d, across = u x d; distances to the box's sides.
+      const F qx = abs(fma(ux, dx, uy * dy)) - hl, qy = abs(fnma(uy, dx, ux * dy)) - hw;
+      const F ox = max(qx, zero), oy = max(qy, zero);
+      const F sd = sqrt(fma(ox, ox, oy * oy)) + min(max(qx, qy), zero);
+      const F cov = min(max(half - sd, zero), one);
+      store(max(load(line + c, lanes), cov), line + c, lanes);
+    });
+  }
+}
+
 }  // namespace
 
 const KernelTable kTable = {THIS_ISA, to_frame,   from_frame,   rotate, cv_extrapolate,
-                            distances, masked_sum, add_gaussian, dropout};
+                            distances, masked_sum, add_gaussian, dropout, draw_box};

@@ -1,5 +1,6 @@
 // The scalar reference twins: plain loops, the definition every SIMD kernel
 // is tested against, and the kernels used where no SIMD level is available.
+#include <algorithm>
 #include <cmath>
 
 #include "kernels/kernels_impl.h"
@@ -65,9 +66,22 @@ void dropout(uint8_t* mask, std::size_t n, RngKey key, uint32_t counter0, float 
     if (rng::uniform(key.lo, key.hi, counter0 + static_cast<uint32_t>(i)) < p) mask[i] = 0;
 }
 
+void draw_box(float* channel, int size, const BoxPx& b) {
+  const PixelRect r = box_pixel_rect(b, size);
+  for (int row = r.r0; row < r.r1; ++row)
+    for (int col = r.c0; col < r.c1; ++col) {
+      const float dx = static_cast<float>(col) - b.cx, dy = static_cast<float>(row) - b.cy;
+      const float qx = std::fabs(b.ux * dx + b.uy * dy) - b.half_length, qy = std::fabs(b.ux * dy - b.uy * dx) - b.half_width;
+      const float ox = std::max(qx, 0.f), oy = std::max(qy, 0.f);
+      const float sd = std::sqrt(ox * ox + oy * oy) + std::min(std::max(qx, qy), 0.f);
+      float& px = channel[static_cast<std::size_t>(row) * size + col];
+      px = std::max(px, edge_coverage(sd));
+    }
+}
+
 }  // namespace
 
 const KernelTable kTable = {Isa::kScalar, to_frame,   from_frame,   rotate, cv_extrapolate,
-                            distances,    masked_sum, add_gaussian, dropout};
+                            distances,    masked_sum, add_gaussian, dropout, draw_box};
 
 }  // namespace trajrobust::kernels::scalar

@@ -48,6 +48,8 @@ inline VF operator*(VF a, VF b) { return _mm256_mul_ps(a.v, b.v); }
 inline VF fma(VF a, VF b, VF c) { return _mm256_fmadd_ps(a.v, b.v, c.v); }   // a*b + c
 inline VF fnma(VF a, VF b, VF c) { return _mm256_fnmadd_ps(a.v, b.v, c.v); } // c - a*b
 inline VF sqrt(VF a) { return _mm256_sqrt_ps(a.v); }
+inline VF min(VF a, VF b) { return _mm256_min_ps(a.v, b.v); }
+inline VF max(VF a, VF b) { return _mm256_max_ps(a.v, b.v); }
 inline VF abs(VF a) { return _mm256_andnot_ps(_mm256_set1_ps(-0.0f), a.v); }
 inline VF round_nearest(VF a) { return _mm256_round_ps(a.v, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC); }
 inline VF select_lt(VF a, VF b, VF x, VF y) { return _mm256_blendv_ps(y.v, x.v, _mm256_cmp_ps(a.v, b.v, _CMP_LT_OQ)); }

@@ -33,6 +33,8 @@ inline VF operator*(VF a, VF b) { return _mm512_mul_ps(a.v, b.v); }
 inline VF fma(VF a, VF b, VF c) { return _mm512_fmadd_ps(a.v, b.v, c.v); }
 inline VF fnma(VF a, VF b, VF c) { return _mm512_fnmadd_ps(a.v, b.v, c.v); }
 inline VF sqrt(VF a) { return _mm512_sqrt_ps(a.v); }
+inline VF min(VF a, VF b) { return _mm512_min_ps(a.v, b.v); }
+inline VF max(VF a, VF b) { return _mm512_max_ps(a.v, b.v); }
 inline VF abs(VF a) { return _mm512_abs_ps(a.v); }
 inline VF round_nearest(VF a) { return _mm512_roundscale_ps(a.v, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC); }
 inline VF select_lt(VF a, VF b, VF x, VF y) { return _mm512_mask_blend_ps(_mm512_cmp_ps_mask(a.v, b.v, _CMP_LT_OQ), y.v, x.v); }

@@ -17,6 +17,7 @@ constexpr float kFrameTolerance = 2e-6f;      // fma vs separate multiply-add, |
 constexpr float kSumTolerance = 1e-5f;        // reassociated float sums
 constexpr float kGaussianTolerance = 2e-5f;   // polynomial log / cos against libm, in units of sigma
 constexpr float kCvTolerance = 1e-6f;
+constexpr float kCoverageTolerance = 1e-5f;   // box coverage: fma in the box-frame transform
 
 const std::vector<std::size_t> kSizes = {0, 1, 7, 8, 9, 15, 16, 17, 31, 80, 91, 257};
 
@@ -135,6 +136,39 @@ TEST_P(KernelsVsScalar, DropoutIsExactlyTheSpec) {
     simd().dropout(b.data(), n, key, 3, 0.3f);
     EXPECT_EQ(a, b);
   }
+}
+
+TEST_P(KernelsVsScalar, BoxCoverageMatchesAndStaysInside) {
+  constexpr int kSize = 224;
+  std::mt19937 rng(17);
+  std::uniform_real_distribution<float> pos(-20.f, 244.f), ang(-3.2f, 3.2f), half(0.f, 12.f);
+  std::vector<BoxPx> boxes;
+  for (int i = 0; i < 200; ++i) {
+    const float a = ang(rng);
+    boxes.push_back({pos(rng), pos(rng), std::cos(a), std::sin(a), half(rng), half(rng) * 0.3f});
+  }
+  // Ragged and degenerate cases: a point-sized box, one off the raster, one on a corner, NaN.
+  boxes.push_back({100.3f, 50.7f, 1.f, 0.f, 0.f, 0.f});
+  boxes.push_back({-500.f, 30.f, 1.f, 0.f, 3.f, 1.f});
+  boxes.push_back({0.f, 223.f, 0.6f, 0.8f, 5.f, 2.f});
+  boxes.push_back({std::nanf(""), 10.f, 1.f, 0.f, 3.f, 1.f});
+  boxes.push_back({1e30f, 10.f, 1.f, 0.f, 3.f, 1.f});
+  std::vector<float> a(kSize * kSize, 0.f), b(kSize * kSize, 0.f);
+  for (const BoxPx& box : boxes) {
+    ref().draw_box(a.data(), kSize, box);
+    simd().draw_box(b.data(), kSize, box);
+  }
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    ASSERT_NEAR(a[i], b[i], kCoverageTolerance) << i;
+    ASSERT_GE(a[i], 0.f);
+    ASSERT_LE(a[i], 1.f);
+  }
+  // An axis-aligned 4 x 2 px box on pixel borders covers exactly its 8 pixels.
+  std::vector<float> c(kSize * kSize, 0.f);
+  simd().draw_box(c.data(), kSize, {50.5f, 60.5f, 1.f, 0.f, 2.f, 1.f});
+  double ink = 0;
+  for (float v : c) ink += v;
+  EXPECT_NEAR(ink, 8.0, 1e-4);
 }
 
 INSTANTIATE_TEST_SUITE_P(EverySimdIsa, KernelsVsScalar, ::testing::ValuesIn(simd_isas()),

@@ -37,8 +37,24 @@ struct MultipathInputs {
   int n_agents = 0, n_segments = 0;
 };
 
+// A road segment near a target: consecutive points (point, point_end) of map
+// feature `feature` (shard rows), in the target's agent frame, at squared
+// distance d2 from the target.
+struct NearSegment {
+  float d2, x0, y0, x1, y1;
+  uint32_t feature, point, point_end;
+};
+// How the segments within the radius are found: the Embree BVH of the scene's
+// road (default), or a scan over every point pair of the map (the reference).
+enum class SegmentQuery { kEmbree, kScan };
+// Every segment (a one-point feature is a zero-length one) of a surviving map
+// feature within `radius` of the target, nearest first, ties by (feature,
+// point). Both queries apply the same exact distance test, so they agree.
+void nearest_segments(const ModelInput& in, int slot, float radius, SegmentQuery query, std::vector<NearSegment>& out);
+
 // `ctx` is rebuilt for the target. Agents: the nearest max_agents by distance at
 // their last observation; segments: the nearest max_segments within the radius.
-void multipath_features(const ModelInput& in, int slot, const MultipathConfig& c, SceneContext& ctx, MultipathInputs& out);
+void multipath_features(const ModelInput& in, int slot, const MultipathConfig& c, SceneContext& ctx, MultipathInputs& out,
+                        SegmentQuery query = SegmentQuery::kEmbree);
 
 }  // namespace trajrobust

@@ -8,6 +8,8 @@
 #include <string>
 #include <vector>
 
+#include "trajrobust/raster.h"
+
 namespace trajrobust {
 
 // The configuration named `name` from models/architectures.json.
@@ -27,6 +29,9 @@ struct MotionCnnConfig {
   int stem_channels = 16, stem_kernel = 4, stem_stride = 4, modes = 6;
   float output_scale = 10.f;
   std::vector<Stage> stages;
+  // The raster the weights were trained on ("raster"; weights from before the
+  // field existed were trained on the OpenCV reference).
+  RasterBackend raster = RasterBackend::kOpenCv;
   int head_outputs() const;  // modes * 80 * 2 trajectory values + modes confidences
   static MotionCnnConfig from_json(const nlohmann::json& j);
 };

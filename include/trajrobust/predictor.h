@@ -3,12 +3,14 @@
 #pragma once
 
 #include <memory>
+#include <optional>
 #include <string>
 #include <string_view>
 #include <vector>
 
 #include "trajrobust/aligned.h"
 #include "trajrobust/model_input.h"
+#include "trajrobust/raster.h"
 
 namespace trajrobust {
 
@@ -42,6 +44,8 @@ enum class Backend { kEngine, kTorch };
 struct ModelOptions {
   std::string weights_dir;  // learned models load <weights_dir>/<name>.safetensors
   Backend backend = Backend::kEngine;
+  // MotionCNN's rasteriser; unset: the one its weights were trained on.
+  std::optional<RasterBackend> raster;
 };
 
 // The models this build knows, by name ("cv", "lstm", ...).

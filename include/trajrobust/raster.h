@@ -14,8 +14,19 @@
 
 #include <array>
 #include <cstdint>
+#include <string_view>
 
 #include "trajrobust/types.h"
+
+namespace trajrobust {
+
+// Which rasteriser draws it (rasterizer.h): embree (default), opencv, opencv-aa.
+enum class RasterBackend { kEmbree, kOpenCv, kOpenCvAA };
+// Throws Error naming `what` for anything else.
+RasterBackend parse_raster_backend(std::string_view text, std::string_view what = "--raster");
+std::string_view raster_backend_name(RasterBackend backend);
+
+}  // namespace trajrobust
 
 namespace trajrobust::raster {
 
@@ -26,7 +37,11 @@ inline constexpr int kTargetChannel0 = 3;
 inline constexpr int kOthersChannel0 = kTargetChannel0 + kHistorySteps;
 inline constexpr float kMetresPerPixel = 0.76f;
 inline constexpr float kTargetCol = 56.f, kTargetRow = 112.f;
-inline constexpr float kRoadLineWidthPixels = 1.0f;
+// Road polylines are kRoadLineWidthPixels wide (0.95 m): with the one-pixel
+// coverage ramp this gives the intensity profile of OpenCV's LINE_AA at
+// thickness 1 (the reference's 1-pixel aliased lines carry 1 px of ink; LINE_AA
+// about 1.3 px).
+inline constexpr float kRoadLineWidthPixels = 1.25f;
 inline constexpr std::size_t kPixels = static_cast<std::size_t>(kSize) * kSize;
 inline constexpr std::size_t kFloats = kPixels * kChannels;
 // Far enough that anything that can touch the raster is in the context.
@@ -47,6 +62,10 @@ using Rgb = std::array<float, 3>;
 inline constexpr int kRoadTypes = 21;
 int roadgraph_type(MapKind kind, uint8_t subtype);
 Rgb road_colour(int roadgraph_type);
+// Where road features overlap, they are composited in increasing priority
+// (lanes, driveways, crosswalks and speed bumps, road lines, road edges, stop
+// signs), ties by feature order, so the result never depends on drawing order.
+int road_priority(int roadgraph_type);
 // A controlled lane's colour for a signal state (kUnknown: the lane's own colour).
 bool signal_colour(SignalState state, Rgb& out);
 

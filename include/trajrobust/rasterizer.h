@@ -1,20 +1,103 @@
-// Drawing MotionCNN's raster (layout: raster.h) for one target.
+// Drawing MotionCNN's raster (layout: raster.h) for one target, and the road
+// geometry index the raster and MultiPath++'s segment query share.
+//
+// Two rasterisers produce the same layout:
+//   embree      (default) the scene's road polylines live in one Embree scene,
+//               built once per scene in world coordinates and reused for every
+//               target and every perturbation of that scene; a raster is one
+//               batch of orthographic rays in the target's frame, shot in
+//               16-wide packets over 4 x 4 pixel tiles, with empty 16 x 16
+//               tiles skipped by a point query. Agent boxes come from the
+//               vectorised scan converter (kernels::draw_box). Every shape
+//               follows kernels::edge_coverage: anti-aliased, exact width,
+//               rotation-invariant.
+//   opencv      the reference: cv::polylines / cv::fillConvexPoly, 1-pixel
+//               aliased lines as the reference MotionCNN draws them;
+//   opencv-aa   the same with LINE_AA.
 #pragma once
+
+#include <cmath>
+#include <cstdint>
+#include <memory>
+#include <string_view>
+#include <vector>
 
 #include "trajrobust/raster.h"
 #include "trajrobust/scene_context.h"
 
 namespace trajrobust {
 
-enum class LineStyle {
-  kAliased,      // 1-pixel LINE_8, as the reference MotionCNN draws
-  kAntiAliased,  // LINE_AA
+// One scene's road segments in an Embree BVH, world coordinates relative to
+// origin(). A segment is a chord over a run of consecutive points of one
+// polyline, every point of which lies within 0.02 px of it (straight stretches
+// become one segment); a one-point feature is a zero-length segment, drawn as
+// a dot; closed features (crosswalks, speed bumps, driveways) also get their
+// closing segment. Points that are non-finite or absurdly far are left out
+// (and counted): the polyline breaks there.
+// Map points the road index (and so the raster and MultiPath++) uses: finite
+// and within kFarMetres of the world origin (WOMD's coordinates stay well within).
+inline constexpr float kFarMetres = 1e7f;
+inline bool usable_map_point(float x, float y) {
+  return std::isfinite(x) && std::isfinite(y) && std::fabs(x) < kFarMetres && std::fabs(y) < kFarMetres;
+}
+
+class RoadScene {
+ public:
+  RoadScene(const Shard& shard, uint32_t scene);
+  ~RoadScene();
+  RoadScene(const RoadScene&) = delete;
+  RoadScene& operator=(const RoadScene&) = delete;
+
+  struct Segment {
+    float x0, y0, x1, y1;   // relative to origin()
+    uint32_t feature;       // index within the scene's features
+    uint32_t point, point_end;  // shard point rows of the chord's ends: it covers pairs [point, point_end)
+    uint32_t key;           // drawing order: priority << 24 | feature
+    bool closing;           // the closing edge of a closed feature (not a point pair)
+  };
+  int num_segments() const { return static_cast<int>(segments_.size()); }
+  int num_features() const { return num_features_; }
+  const Segment& segment(uint32_t id) const { return segments_[id]; }
+  float origin_x() const { return ox_; }
+  float origin_y() const { return oy_; }
+  uint64_t skipped_points() const { return skipped_points_; }  // non-finite or far, left out
+  uint64_t degenerate_segments() const { return degenerate_; }  // zero length (stop signs, repeated points): dots
+
+  // Road channels 0-2 of the raster for the agent frame `frame` (world -> agent).
+  // `keep[feature]` (scene-local) says whether a feature survives map_dropout;
+  // null keeps every feature. Writes 3 * raster::kPixels floats.
+  void draw(const kernels::Frame& frame, const uint8_t* keep, float* out) const;
+  // Ids of every segment whose distance to world point (x, y) may be <= radius
+  // (a superset from the BVH's bounds; the caller applies its exact test).
+  void query(float x, float y, float radius, std::vector<uint32_t>& ids) const;
+
+  struct Impl;
+
+ private:
+  std::vector<Segment> segments_;
+  std::vector<raster::Rgb> colour_;  // per feature, with the current signal state applied
+  int num_features_ = 0;
+  float ox_ = 0, oy_ = 0;
+  uint64_t skipped_points_ = 0, degenerate_ = 0;
+  std::unique_ptr<Impl> impl_;
 };
 
-// OpenCV reference rasteriser: cv::polylines for road features, cv::fillConvexPoly
-// for agent boxes. `ctx` must have been built for (in, slot) with a radius of at
-// least raster::kContextRadius. Writes raster::kFloats values to `out`.
-void rasterize_opencv(const ModelInput& in, int slot, const SceneContext& ctx, float* out,
-                      LineStyle style = LineStyle::kAliased);
+// The RoadScene of a target's scene from this thread's small cache (built on a
+// miss): a batch's targets and every perturbation of them share one build.
+const RoadScene& road_scene(const AgentBatch& batch, int slot);
+// Scene-local feature keep mask for the target's perturbation (map_dropout);
+// false when the whole map is removed (missing_road).
+bool map_keep_mask(const ModelInput& in, int slot, const RoadScene& road, std::vector<uint8_t>& keep);
+
+// The whole 25-channel raster of one target with the chosen rasteriser.
+// `ctx` is scratch (rebuilt here). Writes raster::kFloats values to `out`.
+void rasterize(const ModelInput& in, int slot, RasterBackend backend, SceneContext& ctx, float* out);
+
+// The two halves, for tests and benchmarks.
+// Boxes (channels 3-24) by the scan converter; ctx must hold the target's other agents.
+void draw_boxes(const ModelInput& in, int slot, const SceneContext& ctx, float* out);
+// OpenCV reference; ctx must have been built for (in, slot) with the map and a
+// radius of at least raster::kContextRadius.
+void rasterize_opencv(const ModelInput& in, int slot, const SceneContext& ctx, float* out, bool anti_aliased);
 
 }  // namespace trajrobust

@@ -17,8 +17,9 @@ class SceneContext {
  public:
   // Other agents valid at some history step and, if `radius` is finite, within
   // `radius` metres of the target at their last valid history step; map features
-  // with at least one point within `radius`.
-  void build(const ModelInput& in, int slot, float radius = std::numeric_limits<float>::infinity());
+  // with at least one point within `radius` (none when `with_map` is false: the
+  // Embree road index serves the map instead).
+  void build(const ModelInput& in, int slot, float radius = std::numeric_limits<float>::infinity(), bool with_map = true);
 
   // Other agents: [agents][kHistorySteps], agent frame.
   int num_agents() const { return static_cast<int>(agent_row.size()); }
@@ -36,5 +37,9 @@ class SceneContext {
   std::vector<uint32_t> point_offsets;  // num_features + 1
   AlignedVector<float> px, py;
 };
+
+// The state at the scene's current step of the last signal controlling map
+// feature `feature_row` (a shard row) that has a known state; kUnknown if none.
+SignalState current_signal(const SceneView& view, uint32_t feature_row);
 
 }  // namespace trajrobust

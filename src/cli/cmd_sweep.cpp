@@ -27,9 +27,11 @@ const CommandSpec kSpec{
     "into the run folder. See docs/outputs.md and docs/metrics.md.",
     "",
     {{"data", "PATH[,PATH]", "shard files or folders", ""},
-     {"models", "M[,M]", "models to run: cv, lstm", "cv"},
+     {"models", "M[,M]", "models to run: cv, lstm, motioncnn, multipath, multipath_ens", "cv"},
      {"weights", "DIR", "folder of the learned models' weights (<model>.safetensors)", "the shipped models/"},
      {"backend", "B", "engine (the project's own inference) or torch (libtorch, the reference)", "engine"},
+     {"raster", "R", "MotionCNN's rasteriser: embree, opencv (1-pixel lines) or opencv-aa (LINE_AA)",
+      "the one its weights were trained on"},
      {"perturbations", "P[,P]", "perturbations (trajrobust perturbations lists them)",
       "original,missing_road,late_detection,noisy_heading"},
      {"out", "RUN", "run folder (created if missing)", ""},
@@ -81,6 +83,7 @@ int cmd_sweep(int argc, char** argv) {
   if (backend == "engine") cfg.model_options.backend = Backend::kEngine;
   else if (backend == "torch") cfg.model_options.backend = Backend::kTorch;
   else throw UsageError("--backend: '" + backend + "' is not engine or torch");
+  if (args->has("raster")) cfg.model_options.raster = parse_raster_backend(args->str("raster"));
   for (const auto& m : cfg.models) make_predictor(m, cfg.model_options);  // unknown names, bad weights fail before any work
   cfg.shards = list_shards(split_commas(data));
 
@@ -104,6 +107,7 @@ int cmd_sweep(int argc, char** argv) {
   for (const auto& p : reducer.perturbations()) labels.push_back(p.name);
   config["perturbations"] = labels;
   config["backend"] = backend;
+  if (cfg.model_options.raster) config["raster"] = std::string(raster_backend_name(*cfg.model_options.raster));
   config["weights"] = cfg.model_options.weights_dir.empty() ? default_weights_dir() : cfg.model_options.weights_dir;
   config["seed"] = cfg.seed;
   config["batch"] = cfg.batch_size;

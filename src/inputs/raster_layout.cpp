@@ -30,6 +30,19 @@ int roadgraph_type(MapKind kind, uint8_t subtype) {
   return 0;
 }
 
+int road_priority(int t) {
+  if (t >= 6 && t <= 13) return 3;  // road lines
+  switch (t) {
+    case 15:
+    case 16: return 4;  // road edges
+    case 17: return 5;  // stop signs
+    case 18:
+    case 19: return 2;  // crosswalks, speed bumps
+    case 20: return 1;  // driveways
+    default: return 0;  // lanes, unknown
+  }
+}
+
 Rgb road_colour(int t) {
   // Distinct, deterministic colours: a walk around the hue circle at fixed
   // saturation and value, so types stay apart in all three channels.

@@ -11,7 +11,20 @@ float wrap(float a) { return std::remainder(a, 2.0f * 3.14159265358979f); }
 
 }  // namespace
 
-void SceneContext::build(const ModelInput& in, int slot, float radius) {
+SignalState current_signal(const SceneView& view, uint32_t feature_row) {
+  const Shard& sh = *view.shard;
+  const auto sig_feature = sh.column<int32_t>(shard::kSignalFeature);
+  const auto local = static_cast<int32_t>(feature_row - view.feature_begin);
+  SignalState out = SignalState::kUnknown;
+  for (uint32_t g = view.signal_begin; g < view.signal_end; ++g)
+    if (sig_feature[g] == local) {
+      const auto s = static_cast<SignalState>(sh.steps<uint8_t>(shard::kSignalState, g)[view.current_step()]);
+      if (s != SignalState::kUnknown) out = s;
+    }
+  return out;
+}
+
+void SceneContext::build(const ModelInput& in, int slot, float radius, bool with_map) {
   const auto& k = kernels::kernels();
   const AgentBatch& b = *in.batch;
   const SceneView view = b.scene(slot);
@@ -69,7 +82,7 @@ void SceneContext::build(const ModelInput& in, int slot, float radius) {
   point_offsets.assign(1, 0);
   px.clear();
   py.clear();
-  if (in.map_removed()) return;
+  if (!with_map || in.map_removed()) return;
   const auto kind = sh.column<uint8_t>(shard::kFeatureKind);
   const auto subtype = sh.column<uint8_t>(shard::kFeatureSubtype);
   const auto pt_off = sh.column<uint32_t>(shard::kFeaturePointOffsets);

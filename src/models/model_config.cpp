@@ -53,6 +53,9 @@ MotionCnnConfig MotionCnnConfig::from_json(const nlohmann::json& j) {
     c.modes = j.at("modes").get<int>();
     c.output_scale = j.at("output_scale").get<float>();
     for (const auto& s : j.at("stages")) c.stages.push_back({s.at("channels").get<int>(), s.at("blocks").get<int>(), s.at("stride").get<int>()});
+    c.raster = parse_raster_backend(j.value("raster", std::string("opencv")), "motioncnn architecture: raster");
+  } catch (const Error&) {
+    throw;
   } catch (const std::exception& e) {
     throw Error(std::string("motioncnn architecture: ") + e.what());
   }

@@ -28,10 +28,11 @@ nlohmann::json weights_architecture(const TensorFile& f, const std::string& wher
 std::map<std::string, TensorSpec> lstm_tensor_specs(const LstmConfig& c);
 std::unique_ptr<Predictor> make_engine_lstm(const TensorFile& f, const std::string& where);
 std::map<std::string, TensorSpec> motioncnn_tensor_specs(const MotionCnnConfig& c);
-std::unique_ptr<Predictor> make_engine_motioncnn(const TensorFile& f, const std::string& where);
+std::unique_ptr<Predictor> make_engine_motioncnn(const TensorFile& f, const std::string& where, const ModelOptions& options);
 std::map<std::string, TensorSpec> multipath_tensor_specs(const MultipathConfig& c);
 std::unique_ptr<Predictor> make_engine_multipath(const TensorFile& f, const std::string& name, const std::string& where);
 // The same weights through libtorch (src/train/torch_backend.cpp).
-std::unique_ptr<Predictor> make_torch_predictor(std::string_view name, const TensorFile& f, const std::string& where);
+std::unique_ptr<Predictor> make_torch_predictor(std::string_view name, const TensorFile& f, const std::string& where,
+                                                const ModelOptions& options);
 
 }  // namespace trajrobust

@@ -129,8 +129,7 @@ class EngineMotionCnn final : public Predictor {
     SceneContext ctx;
     for (int s = 0; s < in.batch->size(); ++s) {
       if (!in.observed(s)) continue;
-      ctx.build(in, s, raster::kContextRadius);
-      rasterize_opencv(in, s, ctx, raster.data());
+      rasterize(in, s, c_.raster, ctx, raster.data());
       forward(raster.data(), pos.data(), prob.data());
       for (int m = 0; m < c_.modes; ++m) {
         for (int k = 0; k < kFutureSteps; ++k) {
@@ -181,8 +180,10 @@ std::map<std::string, TensorSpec> motioncnn_tensor_specs(const MotionCnnConfig& 
   return m;
 }
 
-std::unique_ptr<Predictor> make_engine_motioncnn(const TensorFile& f, const std::string& where) {
-  return std::make_unique<EngineMotionCnn>(f, MotionCnnConfig::from_json(weights_architecture(f, where)), where);
+std::unique_ptr<Predictor> make_engine_motioncnn(const TensorFile& f, const std::string& where, const ModelOptions& options) {
+  MotionCnnConfig c = MotionCnnConfig::from_json(weights_architecture(f, where));
+  c.raster = options.raster.value_or(c.raster);
+  return std::make_unique<EngineMotionCnn>(f, c, where);
 }
 
 }  // namespace trajrobust

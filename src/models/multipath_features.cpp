@@ -6,10 +6,12 @@
 
 #include "trajrobust/features.h"
 #include "trajrobust/raster.h"
+#include "trajrobust/rasterizer.h"
 
 namespace trajrobust {
 
-void multipath_features(const ModelInput& in, int slot, const MultipathConfig& c, SceneContext& ctx, MultipathInputs& out) {
+void multipath_features(const ModelInput& in, int slot, const MultipathConfig& c, SceneContext& ctx, MultipathInputs& out,
+                        SegmentQuery query) {
   const AgentBatch& b = *in.batch;
   const auto s = static_cast<std::size_t>(slot);
   out.target.assign(static_cast<std::size_t>(kHistorySteps) * kMpTargetFeatures, 0.f);
@@ -50,7 +52,7 @@ void multipath_features(const ModelInput& in, int slot, const MultipathConfig& c
   }
   if (!in.observed(slot)) return;
 
-  ctx.build(in, slot, std::max(c.road_radius_m, raster::kContextRadius));
+  ctx.build(in, slot, raster::kContextRadius, /*with_map=*/false);
   // Other agents at their last observation, nearest first.
   std::vector<std::pair<float, int>> near;
   std::vector<int> last(static_cast<std::size_t>(ctx.num_agents()), -1);
@@ -90,59 +92,83 @@ void multipath_features(const ModelInput& in, int slot, const MultipathConfig& c
     f[15] = (ctx.ay[i] - ctx.ay[ctx.at(a, first)]) * c.position_scale;
   }
 
-  // Road segments: consecutive point pairs, nearest first, within the radius.
+  // Road segments: the nearest max_segments within the radius.
+  thread_local std::vector<NearSegment> segs;
+  nearest_segments(in, slot, c.road_radius_m, query, segs);
+  const int keep = std::min<int>(static_cast<int>(segs.size()), c.max_segments);
+  out.n_segments = keep;
   const SceneView view = b.scene(slot);
   const Shard& sh = *view.shard;
-  const auto sig_feature = sh.column<int32_t>(shard::kSignalFeature);
-  struct Seg {
-    float d;
-    int feature;
-    uint32_t p;
+  const auto kind = sh.column<uint8_t>(shard::kFeatureKind);
+  const auto subtype = sh.column<uint8_t>(shard::kFeatureSubtype);
+  for (int k = 0; k < keep; ++k) {
+    const NearSegment& sg = segs[static_cast<std::size_t>(k)];
+    float* f = &out.segments[static_cast<std::size_t>(k) * kMpSegmentFeatures];
+    const float len = std::hypot(sg.x1 - sg.x0, sg.y1 - sg.y0);
+    f[0] = sg.x0 * c.position_scale;
+    f[1] = sg.y0 * c.position_scale;
+    f[2] = sg.x1 * c.position_scale;
+    f[3] = sg.y1 * c.position_scale;
+    f[4] = len > 0 ? (sg.x1 - sg.x0) / len : 1.f;
+    f[5] = len > 0 ? (sg.y1 - sg.y0) / len : 0.f;
+    f[6] = len * c.position_scale;
+    f[7 + raster::roadgraph_type(static_cast<MapKind>(kind[sg.feature]), subtype[sg.feature])] = 1.f;
+    raster::Rgb rgb;
+    if (raster::signal_colour(current_signal(view, sg.feature), rgb)) f[28 + (rgb[1] > 0 ? (rgb[0] > 0 ? 1 : 2) : 0)] = 1.f;  // stop, caution, go
+  }
+}
+
+void nearest_segments(const ModelInput& in, int slot, float radius, SegmentQuery query, std::vector<NearSegment>& out) {
+  out.clear();
+  if (in.map_removed()) return;
+  const auto& k = kernels::kernels();
+  const SceneView view = in.batch->scene(slot);
+  const Shard& sh = *view.shard;
+  const float* gx = sh.column<float>(shard::kPointX).data();
+  const float* gy = sh.column<float>(shard::kPointY).data();
+  const kernels::Frame fr = in.frame[static_cast<std::size_t>(slot)];
+  const float r2 = radius * radius;
+  // The exact test both queries share: the segment in the agent frame (the
+  // same kernel the map context uses), its distance to the target at the origin.
+  const auto consider = [&](uint32_t feature, uint32_t p, uint32_t q) {
+    if (!usable_map_point(gx[p], gy[p]) || !usable_map_point(gx[q], gy[q])) return;
+    const float wx[2] = {gx[p], gx[q]}, wy[2] = {gy[p], gy[q]};
+    float lx[2], ly[2];
+    k.to_frame(wx, wy, lx, ly, 2, fr);
+    const float ax = lx[0], ay = ly[0], dx = lx[1] - ax, dy = ly[1] - ay;
+    const float len2 = dx * dx + dy * dy;
+    const float u = len2 > 0 ? std::clamp(-(ax * dx + ay * dy) / len2, 0.f, 1.f) : 0.f;
+    const float cx = ax + u * dx, cy = ay + u * dy, d2 = cx * cx + cy * cy;
+    if (d2 <= r2 && std::isfinite(d2)) out.push_back({d2, lx[0], ly[0], lx[1], ly[1], feature, p, q});
   };
-  std::vector<Seg> segs;
-  const float r2 = c.road_radius_m * c.road_radius_m;
-  for (int f = 0; f < ctx.num_features(); ++f) {
-    const uint32_t p0 = ctx.point_offsets[f], p1 = ctx.point_offsets[f + 1];
-    for (uint32_t p = p0; p < p1; ++p) {
-      const uint32_t q = p + 1 < p1 ? p + 1 : p;  // a one-point feature is a zero-length segment
-      if (q == p && p1 - p0 > 1) break;
-      // Distance from the target (the origin) to the segment.
-      const float ax = ctx.px[p], ay = ctx.py[p], dx = ctx.px[q] - ax, dy = ctx.py[q] - ay;
-      const float len2 = dx * dx + dy * dy;
-      const float u = len2 > 0 ? std::clamp(-(ax * dx + ay * dy) / len2, 0.f, 1.f) : 0.f;
-      const float cx = ax + u * dx, cy = ay + u * dy, d2 = cx * cx + cy * cy;
-      if (d2 <= r2 && std::isfinite(d2)) segs.push_back({d2, f, p});
+  if (query == SegmentQuery::kScan) {
+    const auto pt_off = sh.column<uint32_t>(shard::kFeaturePointOffsets);
+    for (uint32_t ft = view.feature_begin; ft < view.feature_end; ++ft) {
+      if (!in.keep_map_feature(slot, ft)) continue;
+      const uint32_t p0 = pt_off[ft], p1 = pt_off[ft + 1];
+      if (p1 - p0 == 1) consider(ft, p0, p0);
+      for (uint32_t p = p0; p + 1 < p1; ++p) consider(ft, p, p + 1);
+    }
+  } else {
+    const RoadScene& road = road_scene(*in.batch, slot);
+    thread_local std::vector<uint8_t> keep;
+    thread_local std::vector<uint32_t> ids;
+    if (!map_keep_mask(in, slot, road, keep)) return;
+    ids.clear();
+    road.query(fr.x0, fr.y0, radius, ids);
+    std::sort(ids.begin(), ids.end());
+    ids.erase(std::unique(ids.begin(), ids.end()), ids.end());
+    for (uint32_t id : ids) {
+      const RoadScene::Segment& sg = road.segment(id);
+      if (sg.closing || (!keep.empty() && !keep[sg.feature])) continue;
+      const uint32_t feature = view.feature_begin + sg.feature;
+      if (sg.point == sg.point_end) consider(feature, sg.point, sg.point);
+      for (uint32_t p = sg.point; p < sg.point_end; ++p) consider(feature, p, p + 1);
     }
   }
-  const int keep = std::min<int>(static_cast<int>(segs.size()), c.max_segments);
-  std::partial_sort(segs.begin(), segs.begin() + keep, segs.end(), [](const Seg& x, const Seg& y) {
-    return x.d != y.d ? x.d < y.d : (x.feature != y.feature ? x.feature < y.feature : x.p < y.p);
+  std::sort(out.begin(), out.end(), [](const NearSegment& x, const NearSegment& y) {
+    return x.d2 != y.d2 ? x.d2 < y.d2 : (x.feature != y.feature ? x.feature < y.feature : x.point < y.point);
   });
-  out.n_segments = keep;
-  const int cur = view.current_step();
-  for (int k = 0; k < keep; ++k) {
-    const Seg& sg = segs[static_cast<std::size_t>(k)];
-    const uint32_t p1 = ctx.point_offsets[sg.feature + 1];
-    const uint32_t q = sg.p + 1 < p1 ? sg.p + 1 : sg.p;
-    float* f = &out.segments[static_cast<std::size_t>(k) * kMpSegmentFeatures];
-    const float x0 = ctx.px[sg.p], y0 = ctx.py[sg.p], x1 = ctx.px[q], y1 = ctx.py[q];
-    const float len = std::hypot(x1 - x0, y1 - y0);
-    f[0] = x0 * c.position_scale;
-    f[1] = y0 * c.position_scale;
-    f[2] = x1 * c.position_scale;
-    f[3] = y1 * c.position_scale;
-    f[4] = len > 0 ? (x1 - x0) / len : 1.f;
-    f[5] = len > 0 ? (y1 - y0) / len : 0.f;
-    f[6] = len * c.position_scale;
-    f[7 + raster::roadgraph_type(static_cast<MapKind>(ctx.feature_kind[sg.feature]), ctx.feature_subtype[sg.feature])] = 1.f;
-    const auto local = static_cast<int32_t>(ctx.feature_row[sg.feature] - view.feature_begin);
-    for (uint32_t g = view.signal_begin; g < view.signal_end; ++g)
-      if (sig_feature[g] == local) {
-        raster::Rgb rgb;
-        if (raster::signal_colour(static_cast<SignalState>(sh.steps<uint8_t>(shard::kSignalState, g)[cur]), rgb))
-          f[28 + (rgb[1] > 0 ? (rgb[0] > 0 ? 1 : 2) : 0)] = 1.f;  // stop, caution, go
-      }
-  }
 }
 
 }  // namespace trajrobust

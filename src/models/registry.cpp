@@ -78,8 +78,8 @@ std::unique_ptr<Predictor> make_predictor(std::string_view name, const ModelOpti
   if (const auto it = f.metadata.find(kMetaModel); it == f.metadata.end() || it->second != name)
     fail(path, "holds weights of model '" + (it == f.metadata.end() ? std::string("?") : it->second) + "', not '" +
                    std::string(name) + "'");
-  if (options.backend == Backend::kTorch) return make_torch_predictor(name, f, path);
-  if (name == "motioncnn") return make_engine_motioncnn(f, path);
+  if (options.backend == Backend::kTorch) return make_torch_predictor(name, f, path, options);
+  if (name == "motioncnn") return make_engine_motioncnn(f, path, options);
   if (name == "multipath" || name == "multipath_ens") return make_engine_multipath(f, std::string(name), path);
   return make_engine_lstm(f, path);
 }

@@ -46,8 +46,9 @@ class TorchLstm final : public Predictor {
 
 class TorchMotionCnn final : public Predictor {
  public:
-  TorchMotionCnn(const TensorFile& f, const std::string& where)
+  TorchMotionCnn(const TensorFile& f, const std::string& where, const ModelOptions& options)
       : c_(MotionCnnConfig::from_json(weights_architecture(f, where))), net_(c_) {
+    c_.raster = net_->config.raster = options.raster.value_or(c_.raster);
     torchm::load_tensors(*net_, f, where);
     net_->eval();
     torch::set_num_threads(1);
@@ -100,9 +101,10 @@ class TorchMultipath final : public Predictor {
 
 }  // namespace
 
-std::unique_ptr<Predictor> make_torch_predictor(std::string_view name, const TensorFile& f, const std::string& where) {
+std::unique_ptr<Predictor> make_torch_predictor(std::string_view name, const TensorFile& f, const std::string& where,
+                                                const ModelOptions& options) {
   if (name == "lstm") return std::make_unique<TorchLstm>(f, where);
-  if (name == "motioncnn") return std::make_unique<TorchMotionCnn>(f, where);
+  if (name == "motioncnn") return std::make_unique<TorchMotionCnn>(f, where, options);
   if (name == "multipath" || name == "multipath_ens") return std::make_unique<TorchMultipath>(f, std::string(name), where);
   fail(where, "no torch backend for model '" + std::string(name) + "'");
 }

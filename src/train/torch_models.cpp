@@ -72,8 +72,7 @@ torch::Tensor MotionCnnNetImpl::patches(const ModelInput& in) const {
   SceneContext ctx;
   for (int s = 0; s < n; ++s) {
     if (!in.observed(s)) continue;
-    ctx.build(in, s, raster::kContextRadius);
-    rasterize_opencv(in, s, ctx, r.data());
+    rasterize(in, s, config.raster, ctx, r.data());
     raster::space_to_depth(r.data(), out[s].data_ptr<float>(), k);
   }
   return out;

@@ -1,0 +1,350 @@
+// The rasterisers: Embree against the OpenCV reference, exact widths and
+// rotation invariance, reuse of a scene's road index, perturbations, bad
+// geometry, and the Embree segment query against the scan.
+#include <gtest/gtest.h>
+
+#include <tbb/parallel_for.h>
+
+#include <cmath>
+#include <cstring>
+
+#include "datasets/synthetic/generator.h"
+#include "tests/test_util.h"
+#include "trajrobust/batch.h"
+#include "trajrobust/dataset_writer.h"
+#include "trajrobust/features.h"
+#include "trajrobust/rasterizer.h"
+
+namespace trajrobust {
+namespace {
+
+// Agreement: a pixel is on in a channel when it is at least half lit.
+constexpr float kOnThreshold = 0.5f;
+constexpr double kMinIou = 0.9;
+// Channels with fewer on pixels than this over the whole test are not judged.
+constexpr double kMinPixels = 200;
+// The headings (radians added to each target's frame) the agreement covers.
+const float kRotations[] = {0.f, 0.3f, 0.785398f, 1.5708f, 2.4f, 3.14159f};
+
+struct Iou {
+  double inter = 0, uni = 0;
+  void add(bool a, bool b) {
+    inter += a && b;
+    uni += a || b;
+  }
+  double value() const { return uni > 0 ? inter / uni : 1.0; }
+};
+
+ModelInput rotated(const ModelInput& in, float angle) {
+  ModelInput r = in;
+  const float c = std::cos(angle), s = std::sin(angle);
+  for (std::size_t i = 0; i < r.frame.size(); ++i) {
+    auto& f = r.frame[i];
+    const float nc = f.cos_h * c - f.sin_h * s, ns = f.sin_h * c + f.cos_h * s;
+    f.cos_h = nc;
+    f.sin_h = ns;
+    r.frame_heading[i] += angle;
+  }
+  return r;
+}
+
+class Raster : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = new testing::TempDir();
+    DatasetWriteOptions opt;
+    opt.scenes_per_shard = 8;
+    write_dataset(dir_->file("d"), 8, [](uint64_t i) { return synth::generate_scene(11, i); }, opt);
+  }
+  static void TearDownTestSuite() {
+    delete dir_;
+    dir_ = nullptr;
+  }
+  static std::vector<AgentBatch> batches(int size = 32) {
+    std::vector<AgentBatch> out;
+    BatchReader reader(list_shards({dir_->file("d")}), size);
+    AgentBatch b(size);
+    while (reader.next(b)) out.push_back(b);
+    return out;
+  }
+  static testing::TempDir* dir_;
+};
+testing::TempDir* Raster::dir_ = nullptr;
+
+TEST_F(Raster, EmbreeAgreesWithOpenCvAtEveryHeading) {
+  // Roads against LINE_AA (equal coverage quality); boxes against the
+  // reference's aliased fill (both: the pixels whose centres are inside).
+  std::vector<float> e(raster::kFloats), aa(raster::kFloats), l8(raster::kFloats);
+  SceneContext ctx;
+  Iou road[raster::kRoadChannels], boxes[raster::kChannels], road_l8[raster::kRoadChannels];
+  for (const AgentBatch& b : batches()) {
+    ModelInput in(b.capacity());
+    build_model_input(b, parse_perturbation("original"), 0, in);
+    for (float angle : kRotations) {
+      const ModelInput r = rotated(in, angle);
+      for (int s = 0; s < b.size(); s += 2) {
+        if (!r.observed(s)) continue;
+        rasterize(r, s, RasterBackend::kEmbree, ctx, e.data());
+        rasterize(r, s, RasterBackend::kOpenCvAA, ctx, aa.data());
+        rasterize(r, s, RasterBackend::kOpenCv, ctx, l8.data());
+        for (int c = 0; c < raster::kChannels; ++c)
+          for (std::size_t p = 0; p < raster::kPixels; ++p) {
+            const std::size_t i = static_cast<std::size_t>(c) * raster::kPixels + p;
+            if (c < raster::kRoadChannels) {
+              road[c].add(e[i] >= kOnThreshold, aa[i] >= kOnThreshold);
+              road_l8[c].add(e[i] >= kOnThreshold, l8[i] >= kOnThreshold);
+            } else {
+              boxes[c].add(e[i] >= kOnThreshold, l8[i] >= kOnThreshold);
+            }
+          }
+      }
+    }
+  }
+  for (int c = 0; c < raster::kRoadChannels; ++c) {
+    EXPECT_GT(road[c].uni, kMinPixels) << "channel " << c;
+    EXPECT_GE(road[c].value(), kMinIou) << "road channel " << c << " against LINE_AA";
+    // 1-pixel aliased lines: reported, not judged (a line on a pixel border lights either row).
+    std::printf("road channel %d IoU: %.3f against LINE_AA, %.3f against 1-pixel lines\n", c, road[c].value(), road_l8[c].value());
+  }
+  int judged = 0;
+  for (int c = raster::kRoadChannels; c < raster::kChannels; ++c) {
+    if (boxes[c].uni < kMinPixels) continue;
+    ++judged;
+    EXPECT_GE(boxes[c].value(), kMinIou) << "box channel " << c;
+  }
+  EXPECT_GE(judged, 11);  // at least every target channel
+}
+
+// One long straight road line through the raster, and a target at the origin.
+Scene line_scene(const std::vector<MapPoint>& points, MapKind kind = MapKind::kRoadLine) {
+  Scene s;
+  s.scenario_id = "line";
+  for (int t = 0; t < kSteps; ++t) s.timestamps[t] = 0.1 * t;
+  AgentTrack a;
+  a.id = 1;
+  a.type = AgentType::kVehicle;
+  a.width = 2;
+  a.length = 4.5;
+  a.height = 1.5;
+  a.predict = true;
+  for (int t = 0; t < kSteps; ++t) {
+    a.valid[t] = 1;
+    a.x[t] = 0.1f * t - 1.f;
+    a.vx[t] = 1.f;
+  }
+  s.agents.push_back(a);
+  s.sdc_index = 0;
+  MapFeature f;
+  f.id = 7;
+  f.kind = kind;
+  f.subtype = kind == MapKind::kRoadLine ? 1 : 0;
+  f.points = points;
+  s.map.push_back(f);
+  return s;
+}
+
+std::shared_ptr<const Shard> write_one(const testing::TempDir& dir, const Scene& s, const std::string& name) {
+  write_dataset(dir.file(name), 1, [&](uint64_t) { return s; }, DatasetWriteOptions{});
+  return Shard::open(list_shards({dir.file(name)}).front());
+}
+
+TEST_F(Raster, LinesHaveTheirExactWidthAtEveryRotation) {
+  testing::TempDir dir;
+  // A 60 m line through the raster, 5.3 m to the left of the target, sampled every 0.5 m.
+  std::vector<MapPoint> pts;
+  for (int i = 0; i <= 120; ++i) pts.push_back({-20.f + 0.5f * static_cast<float>(i), 5.3f, 0.f});
+  const auto sh = write_one(dir, line_scene(pts), "line");
+  AgentBatch b(1);
+  b.push(sh, 0);
+  ModelInput in(1);
+  build_model_input(b, parse_perturbation("original"), 0, in);
+  const RoadScene& road = road_scene(b, 0);
+  EXPECT_EQ(road.num_segments(), 1) << "a straight polyline is one chord";
+  const float colour = raster::road_colour(raster::roadgraph_type(MapKind::kRoadLine, 1))[0];
+  std::vector<float> out(raster::kFloats);
+  for (float angle : {0.f, 0.2f, 0.5f, 0.785398f, 1.1f}) {
+    const ModelInput r = rotated(in, angle);
+    road.draw(r.frame[0], nullptr, out.data());
+    double ink = 0;
+    for (std::size_t p = 0; p < raster::kPixels; ++p) ink += out[p];
+    // Ink = (length x width + the two round caps) x colour, in pixels. Point
+    // sampling the one-pixel ramp costs a few percent where the pixel grid lines
+    // up with the line (45 degrees); 1-pixel aliased lines vary by up to 41%.
+    const double w = raster::kRoadLineWidthPixels;
+    const double expected = (60.0 / raster::kMetresPerPixel * w + 3.14159265 * w * w / 4) * colour;
+    EXPECT_NEAR(ink, expected, 0.05 * expected) << "rotation " << angle;
+  }
+}
+
+TEST_F(Raster, SameBytesWhateverTheOrderAndThreads) {
+  const auto bs = batches();
+  const AgentBatch& b = bs.front();
+  ModelInput in(b.capacity());
+  build_model_input(b, parse_perturbation("noisy_heading"), 0, in);
+  std::vector<std::vector<float>> first(static_cast<std::size_t>(b.size())), again(first.size());
+  SceneContext ctx;
+  for (int s = 0; s < b.size(); ++s) {
+    first[static_cast<std::size_t>(s)].resize(raster::kFloats);
+    rasterize(in, s, RasterBackend::kEmbree, ctx, first[static_cast<std::size_t>(s)].data());
+  }
+  // Reverse order, two threads (each with its own road-scene cache, built anew).
+  tbb::parallel_for(0, b.size(), [&](int i) {
+    const int s = b.size() - 1 - i;
+    SceneContext local;
+    again[static_cast<std::size_t>(s)].resize(raster::kFloats);
+    rasterize(in, s, RasterBackend::kEmbree, local, again[static_cast<std::size_t>(s)].data());
+  });
+  for (int s = 0; s < b.size(); ++s)
+    EXPECT_EQ(0, std::memcmp(first[static_cast<std::size_t>(s)].data(), again[static_cast<std::size_t>(s)].data(),
+                             raster::kFloats * sizeof(float)))
+        << "slot " << s;
+}
+
+TEST_F(Raster, OneRoadIndexPerSceneForEveryTargetAndPerturbation) {
+  const auto bs = batches();
+  const AgentBatch& b = bs.front();
+  ASSERT_GT(b.size(), 2);
+  std::map<std::pair<uint32_t, uint32_t>, const RoadScene*> seen;
+  for (const char* p : {"original", "late_detection", "noisy_heading", "map_dropout"})
+    for (int s = 0; s < b.size(); ++s) {
+      const auto key = std::make_pair(b.refs[static_cast<std::size_t>(s)].shard, b.refs[static_cast<std::size_t>(s)].scene);
+      const RoadScene* r = &road_scene(b, s);
+      const auto [it, inserted] = seen.emplace(key, r);
+      EXPECT_EQ(it->second, r) << p << " slot " << s << ": the scene's road index was rebuilt";
+    }
+  EXPECT_LT(seen.size(), static_cast<std::size_t>(b.size())) << "targets share scenes";
+}
+
+TEST_F(Raster, MapPerturbationsReachTheRoadChannels) {
+  const auto bs = batches();
+  const AgentBatch& b = bs.front();
+  SceneContext ctx;
+  std::vector<float> orig(raster::kFloats), out(raster::kFloats);
+  const auto road_ink = [](const std::vector<float>& r) {
+    double s = 0;
+    for (std::size_t i = 0; i < raster::kRoadChannels * raster::kPixels; ++i) s += r[i];
+    return s;
+  };
+  ModelInput in(b.capacity());
+  build_model_input(b, parse_perturbation("original"), 0, in);
+  rasterize(in, 0, RasterBackend::kEmbree, ctx, orig.data());
+  ASSERT_GT(road_ink(orig), 100.0);
+  build_model_input(b, parse_perturbation("missing_road"), 0, in);
+  rasterize(in, 0, RasterBackend::kEmbree, ctx, out.data());
+  EXPECT_EQ(road_ink(out), 0.0);
+  // Boxes are untouched by map perturbations.
+  EXPECT_EQ(0, std::memcmp(orig.data() + raster::kRoadChannels * raster::kPixels, out.data() + raster::kRoadChannels * raster::kPixels,
+                           (raster::kFloats - raster::kRoadChannels * raster::kPixels) * sizeof(float)));
+  build_model_input(b, parse_perturbation("map_dropout:fraction=1"), 0, in);
+  rasterize(in, 0, RasterBackend::kEmbree, ctx, out.data());
+  EXPECT_EQ(road_ink(out), 0.0);
+  build_model_input(b, parse_perturbation("map_dropout:fraction=0"), 0, in);
+  rasterize(in, 0, RasterBackend::kEmbree, ctx, out.data());
+  EXPECT_EQ(0, std::memcmp(orig.data(), out.data(), raster::kFloats * sizeof(float)));
+  build_model_input(b, parse_perturbation("map_dropout:fraction=0.5"), 0, in);
+  rasterize(in, 0, RasterBackend::kEmbree, ctx, out.data());
+  EXPECT_LT(road_ink(out), 0.8 * road_ink(orig));
+  EXPECT_GT(road_ink(out), 0.2 * road_ink(orig));
+}
+
+TEST_F(Raster, BadGeometryIsSkippedAndCountedNeverACrash) {
+  testing::TempDir dir;
+  constexpr float kNanMarker = 4242.5f;  // patched to NaN in the file below
+  std::vector<MapPoint> pts = {{-10, 2, 0}, {-10, 2, 0}, {-5, 2, 0}, {kNanMarker, 2, 0}, {5, 2, 0}, {1e9f, 2, 0}, {10, 2, 0}};
+  Scene s = line_scene(pts);
+  MapFeature dot;  // a one-point polyline (not a stop sign)
+  dot.id = 8;
+  dot.kind = MapKind::kLane;
+  dot.points = {{3, -3, 0}};
+  s.map.push_back(dot);
+  MapFeature tiny;  // every segment zero length
+  tiny.id = 9;
+  tiny.kind = MapKind::kRoadEdge;
+  tiny.points = {{6, 6, 0}, {6, 6, 0}, {6, 6, 0}};
+  s.map.push_back(tiny);
+  write_dataset(dir.file("bad"), 1, [&](uint64_t) { return s; }, DatasetWriteOptions{});
+  const std::string path = list_shards({dir.file("bad")}).front();
+  auto bytes = testing::read_bytes(path);
+  const float nan = std::nanf("");
+  int patched = 0;
+  for (std::size_t i = 0; i + 4 <= bytes.size(); ++i) {
+    float v;
+    std::memcpy(&v, &bytes[i], 4);
+    if (v == kNanMarker) {
+      std::memcpy(&bytes[i], &nan, 4);
+      ++patched;
+    }
+  }
+  ASSERT_EQ(patched, 1);
+  testing::write_bytes(path, bytes);
+  const auto sh = Shard::open(path, Verify::kStructure);  // full verification would reject the NaN
+  AgentBatch b(1);
+  b.push(sh, 0);
+  const RoadScene& road = road_scene(b, 0);
+  EXPECT_EQ(road.skipped_points(), 2u) << "the NaN and the far point";
+  EXPECT_GE(road.degenerate_segments(), 3u);  // the repeated point, the dot, the collapsed edge
+  ModelInput in(1);
+  build_model_input(b, parse_perturbation("original"), 0, in);
+  SceneContext ctx;
+  std::vector<float> out(raster::kFloats);
+  for (RasterBackend backend : {RasterBackend::kEmbree, RasterBackend::kOpenCv, RasterBackend::kOpenCvAA}) {
+    rasterize(in, 0, backend, ctx, out.data());
+    double ink = 0;
+    for (float v : out) {
+      ASSERT_TRUE(std::isfinite(v));
+      ink += v;
+    }
+    EXPECT_GT(ink, 10.0) << raster_backend_name(backend);
+  }
+  // The dot and the collapsed edge are drawn (as dots) by the Embree rasteriser.
+  rasterize(in, 0, RasterBackend::kEmbree, ctx, out.data());
+  const auto at = [&](float x, float y) {
+    const int col = static_cast<int>(std::lround(raster::to_col(x))), row = static_cast<int>(std::lround(raster::to_row(y)));
+    return out[static_cast<std::size_t>(row) * raster::kSize + col] + out[raster::kPixels + static_cast<std::size_t>(row) * raster::kSize + col];
+  };
+  EXPECT_GT(at(3 - in.frame[0].x0, -3 - in.frame[0].y0), 0.f);
+  std::vector<NearSegment> a, c;
+  nearest_segments(in, 0, 60.f, SegmentQuery::kEmbree, a);
+  nearest_segments(in, 0, 60.f, SegmentQuery::kScan, c);
+  ASSERT_EQ(a.size(), c.size());
+}
+
+TEST_F(Raster, EmbreeSegmentQueryEqualsTheScan) {
+  std::size_t compared = 0;
+  for (const AgentBatch& b : batches())
+    for (const char* p : {"original", "noisy_heading", "map_dropout", "missing_road", "late_detection"}) {
+      ModelInput in(b.capacity());
+      build_model_input(b, parse_perturbation(p), 0, in);
+      std::vector<NearSegment> a, c;
+      for (int s = 0; s < b.size(); ++s) {
+        if (!in.observed(s)) continue;
+        for (float radius : {5.f, 60.f, 150.f}) {
+          nearest_segments(in, s, radius, SegmentQuery::kEmbree, a);
+          nearest_segments(in, s, radius, SegmentQuery::kScan, c);
+          ASSERT_EQ(a.size(), c.size()) << p << " slot " << s << " radius " << radius;
+          for (std::size_t i = 0; i < a.size(); ++i) {
+            ASSERT_EQ(a[i].feature, c[i].feature);
+            ASSERT_EQ(a[i].point, c[i].point);
+            ASSERT_EQ(a[i].d2, c[i].d2);
+          }
+          compared += a.size();
+        }
+      }
+    }
+  EXPECT_GT(compared, 1000u);
+}
+
+TEST(RasterBackend, NamesRoundTripAndNonsenseIsNamed) {
+  for (RasterBackend b : {RasterBackend::kEmbree, RasterBackend::kOpenCv, RasterBackend::kOpenCvAA})
+    EXPECT_EQ(parse_raster_backend(raster_backend_name(b)), b);
+  try {
+    parse_raster_backend("cairo");
+    FAIL();
+  } catch (const std::exception& e) {
+    EXPECT_NE(std::string(e.what()).find("--raster"), std::string::npos);
+    EXPECT_NE(std::string(e.what()).find("cairo"), std::string::npos);
+  }
+}
+
+}  // namespace
+}  // namespace trajrobust
