@@ -55,7 +55,16 @@ struct KernelTable {
   // Scan-converts `box` into a size x size row-major channel: every pixel within
   // one pixel of the box becomes max(old, edge_coverage(signed distance)).
   void (*draw_box)(float* channel, int size, const BoxPx& box);
+  // Max-combines into a kTile x kTile row-major tile the coverage of the line
+  // (x0, y0)-(x1, y1) (tile pixel coordinates: pixel centres at integers) of
+  // half width `half_width` px: edge_coverage(distance - half_width), rows
+  // [row0, row1) only.
+  void (*tile_segment)(float* tile, int row0, int row1, float x0, float y0, float x1, float y1, float half_width);
+  // Composites a feature over tile rows [row0, row1): rgb[c][i] += (colour[c] - rgb[c][i]) * cov[i], c < 3.
+  void (*tile_composite)(float* rgb, const float* cov, const float* colour, int row0, int row1);
 };
+
+inline constexpr int kTile = 16;  // tile_segment's tile side
 
 // The rows and columns draw_box touches: [c0, c1) x [r0, r1), clipped to the channel.
 // Empty (c0 >= c1 or r0 >= r1) for a box off the channel or with a non-finite value.

@@ -169,7 +169,38 @@ void draw_box(float* channel, int size, const BoxPx& b) {
   }
 }
 
+void tile_segment(float* tile, int row0, int row1, float x0, float y0, float x1, float y1, float half_width) {
+  const float dx = x1 - x0, dy = y1 - y0, len2 = dx * dx + dy * dy;
+  const F vdx = F::set1(dx), vdy = F::set1(dy), inv = F::set1(len2 > 0.f ? 1.f / len2 : 0.f);
+  const F zero = F::set1(0.f), one = F::set1(1.f), reach = F::set1(half_width + 0.5f), vx0 = F::set1(x0);
+  for (int row = row0; row < row1; ++row) {
+    const F ay = F::set1(static_cast<float>(row) - y0);
+    float* line = tile + static_cast<std::size_t>(row) * kTile;
+    for_lanes(kTile, [&](std::size_t i, int lanes) {
+      const F ax = I::iota(static_cast<uint32_t>(i)).to_float() - vx0;
+      const F t = min(max(fma(ax, vdx, ay * vdy) * inv, zero), one);
+      const F ex = fnma(t, vdx, ax), ey = fnma(t, vdy, ay);
+      const F cov = min(max(reach - sqrt(fma(ex, ex, ey * ey)), zero), one);
+      store(max(load(line + i, lanes), cov), line + i, lanes);
+    });
+  }
+}
+
+void tile_composite(float* rgb, const float* cov, const float* colour, int row0, int row1) {
+  constexpr std::size_t n = static_cast<std::size_t>(kTile) * kTile;
+  const std::size_t begin = static_cast<std::size_t>(row0) * kTile, count = static_cast<std::size_t>(row1 - row0) * kTile;
+  for (int c = 0; c < 3; ++c) {
+    const F col = F::set1(colour[c]);
+    float* p = rgb + c * n + begin;
+    const float* q = cov + begin;
+    for_lanes(count, [&](std::size_t i, int lanes) {
+      const F v = load(p + i, lanes);
+      store(fma(col - v, load(q + i, lanes), v), p + i, lanes);
+    });
+  }
+}
+
 }  // namespace
 
 const KernelTable kTable = {THIS_ISA, to_frame,   from_frame,   rotate, cv_extrapolate,
-                            distances, masked_sum, add_gaussian, dropout, draw_box};
+                            distances, masked_sum, add_gaussian, dropout, draw_box, tile_segment, tile_composite};

@@ -79,9 +79,28 @@ void draw_box(float* channel, int size, const BoxPx& b) {
     }
 }
 
+void tile_segment(float* tile, int row0, int row1, float x0, float y0, float x1, float y1, float half_width) {
+  const float dx = x1 - x0, dy = y1 - y0, len2 = dx * dx + dy * dy;
+  for (int row = row0; row < row1; ++row)
+    for (int col = 0; col < kTile; ++col) {
+      const float ax = static_cast<float>(col) - x0, ay = static_cast<float>(row) - y0;
+      const float t = len2 > 0.f ? std::clamp((ax * dx + ay * dy) / len2, 0.f, 1.f) : 0.f;
+      const float ex = ax - t * dx, ey = ay - t * dy;
+      float& px = tile[row * kTile + col];
+      px = std::max(px, edge_coverage(std::sqrt(ex * ex + ey * ey) - half_width));
+    }
+}
+
+void tile_composite(float* rgb, const float* cov, const float* colour, int row0, int row1) {
+  constexpr std::size_t n = static_cast<std::size_t>(kTile) * kTile;
+  for (int c = 0; c < 3; ++c)
+    for (std::size_t i = static_cast<std::size_t>(row0) * kTile; i < static_cast<std::size_t>(row1) * kTile; ++i)
+      rgb[c * n + i] += (colour[c] - rgb[c * n + i]) * cov[i];
+}
+
 }  // namespace
 
 const KernelTable kTable = {Isa::kScalar, to_frame,   from_frame,   rotate, cv_extrapolate,
-                            distances,    masked_sum, add_gaussian, dropout, draw_box};
+                            distances,    masked_sum, add_gaussian, dropout, draw_box, tile_segment, tile_composite};
 
 }  // namespace trajrobust::kernels::scalar

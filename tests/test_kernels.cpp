@@ -171,6 +171,31 @@ TEST_P(KernelsVsScalar, BoxCoverageMatchesAndStaysInside) {
   EXPECT_NEAR(ink, 8.0, 1e-4);
 }
 
+TEST_P(KernelsVsScalar, TileSegmentCoverageAndCompositeMatch) {
+  constexpr int T = kTile;
+  std::mt19937 rng(23);
+  std::uniform_real_distribution<float> pos(-4.f, 20.f);
+  std::vector<float> a(T * T, 0.f), b(T * T, 0.f);
+  for (int i = 0; i < 300; ++i) {
+    const float x0 = pos(rng), y0 = pos(rng);
+    const bool dot = i % 17 == 0;  // zero-length segments too
+    const float x1 = dot ? x0 : pos(rng), y1 = dot ? y0 : pos(rng);
+    const int r0 = static_cast<int>(rng() % T), r1 = r0 + 1 + static_cast<int>(rng() % (T - r0));
+    ref().tile_segment(a.data(), r0, r1, x0, y0, x1, y1, 0.625f);
+    simd().tile_segment(b.data(), r0, r1, x0, y0, x1, y1, 0.625f);
+  }
+  for (int i = 0; i < T * T; ++i) ASSERT_NEAR(a[i], b[i], kCoverageTolerance) << i;
+  std::vector<float> ra(3 * T * T, 0.2f), rb(3 * T * T, 0.2f);
+  const float colour[3] = {0.9f, 0.27f, 0.5f};
+  ref().tile_composite(ra.data(), a.data(), colour, 3, 11);
+  simd().tile_composite(rb.data(), a.data(), colour, 3, 11);
+  for (int i = 0; i < 3 * T * T; ++i) {
+    ASSERT_NEAR(ra[i], rb[i], kCoverageTolerance) << i;
+    const int row = (i % (T * T)) / T;
+    if (row < 3 || row >= 11) ASSERT_EQ(rb[i], 0.2f) << "rows outside the range are untouched";
+  }
+}
+
 INSTANTIATE_TEST_SUITE_P(EverySimdIsa, KernelsVsScalar, ::testing::ValuesIn(simd_isas()),
                          [](const auto& info) { return std::string(isa_name(info.param)); });
 GTEST_ALLOW_UNINSTANTIATED_PARAMETERIZED_TEST(KernelsVsScalar);

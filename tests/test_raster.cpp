@@ -148,6 +148,23 @@ std::shared_ptr<const Shard> write_one(const testing::TempDir& dir, const Scene&
   return Shard::open(list_shards({dir.file(name)}).front());
 }
 
+TEST_F(Raster, RaysAndTilesDrawTheSameRoad) {
+  const auto bs = batches();
+  const AgentBatch& b = bs.front();
+  ModelInput in(b.capacity());
+  build_model_input(b, parse_perturbation("noisy_heading"), 0, in);
+  std::vector<float> tiles(raster::kRoadChannels * raster::kPixels), rays(tiles.size());
+  for (int s = 0; s < b.size(); s += 3) {
+    const RoadScene& road = road_scene(b, s);
+    road.draw(in.frame[static_cast<std::size_t>(s)], nullptr, tiles.data());
+    road.draw_rays(in.frame[static_cast<std::size_t>(s)], nullptr, rays.data());
+    float worst = 0;
+    for (std::size_t i = 0; i < tiles.size(); ++i) worst = std::max(worst, std::abs(tiles[i] - rays[i]));
+    // The ray path keeps the 8 highest-ordered features per pixel and works in metres, the tiles in pixels.
+    EXPECT_LT(worst, 1e-3f) << "slot " << s;
+  }
+}
+
 TEST_F(Raster, LinesHaveTheirExactWidthAtEveryRotation) {
   testing::TempDir dir;
   // A 60 m line through the raster, 5.3 m to the left of the target, sampled every 0.5 m.

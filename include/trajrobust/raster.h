@@ -20,8 +20,8 @@
 
 namespace trajrobust {
 
-// Which rasteriser draws it (rasterizer.h): embree (default), opencv, opencv-aa.
-enum class RasterBackend { kEmbree, kOpenCv, kOpenCvAA };
+// Which rasteriser draws it (rasterizer.h): embree (default), embree-rays, opencv, opencv-aa.
+enum class RasterBackend { kEmbree, kEmbreeRays, kOpenCv, kOpenCvAA };
 // Throws Error naming `what` for anything else.
 RasterBackend parse_raster_backend(std::string_view text, std::string_view what = "--raster");
 std::string_view raster_backend_name(RasterBackend backend);

@@ -1,16 +1,19 @@
 // Drawing MotionCNN's raster (layout: raster.h) for one target, and the road
 // geometry index the raster and MultiPath++'s segment query share.
 //
-// Two rasterisers produce the same layout:
-//   embree      (default) the scene's road polylines live in one Embree scene,
+// The rasterisers all produce the same layout:
+//   embree      (default) the scene's road polylines live in one Embree BVH,
 //               built once per scene in world coordinates and reused for every
-//               target and every perturbation of that scene; a raster is one
-//               batch of orthographic rays in the target's frame, shot in
-//               16-wide packets over 4 x 4 pixel tiles, with empty 16 x 16
-//               tiles skipped by a point query. Agent boxes come from the
-//               vectorised scan converter (kernels::draw_box). Every shape
-//               follows kernels::edge_coverage: anti-aliased, exact width,
+//               target and every perturbation of that scene; per 16 x 16 tile
+//               of the target's raster one point query finds the segments that
+//               reach it (empty tiles are skipped) and a SIMD kernel evaluates
+//               their coverage. Agent boxes come from the vectorised scan
+//               converter (kernels::draw_box). Every shape follows
+//               kernels::edge_coverage: anti-aliased, exact width,
 //               rotation-invariant.
+//   embree-rays the same index, the raster as orthographic rays in 16-wide
+//               packets with an intersection filter (slower: see
+//               docs/benchmarks.md);
 //   opencv      the reference: cv::polylines / cv::fillConvexPoly, 1-pixel
 //               aliased lines as the reference MotionCNN draws them;
 //   opencv-aa   the same with LINE_AA.
@@ -66,7 +69,15 @@ class RoadScene {
   // Road channels 0-2 of the raster for the agent frame `frame` (world -> agent).
   // `keep[feature]` (scene-local) says whether a feature survives map_dropout;
   // null keeps every feature. Writes 3 * raster::kPixels floats.
+  // Per 16 x 16 tile, one BVH point query finds the segments that can reach
+  // it (none: the tile is skipped) and kernels::tile_segment evaluates their
+  // coverage, 16 pixels per vector.
   void draw(const kernels::Frame& frame, const uint8_t* keep, float* out) const;
+  // The same raster from orthographic rays (16-wide packets over 4 x 4 pixels,
+  // empty packets skipped by a point query per tile) with an intersection
+  // filter computing coverage per hit: `--raster embree-rays`, kept for the
+  // benchmark; equal to draw() up to float rounding.
+  void draw_rays(const kernels::Frame& frame, const uint8_t* keep, float* out) const;
   // Ids of every segment whose distance to world point (x, y) may be <= radius
   // (a superset from the BVH's bounds; the caller applies its exact test).
   void query(float x, float y, float radius, std::vector<uint32_t>& ids) const;
@@ -92,6 +103,9 @@ bool map_keep_mask(const ModelInput& in, int slot, const RoadScene& road, std::v
 // The whole 25-channel raster of one target with the chosen rasteriser.
 // `ctx` is scratch (rebuilt here). Writes raster::kFloats values to `out`.
 void rasterize(const ModelInput& in, int slot, RasterBackend backend, SceneContext& ctx, float* out);
+
+// The Embree path with a given road index (rasterize() takes it from the cache).
+void rasterize_embree(const ModelInput& in, int slot, const RoadScene& road, SceneContext& ctx, float* out, bool rays = false);
 
 // The two halves, for tests and benchmarks.
 // Boxes (channels 3-24) by the scan converter; ctx must hold the target's other agents.

@@ -221,6 +221,8 @@ RoadScene::RoadScene(const Shard& sh, uint32_t scene_index) : impl_(std::make_un
     if (closed && p1 - p0 > 2 && usable(p1 - 1) && usable(p0)) add(p1 - 1, p0, true);
   }
   if (segments_.empty()) return;
+  // In drawing order, so a tile's candidates sorted by id are sorted by key.
+  std::stable_sort(segments_.begin(), segments_.end(), [](const Segment& a, const Segment& b) { return a.key < b.key; });
 
   RTCDevice dev = device();
   impl_->scene = rtcNewScene(dev);
@@ -262,7 +264,7 @@ RoadScene::RoadScene(const Shard& sh, uint32_t scene_index) : impl_(std::make_un
 
 RoadScene::~RoadScene() = default;
 
-void RoadScene::draw(const kernels::Frame& f, const uint8_t* keep, float* out) const {
+void RoadScene::draw_rays(const kernels::Frame& f, const uint8_t* keep, float* out) const {
   std::memset(out, 0, raster::kRoadChannels * raster::kPixels * sizeof(float));
   if (!impl_->scene) return;
   // Pixel centre (col, row) -> agent frame -> world, relative to the origin.
@@ -347,6 +349,93 @@ void RoadScene::draw(const kernels::Frame& f, const uint8_t* keep, float* out) c
           for (int ch = 0; ch < 3; ++ch) out[static_cast<std::size_t>(ch) * raster::kPixels + px] = rgb[ch];
         }
       }
+    }
+}
+
+namespace {
+
+// Every kept segment within `reach2` (squared metres) of a tile's centre.
+struct CandidateQuery {
+  const Segment* segs;
+  const uint8_t* keep;
+  float cx, cy, reach2;
+  std::vector<uint32_t>* ids;
+};
+
+bool candidate_query(RTCPointQueryFunctionArguments* a) {
+  auto* q = static_cast<CandidateQuery*>(a->userPtr);
+  const Segment& s = q->segs[a->primID];
+  if ((!q->keep || q->keep[s.feature]) && segment_distance2(q->cx, q->cy, s) <= q->reach2) q->ids->push_back(a->primID);
+  return false;
+}
+
+}  // namespace
+
+void RoadScene::draw(const kernels::Frame& f, const uint8_t* keep, float* out) const {
+  std::memset(out, 0, raster::kRoadChannels * raster::kPixels * sizeof(float));
+  if (!impl_->scene) return;
+  const auto& k = kernels::kernels();
+  constexpr int T = kernels::kTile;
+  constexpr float kTileHalfDiagM = T * 0.70710678f * kMpp;
+  constexpr float kReachPx = kHalfWidthPx + 0.5f;
+  // Origin-relative world -> agent frame -> raster pixel coordinates.
+  const float bx = ox_ - f.x0, by = oy_ - f.y0;
+  const float cs = f.cos_h / kMpp, sn = f.sin_h / kMpp;
+  const auto to_pixel = [&](float x, float y, float& col, float& row) {
+    const float dx = x + bx, dy = y + by;
+    col = raster::kTargetCol + (cs * dx + sn * dy);
+    row = raster::kTargetRow - (cs * dy - sn * dx);
+  };
+  thread_local std::vector<uint32_t> ids;
+  alignas(64) float rgb[3 * T * T], cov[T * T];
+  RTCPointQueryContext pq_ctx;
+  for (int ty = 0; ty < raster::kSize / T; ++ty)
+    for (int tx = 0; tx < raster::kSize / T; ++tx) {
+      // The tile's candidates from the BVH: a point query at its centre.
+      const float ccol = static_cast<float>(tx * T) + 0.5f * (T - 1), crow = static_cast<float>(ty * T) + 0.5f * (T - 1);
+      const float ax = (ccol - raster::kTargetCol) * kMpp, ay = (raster::kTargetRow - crow) * kMpp;
+      alignas(16) RTCPointQuery q;
+      q.x = f.x0 - ox_ + f.cos_h * ax - f.sin_h * ay;
+      q.y = f.y0 - oy_ + f.sin_h * ax + f.cos_h * ay;
+      q.z = 0.f;
+      q.time = 0.f;
+      q.radius = kTileHalfDiagM + kReachM;
+      ids.clear();
+      CandidateQuery cq{segments_.data(), keep, q.x, q.y, q.radius * q.radius, &ids};
+      rtcInitPointQueryContext(&pq_ctx);
+      rtcPointQuery(impl_->scene, &q, &pq_ctx, candidate_query, &cq);
+      if (ids.empty()) continue;  // an empty tile
+      std::sort(ids.begin(), ids.end());  // = (key, id) order: segments_ is sorted by key
+      std::fill(rgb, rgb + 3 * T * T, 0.f);
+      std::fill(cov, cov + T * T, 0.f);
+      // Features bottom-up in key order; within one, each pixel keeps its largest coverage.
+      for (std::size_t i = 0; i < ids.size();) {
+        const uint32_t key = segments_[ids[i]].key;
+        int rows0 = T, rows1 = 0;  // the rows this feature touches
+        for (; i < ids.size() && segments_[ids[i]].key == key; ++i) {
+          const Segment& s = segments_[ids[i]];
+          float c0, r0, c1, r1;
+          to_pixel(s.x0, s.y0, c0, r0);
+          to_pixel(s.x1, s.y1, c1, r1);
+          c0 -= static_cast<float>(tx * T);
+          c1 -= static_cast<float>(tx * T);
+          r0 -= static_cast<float>(ty * T);
+          r1 -= static_cast<float>(ty * T);
+          const int row0 = std::max(0, static_cast<int>(std::floor(std::min(r0, r1) - kReachPx)));
+          const int row1 = std::min(T, static_cast<int>(std::ceil(std::max(r0, r1) + kReachPx)) + 1);
+          if (row0 >= row1) continue;
+          k.tile_segment(cov, row0, row1, c0, r0, c1, r1, kHalfWidthPx);
+          rows0 = std::min(rows0, row0);
+          rows1 = std::max(rows1, row1);
+        }
+        if (rows0 >= rows1) continue;
+        k.tile_composite(rgb, cov, colour_[key & 0xFFFFFFu].data(), rows0, rows1);
+        std::fill(cov + rows0 * T, cov + rows1 * T, 0.f);
+      }
+      for (int c = 0; c < 3; ++c)
+        for (int r = 0; r < T; ++r)
+          std::memcpy(out + static_cast<std::size_t>(c) * raster::kPixels + static_cast<std::size_t>(ty * T + r) * raster::kSize + tx * T,
+                      rgb + (c * T + r) * T, T * sizeof(float));
     }
 }
 
@@ -443,14 +532,16 @@ void draw_boxes(const ModelInput& in, int slot, const SceneContext& ctx, float* 
 
 RasterBackend parse_raster_backend(std::string_view text, std::string_view what) {
   if (text == "embree") return RasterBackend::kEmbree;
+  if (text == "embree-rays") return RasterBackend::kEmbreeRays;
   if (text == "opencv") return RasterBackend::kOpenCv;
   if (text == "opencv-aa") return RasterBackend::kOpenCvAA;
-  throw Error(std::string(what) + ": unknown rasteriser '" + std::string(text) + "' (embree, opencv, opencv-aa)");
+  throw Error(std::string(what) + ": unknown rasteriser '" + std::string(text) + "' (embree, embree-rays, opencv, opencv-aa)");
 }
 
 std::string_view raster_backend_name(RasterBackend b) {
   switch (b) {
     case RasterBackend::kEmbree: return "embree";
+    case RasterBackend::kEmbreeRays: return "embree-rays";
     case RasterBackend::kOpenCv: return "opencv";
     case RasterBackend::kOpenCvAA: return "opencv-aa";
   }
@@ -458,16 +549,24 @@ std::string_view raster_backend_name(RasterBackend b) {
 }
 
 void rasterize(const ModelInput& in, int slot, RasterBackend backend, SceneContext& ctx, float* out) {
-  if (backend != RasterBackend::kEmbree) {
+  if (backend == RasterBackend::kOpenCv || backend == RasterBackend::kOpenCvAA) {
     ctx.build(in, slot, raster::kContextRadius);
     rasterize_opencv(in, slot, ctx, out, backend == RasterBackend::kOpenCvAA);
     return;
   }
+  rasterize_embree(in, slot, road_scene(*in.batch, slot), ctx, out, backend == RasterBackend::kEmbreeRays);
+}
+
+void rasterize_embree(const ModelInput& in, int slot, const RoadScene& road, SceneContext& ctx, float* out, bool rays) {
   ctx.build(in, slot, raster::kContextRadius, /*with_map=*/false);
-  const RoadScene& road = road_scene(*in.batch, slot);
   thread_local std::vector<uint8_t> keep;
-  if (map_keep_mask(in, slot, road, keep))
-    road.draw(in.frame[static_cast<std::size_t>(slot)], keep.empty() ? nullptr : keep.data(), out);
+  if (map_keep_mask(in, slot, road, keep)) {
+    const uint8_t* k = keep.empty() ? nullptr : keep.data();
+    if (rays)
+      road.draw_rays(in.frame[static_cast<std::size_t>(slot)], k, out);
+    else
+      road.draw(in.frame[static_cast<std::size_t>(slot)], k, out);
+  }
   else
     std::memset(out, 0, raster::kRoadChannels * raster::kPixels * sizeof(float));
   draw_boxes(in, slot, ctx, out);

@@ -1,0 +1,200 @@
+// MotionCNN's raster: the Embree rasteriser against OpenCV (LINE_AA and the
+// reference's 1-pixel lines) on maps of about 1 000, 5 000 and 20 000 road
+// segments (the last: a full WOMD roadgraph), per raster and per scene
+// (8 targets x 4 perturbation variants, the Embree index built once per scene),
+// on 1 and 2 threads.
+#include <benchmark/benchmark.h>
+#include <tbb/global_control.h>
+#include <tbb/parallel_for.h>
+
+#include <filesystem>
+#include <random>
+
+#include "bench/bench_main.h"
+#include "trajrobust/batch.h"
+#include "trajrobust/dataset_writer.h"
+#include "trajrobust/rasterizer.h"
+
+namespace trajrobust {
+namespace {
+
+constexpr int kTargets = 8;
+const char* const kVariants[] = {"original", "noisy_heading", "late_detection", "map_dropout"};
+
+// A map of `segments` road segments around 24 agents (8 of them targets) near the centre.
+Scene grid_scene(int segments, uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<float> noise(0.f, 0.03f);
+  std::uniform_real_distribution<float> u(-1.f, 1.f);
+  Scene s;
+  s.scenario_id = "grid" + std::to_string(segments);
+  for (int t = 0; t < kSteps; ++t) s.timestamps[t] = 0.1 * t;
+  for (int a = 0; a < 24; ++a) {
+    AgentTrack tr;
+    tr.id = a;
+    tr.type = a % 5 == 4 ? AgentType::kPedestrian : AgentType::kVehicle;
+    tr.width = tr.type == AgentType::kPedestrian ? 0.6f : 2.f;
+    tr.length = tr.type == AgentType::kPedestrian ? 0.6f : 4.6f;
+    tr.height = 1.6f;
+    tr.predict = a < kTargets;
+    const float x0 = 30.f * u(rng), y0 = 30.f * u(rng), h = 3.14159f * u(rng), v = 8.f + 4.f * u(rng);
+    for (int t = 0; t < kSteps; ++t) {
+      tr.valid[t] = 1;
+      tr.x[t] = x0 + std::cos(h) * v * 0.1f * static_cast<float>(t - kCurrentStep);
+      tr.y[t] = y0 + std::sin(h) * v * 0.1f * static_cast<float>(t - kCurrentStep);
+      tr.heading[t] = h;
+      tr.vx[t] = std::cos(h) * v;
+      tr.vy[t] = std::sin(h) * v;
+    }
+    s.agents.push_back(tr);
+  }
+  s.sdc_index = 0;
+  // Polylines of 40 m (80 segments at 0.5 m, gently curved, 3 cm survey
+  // noise: as WOMD's, no two consecutive segments collinear) at random places
+  // and headings within 150 m of the centre, until `segments` point pairs.
+  std::uniform_real_distribution<float> where(-150.f, 150.f);
+  for (int left = segments, id = 0; left > 0; ++id) {
+    MapFeature f;
+    f.id = id;
+    const int k = id % 7;
+    f.kind = k < 3 ? MapKind::kLane : (k < 5 ? MapKind::kRoadLine : (k < 6 ? MapKind::kRoadEdge : MapKind::kCrosswalk));
+    f.subtype = f.kind == MapKind::kLane ? 2 : (f.kind == MapKind::kCrosswalk ? 0 : 1);
+    const int n = std::min(left, 80) + 1;
+    float x = where(rng), y = where(rng), h = 3.14159f * u(rng);
+    const float bend = 0.01f * u(rng);
+    for (int i = 0; i < n; ++i) {
+      f.points.push_back({x + noise(rng), y + noise(rng), 0.f});
+      x += 0.5f * std::cos(h);
+      y += 0.5f * std::sin(h);
+      h += bend;
+    }
+    left -= n - 1;
+    s.map.push_back(std::move(f));
+  }
+  return s;
+}
+
+struct Fixture {
+  AgentBatch batch{kTargets};
+  std::vector<ModelInput> inputs;  // one per variant
+};
+
+const Fixture& fixture(int segments) {
+  static std::map<int, Fixture> all;
+  auto it = all.find(segments);
+  if (it != all.end()) return it->second;
+  const auto dir = (std::filesystem::temp_directory_path() / ("trajrobust-bench-raster-" + std::to_string(segments))).string();
+  write_dataset(dir, 1, [&](uint64_t) { return grid_scene(segments, 5); }, DatasetWriteOptions{});
+  Fixture& f = all[segments];
+  BatchReader reader(list_shards({dir}), kTargets);
+  reader.next(f.batch);
+  for (const char* v : kVariants) {
+    f.inputs.emplace_back(kTargets);
+    build_model_input(f.batch, parse_perturbation(v), 0, f.inputs.back());
+  }
+  return f;
+}
+
+void set_counters(benchmark::State& state, uint64_t rasters) {
+  state.counters["rasters/s"] = benchmark::Counter(static_cast<double>(rasters), benchmark::Counter::kIsRate);
+}
+
+// One raster of one target, Embree index already built.
+void BM_RasterEmbree(benchmark::State& state, bool rays) {
+  const Fixture& f = fixture(static_cast<int>(state.range(0)));
+  const RoadScene road(*f.batch.shards[0], 0);
+  state.counters["segments"] = road.num_segments();
+  std::vector<float> out(raster::kFloats);
+  SceneContext ctx;
+  uint64_t n = 0;
+  for (auto _ : state) {
+    rasterize_embree(f.inputs[0], static_cast<int>(n % kTargets), road, ctx, out.data(), rays);
+    benchmark::DoNotOptimize(out.data());
+    ++n;
+  }
+  set_counters(state, n);
+}
+
+void BM_RasterOpenCv(benchmark::State& state, RasterBackend backend) {
+  const Fixture& f = fixture(static_cast<int>(state.range(0)));
+  std::vector<float> out(raster::kFloats);
+  SceneContext ctx;
+  uint64_t n = 0;
+  for (auto _ : state) {
+    rasterize(f.inputs[0], static_cast<int>(n % kTargets), backend, ctx, out.data());
+    benchmark::DoNotOptimize(out.data());
+    ++n;
+  }
+  set_counters(state, n);
+}
+
+// A whole scene: 8 targets x 4 variants. Embree builds the scene's index once
+// (inside the timing); OpenCV redraws everything per raster. range(1) threads
+// each do whole scenes (the sweep's unit of reuse).
+void BM_SceneEmbree(benchmark::State& state) {
+  const Fixture& f = fixture(static_cast<int>(state.range(0)));
+  const int threads = static_cast<int>(state.range(1));
+  tbb::global_control limit(tbb::global_control::max_allowed_parallelism, static_cast<std::size_t>(threads));
+  uint64_t n = 0;
+  for (auto _ : state) {
+    tbb::parallel_for(0, threads, [&](int) {
+      const RoadScene road(*f.batch.shards[0], 0);
+      std::vector<float> out(raster::kFloats);
+      SceneContext ctx;
+      for (const ModelInput& in : f.inputs)
+        for (int s = 0; s < kTargets; ++s) {
+          rasterize_embree(in, s, road, ctx, out.data());
+          benchmark::DoNotOptimize(out.data());
+        }
+    });
+    n += static_cast<uint64_t>(threads);
+  }
+  state.counters["scenes/s"] = benchmark::Counter(static_cast<double>(n), benchmark::Counter::kIsRate);
+}
+
+void BM_SceneOpenCv(benchmark::State& state, RasterBackend backend) {
+  const Fixture& f = fixture(static_cast<int>(state.range(0)));
+  const int threads = static_cast<int>(state.range(1));
+  tbb::global_control limit(tbb::global_control::max_allowed_parallelism, static_cast<std::size_t>(threads));
+  uint64_t n = 0;
+  for (auto _ : state) {
+    tbb::parallel_for(0, threads, [&](int) {
+      std::vector<float> out(raster::kFloats);
+      SceneContext ctx;
+      for (const ModelInput& in : f.inputs)
+        for (int s = 0; s < kTargets; ++s) {
+          rasterize(in, s, backend, ctx, out.data());
+          benchmark::DoNotOptimize(out.data());
+        }
+    });
+    n += static_cast<uint64_t>(threads);
+  }
+  state.counters["scenes/s"] = benchmark::Counter(static_cast<double>(n), benchmark::Counter::kIsRate);
+}
+
+const bool kRegistered = [] {
+  for (int segs : {1000, 5000, 20000}) {
+    const std::string s = std::to_string(segs);
+    benchmark::RegisterBenchmark("BM_Raster/embree", BM_RasterEmbree, false)->Arg(segs)->Unit(benchmark::kMicrosecond);
+    benchmark::RegisterBenchmark("BM_Raster/embree_rays", BM_RasterEmbree, true)->Arg(segs)->Unit(benchmark::kMicrosecond);
+    benchmark::RegisterBenchmark("BM_Raster/opencv_aa", BM_RasterOpenCv, RasterBackend::kOpenCvAA)->Arg(segs)->Unit(benchmark::kMicrosecond);
+    benchmark::RegisterBenchmark("BM_Raster/opencv_1px", BM_RasterOpenCv, RasterBackend::kOpenCv)->Arg(segs)->Unit(benchmark::kMicrosecond);
+    bench::add_ratio("raster, " + s + " segments: embree vs opencv LINE_AA", "BM_Raster/embree/" + s, "BM_Raster/opencv_aa/" + s);
+    bench::add_ratio("raster, " + s + " segments: embree vs opencv 1-px", "BM_Raster/embree/" + s, "BM_Raster/opencv_1px/" + s);
+    bench::add_ratio("raster, " + s + " segments: embree tiles vs embree rays", "BM_Raster/embree/" + s, "BM_Raster/embree_rays/" + s);
+    for (int t : {1, 2}) {
+      const std::string a = s + "/" + std::to_string(t);
+      benchmark::RegisterBenchmark("BM_Scene/embree", BM_SceneEmbree)->Args({segs, t})->Unit(benchmark::kMillisecond)->UseRealTime();
+      benchmark::RegisterBenchmark("BM_Scene/opencv_aa", BM_SceneOpenCv, RasterBackend::kOpenCvAA)->Args({segs, t})->Unit(benchmark::kMillisecond)->UseRealTime();
+      benchmark::RegisterBenchmark("BM_Scene/opencv_1px", BM_SceneOpenCv, RasterBackend::kOpenCv)->Args({segs, t})->Unit(benchmark::kMillisecond)->UseRealTime();
+      bench::add_ratio("scene (8 targets x 4 variants), " + s + " segments, " + std::to_string(t) + " thread(s): embree vs opencv LINE_AA",
+                       "BM_Scene/embree/" + a + "/real_time", "BM_Scene/opencv_aa/" + a + "/real_time");
+      bench::add_ratio("scene (8 targets x 4 variants), " + s + " segments, " + std::to_string(t) + " thread(s): embree vs opencv 1-px",
+                       "BM_Scene/embree/" + a + "/real_time", "BM_Scene/opencv_1px/" + a + "/real_time");
+    }
+  }
+  return true;
+}();
+
+}  // namespace
+}  // namespace trajrobust
