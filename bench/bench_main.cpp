@@ -1,11 +1,14 @@
 #include <benchmark/benchmark.h>
 
 #include <cstdio>
+#include <filesystem>
 #include <map>
 #include <set>
 #include <vector>
 
 #include "bench/bench_main.h"
+#include "datasets/synthetic/generator.h"
+#include "trajrobust/dataset_writer.h"
 
 namespace trajrobust::bench {
 
@@ -39,6 +42,22 @@ class RatioReporter : public benchmark::ConsoleReporter {
 
 void add_ratio(const std::string& label, const std::string& ours, const std::string& peer) {
   ratios().push_back({label, ours, peer});
+}
+
+const std::vector<AgentBatch>& generated_batches() {
+  static const std::vector<AgentBatch> all = [] {
+    constexpr int kScenes = 40;
+    const auto dir = (std::filesystem::temp_directory_path() / "trajrobust-bench-models").string();
+    DatasetWriteOptions opt;
+    opt.scenes_per_shard = kScenes;
+    write_dataset(dir, kScenes, [](uint64_t i) { return synth::generate_scene(21, i); }, opt);
+    std::vector<AgentBatch> v;
+    BatchReader reader(list_shards({dir}), kGeneratedBatch);
+    AgentBatch b(kGeneratedBatch);
+    while (reader.next(b)) v.push_back(b);
+    return v;
+  }();
+  return all;
 }
 
 }  // namespace trajrobust::bench

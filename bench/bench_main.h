@@ -3,8 +3,16 @@
 #pragma once
 
 #include <string>
+#include <vector>
+
+#include "trajrobust/batch.h"
 
 namespace trajrobust::bench {
+
+// 40 generated scenes (seed 21) in batches of 32: the scenes the model and
+// raster benchmarks share, so their times compare per target.
+inline constexpr int kGeneratedBatch = 32;
+const std::vector<AgentBatch>& generated_batches();
 
 // After the run, prints "ratio: <label> = time(peer) / time(ours)"; both names
 // are full benchmark names as Google Benchmark prints them.

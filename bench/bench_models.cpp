@@ -16,23 +16,8 @@
 namespace trajrobust {
 namespace {
 
-constexpr int kScenes = 40;
-constexpr int kBatch = 32;
-
-const std::vector<AgentBatch>& batches() {
-  static const std::vector<AgentBatch> all = [] {
-    const auto dir = (std::filesystem::temp_directory_path() / "trajrobust-bench-models").string();
-    DatasetWriteOptions opt;
-    opt.scenes_per_shard = kScenes;
-    write_dataset(dir, kScenes, [](uint64_t i) { return synth::generate_scene(21, i); }, opt);
-    std::vector<AgentBatch> v;
-    BatchReader reader(list_shards({dir}), kBatch);
-    AgentBatch b(kBatch);
-    while (reader.next(b)) v.push_back(b);
-    return v;
-  }();
-  return all;
-}
+constexpr int kBatch = bench::kGeneratedBatch;
+using bench::generated_batches;
 
 void BM_Model(benchmark::State& state, std::string model, Backend backend) {
   const std::string weights = default_weights_dir() + "/" + model + ".safetensors";
@@ -43,7 +28,7 @@ void BM_Model(benchmark::State& state, std::string model, Backend backend) {
   tbb::global_control threads(tbb::global_control::max_allowed_parallelism, 2);
   const auto p = make_predictor(model, {default_weights_dir(), backend});
   const auto original = parse_perturbation("original");
-  const auto& bs = batches();
+  const auto& bs = generated_batches();
   uint64_t agents = 0;
   for (auto _ : state) {
     tbb::parallel_for(std::size_t{0}, bs.size(), [&](std::size_t i) {

@@ -128,22 +128,35 @@ void BM_RasterOpenCv(benchmark::State& state, RasterBackend backend) {
   set_counters(state, n);
 }
 
+// Building one scene's road index (chords, quads, BVH).
+void BM_RoadSceneBuild(benchmark::State& state) {
+  const Fixture& f = fixture(static_cast<int>(state.range(0)));
+  for (auto _ : state) {
+    const RoadScene road(*f.batch.shards[0], 0);
+    benchmark::DoNotOptimize(road.num_segments());
+  }
+}
+
 // A whole scene: 8 targets x 4 variants. Embree builds the scene's index once
 // (inside the timing); OpenCV redraws everything per raster. range(1) threads
 // each do whole scenes (the sweep's unit of reuse).
-void BM_SceneEmbree(benchmark::State& state) {
+void BM_Scene(benchmark::State& state, RasterBackend backend) {
   const Fixture& f = fixture(static_cast<int>(state.range(0)));
   const int threads = static_cast<int>(state.range(1));
   tbb::global_control limit(tbb::global_control::max_allowed_parallelism, static_cast<std::size_t>(threads));
   uint64_t n = 0;
   for (auto _ : state) {
     tbb::parallel_for(0, threads, [&](int) {
-      const RoadScene road(*f.batch.shards[0], 0);
+      std::unique_ptr<RoadScene> road;
+      if (backend == RasterBackend::kEmbree) road = std::make_unique<RoadScene>(*f.batch.shards[0], 0);
       std::vector<float> out(raster::kFloats);
       SceneContext ctx;
       for (const ModelInput& in : f.inputs)
         for (int s = 0; s < kTargets; ++s) {
-          rasterize_embree(in, s, road, ctx, out.data());
+          if (road)
+            rasterize_embree(in, s, *road, ctx, out.data());
+          else
+            rasterize(in, s, backend, ctx, out.data());
           benchmark::DoNotOptimize(out.data());
         }
     });
@@ -152,29 +165,38 @@ void BM_SceneEmbree(benchmark::State& state) {
   state.counters["scenes/s"] = benchmark::Counter(static_cast<double>(n), benchmark::Counter::kIsRate);
 }
 
-void BM_SceneOpenCv(benchmark::State& state, RasterBackend backend) {
-  const Fixture& f = fixture(static_cast<int>(state.range(0)));
-  const int threads = static_cast<int>(state.range(1));
-  tbb::global_control limit(tbb::global_control::max_allowed_parallelism, static_cast<std::size_t>(threads));
+// Every observed target of the model benchmark's scenes (BM_Model), on 2
+// threads as there: the raster's share of MotionCNN's time per agent.
+void BM_RasterModelScenes(benchmark::State& state) {
+  tbb::global_control limit(tbb::global_control::max_allowed_parallelism, 2);
+  const auto& bs = bench::generated_batches();
+  const auto original = parse_perturbation("original");
   uint64_t n = 0;
   for (auto _ : state) {
-    tbb::parallel_for(0, threads, [&](int) {
+    tbb::parallel_for(std::size_t{0}, bs.size(), [&](std::size_t i) {
+      ModelInput in(bench::kGeneratedBatch);
+      build_model_input(bs[i], original, 0, in);
       std::vector<float> out(raster::kFloats);
       SceneContext ctx;
-      for (const ModelInput& in : f.inputs)
-        for (int s = 0; s < kTargets; ++s) {
-          rasterize(in, s, backend, ctx, out.data());
-          benchmark::DoNotOptimize(out.data());
-        }
+      for (int s = 0; s < bs[i].size(); ++s) {
+        if (!in.observed(s)) continue;
+        rasterize(in, s, RasterBackend::kEmbree, ctx, out.data());
+        benchmark::DoNotOptimize(out.data());
+      }
     });
-    n += static_cast<uint64_t>(threads);
+    for (const auto& b : bs) n += static_cast<uint64_t>(b.size());
   }
-  state.counters["scenes/s"] = benchmark::Counter(static_cast<double>(n), benchmark::Counter::kIsRate);
+  state.counters["agents/s"] = benchmark::Counter(static_cast<double>(n), benchmark::Counter::kIsRate);
 }
 
 const bool kRegistered = [] {
+  benchmark::RegisterBenchmark("BM_RasterModelScenes", BM_RasterModelScenes)->Unit(benchmark::kMillisecond)->UseRealTime();
+  // ratio = raster time / MotionCNN engine time on the same targets (both ms, 2 threads).
+  bench::add_ratio("share of MotionCNN's engine time spent rasterising (embree, 2 threads)", "BM_Model/engine/motioncnn/real_time",
+                   "BM_RasterModelScenes/real_time");
   for (int segs : {1000, 5000, 20000}) {
     const std::string s = std::to_string(segs);
+    benchmark::RegisterBenchmark("BM_RoadSceneBuild", BM_RoadSceneBuild)->Arg(segs)->Unit(benchmark::kMicrosecond);
     benchmark::RegisterBenchmark("BM_Raster/embree", BM_RasterEmbree, false)->Arg(segs)->Unit(benchmark::kMicrosecond);
     benchmark::RegisterBenchmark("BM_Raster/embree_rays", BM_RasterEmbree, true)->Arg(segs)->Unit(benchmark::kMicrosecond);
     benchmark::RegisterBenchmark("BM_Raster/opencv_aa", BM_RasterOpenCv, RasterBackend::kOpenCvAA)->Arg(segs)->Unit(benchmark::kMicrosecond);
@@ -184,9 +206,12 @@ const bool kRegistered = [] {
     bench::add_ratio("raster, " + s + " segments: embree tiles vs embree rays", "BM_Raster/embree/" + s, "BM_Raster/embree_rays/" + s);
     for (int t : {1, 2}) {
       const std::string a = s + "/" + std::to_string(t);
-      benchmark::RegisterBenchmark("BM_Scene/embree", BM_SceneEmbree)->Args({segs, t})->Unit(benchmark::kMillisecond)->UseRealTime();
-      benchmark::RegisterBenchmark("BM_Scene/opencv_aa", BM_SceneOpenCv, RasterBackend::kOpenCvAA)->Args({segs, t})->Unit(benchmark::kMillisecond)->UseRealTime();
-      benchmark::RegisterBenchmark("BM_Scene/opencv_1px", BM_SceneOpenCv, RasterBackend::kOpenCv)->Args({segs, t})->Unit(benchmark::kMillisecond)->UseRealTime();
+      for (auto [name, backend] : {std::pair{"embree", RasterBackend::kEmbree}, std::pair{"opencv_aa", RasterBackend::kOpenCvAA},
+                                   std::pair{"opencv_1px", RasterBackend::kOpenCv}})
+        benchmark::RegisterBenchmark((std::string("BM_Scene/") + name).c_str(), BM_Scene, backend)
+            ->Args({segs, t})
+            ->Unit(benchmark::kMillisecond)
+            ->UseRealTime();
       bench::add_ratio("scene (8 targets x 4 variants), " + s + " segments, " + std::to_string(t) + " thread(s): embree vs opencv LINE_AA",
                        "BM_Scene/embree/" + a + "/real_time", "BM_Scene/opencv_aa/" + a + "/real_time");
       bench::add_ratio("scene (8 targets x 4 variants), " + s + " segments, " + std::to_string(t) + " thread(s): embree vs opencv 1-px",

@@ -152,6 +152,30 @@ TEST_F(Learned, SweepRunsEveryModelOnBothBackends) {
   EXPECT_NE(r.err.find("lstm.safetensors: cannot open"), std::string::npos) << r.err;
 }
 
+TEST_F(Learned, RasterFlagSwitchesMotionCnnsRasteriser) {
+  const std::string w = random_weights("motioncnn");
+  const std::string common = "sweep --data " + dir_->file("val") + " --weights " + w +
+                             " --models motioncnn --no-plots --quiet --perturbations original,noisy_heading --out ";
+  std::map<std::string, nlohmann::json> runs;
+  for (const char* r : {"embree", "embree-rays", "opencv", "opencv-aa"}) {
+    const auto res = testing::run_cli(common + dir_->file(std::string("raster_") + r) + " --raster " + r);
+    ASSERT_EQ(res.exit_code, 0) << r << ": " << res.err;
+    std::ifstream f(dir_->file(std::string("raster_") + r) + "/summary.json");
+    runs[r] = nlohmann::json::parse(f);
+    EXPECT_EQ(runs[r]["config"]["raster"], r);
+  }
+  const auto ade = [&](const char* r, int i) { return runs[r]["results"][i]["min_ade"].get<double>(); };
+  for (int i = 0; i < 2; ++i) {
+    EXPECT_NEAR(ade("embree", i), ade("embree-rays", i), 1e-3 * ade("embree", i));
+    EXPECT_NE(ade("embree", i), ade("opencv", i)) << "the flag reaches the model";
+  }
+  const auto bad = testing::run_cli(common + dir_->file("raster_bad") + " --raster cairo");
+  EXPECT_NE(bad.exit_code, 0);
+  EXPECT_EQ(testing::count_lines(bad.err), 1) << bad.err;
+  EXPECT_NE(bad.err.find("--raster"), std::string::npos) << bad.err;
+  EXPECT_FALSE(std::filesystem::exists(dir_->file("raster_bad") + "/summary.json"));
+}
+
 TEST_F(Learned, TrainingReducesTheLossAndWritesSelfDescribingWeights) {
   TrainConfig cfg;
   cfg.model = "lstm";

@@ -69,9 +69,10 @@ class RoadScene {
   // Road channels 0-2 of the raster for the agent frame `frame` (world -> agent).
   // `keep[feature]` (scene-local) says whether a feature survives map_dropout;
   // null keeps every feature. Writes 3 * raster::kPixels floats.
-  // Per 16 x 16 tile, one BVH point query finds the segments that can reach
-  // it (none: the tile is skipped) and kernels::tile_segment evaluates their
-  // coverage, 16 pixels per vector.
+  // One BVH point query finds the segments that can reach the raster; they
+  // are binned into the 16 x 16 tiles they reach (a tile nothing reaches is
+  // skipped) and kernels::tile_segment evaluates their coverage, 16 pixels
+  // per vector.
   void draw(const kernels::Frame& frame, const uint8_t* keep, float* out) const;
   // The same raster from orthographic rays (16-wide packets over 4 x 4 pixels,
   // empty packets skipped by a point query per tile) with an intersection
