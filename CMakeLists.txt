@@ -44,7 +44,8 @@ file(GLOB TRAJROBUST_SOURCES CONFIGURE_DEPENDS
   ${CMAKE_SOURCE_DIR}/src/reducer/*.cpp
   ${CMAKE_SOURCE_DIR}/src/sweep/*.cpp
   ${CMAKE_SOURCE_DIR}/src/train/*.cpp
-  ${CMAKE_SOURCE_DIR}/datasets/synthetic/*.cpp)
+  ${CMAKE_SOURCE_DIR}/datasets/synthetic/*.cpp
+  ${CMAKE_SOURCE_DIR}/datasets/womd/*.cpp)
 add_library(trajrobust STATIC ${TRAJROBUST_SOURCES})
 target_include_directories(trajrobust PUBLIC ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR})
 target_link_libraries(trajrobust PUBLIC embree Threads::Threads ZLIB::ZLIB TBB::tbb nlohmann_json::nlohmann_json Eigen3::Eigen

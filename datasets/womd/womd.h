@@ -1,0 +1,47 @@
+// The Waymo Open Motion Dataset importer: TFRecord files of `Scenario`
+// protobufs (WOMD v1.1 and later) into the project's Scene, decoded straight
+// from the wire format with the public field numbers of scenario.proto and
+// map.proto (no TensorFlow, no generated code).
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "trajrobust/error.h"
+#include "trajrobust/scene.h"
+
+namespace trajrobust::womd {
+
+// A bad record: names the file and the record's index in it.
+struct RecordError : Error {
+  RecordError(const std::string& file, uint64_t record, const std::string& what)
+      : Error(file + ": record " + std::to_string(record) + ": " + what), file(file), record(record) {}
+  std::string file;
+  uint64_t record;
+};
+
+// One Scenario record's bytes -> Scene. Throws pb::DecodeError or Error
+// (not a Scenario, arrays of disagreeing length, not 91 steps, ...).
+Scene decode_scenario(const uint8_t* data, std::size_t size);
+
+struct ImportOptions {
+  std::string out;                  // dataset folder (shard-NNNNN.trs)
+  uint32_t scenes_per_shard = 100;
+  bool skip_bad = false;            // skip (and list) bad records instead of stopping
+  std::string producer;
+  std::function<void(uint64_t records, uint64_t bytes)> progress;
+};
+
+struct ImportResult {
+  uint64_t files = 0, records = 0, scenes = 0, shards = 0, bytes = 0;
+  std::vector<std::string> skipped;  // "FILE: record N: problem"
+};
+
+// Streams every record of `files` (in order) into shards of `out`. A framing
+// error ends that file (with --skip-bad: listed, and the next file goes on).
+// Shards already written stay whole; nothing is half-written.
+ImportResult import_scenarios(const std::vector<std::string>& files, const ImportOptions& options);
+
+}  // namespace trajrobust::womd
