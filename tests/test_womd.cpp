@@ -7,10 +7,14 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 
+#include <set>
+
+#include "datasets/synthetic/generator.h"
 #include "datasets/womd/protowire.h"
 #include "datasets/womd/tfrecord.h"
 #include "datasets/womd/womd.h"
 #include "tests/test_util.h"
+#include "tests/womd_records.h"
 #include "trajrobust/batch.h"
 #include "trajrobust/rasterizer.h"
 
@@ -123,6 +127,149 @@ TEST(Womd, EmbreeRasterAgreesWithOpenCvOnTheRealMap) {
     EXPECT_GE(inter[c] / uni[c], 0.9) << "channel " << c;
     if (c < raster::kRoadChannels) std::printf("real map, road channel %d IoU against LINE_AA: %.3f\n", c, inter[c] / uni[c]);
   }
+}
+
+}  // namespace
+}  // namespace trajrobust
+
+namespace trajrobust {
+namespace {
+
+std::string write_records(const testing::TempDir& dir, const std::string& name, const std::vector<std::vector<uint8_t>>& payloads) {
+  std::vector<uint8_t> file;
+  for (const auto& p : payloads) womd::append_tfrecord(file, p);
+  const std::string path = dir.file(name);
+  testing::write_bytes(path, std::vector<char>(file.begin(), file.end()));
+  return path;
+}
+
+TEST(Womd, BuiltRecordsRoundTripThroughShards) {
+  testing::TempDir dir;
+  std::vector<Scene> scenes;
+  std::vector<std::vector<uint8_t>> payloads;
+  for (uint64_t i = 0; i < 5; ++i) {
+    scenes.push_back(synth::generate_scene(31, i));
+    payloads.push_back(testing::scenario_record(scenes.back()));
+  }
+  const std::string file = write_records(dir, "built.tfrecord", payloads);
+  womd::ImportOptions opt;
+  opt.out = dir.file("out");
+  opt.scenes_per_shard = 2;
+  const auto res = womd::import_scenarios({file}, opt);
+  EXPECT_EQ(res.scenes, 5u);
+  EXPECT_EQ(res.shards, 3u);
+  std::set<MapKind> kinds;
+  std::size_t scene = 0;
+  for (const auto& path : list_shards({opt.out})) {
+    const auto sh = Shard::open(path, Verify::kFull);
+    for (uint32_t k = 0; k < sh->num_scenes(); ++k, ++scene) {
+      const Scene got = sh->materialize(k);
+      const Scene& want = scenes[scene];
+      ASSERT_EQ(got.scenario_id, want.scenario_id);
+      ASSERT_EQ(got.agents.size(), want.agents.size());
+      for (std::size_t a = 0; a < want.agents.size(); ++a) {
+        EXPECT_EQ(got.agents[a].id, want.agents[a].id);
+        EXPECT_EQ(got.agents[a].type, want.agents[a].type);
+        EXPECT_EQ(got.agents[a].predict, want.agents[a].predict);
+        for (int t = 0; t < kSteps; ++t) {
+          ASSERT_EQ(got.agents[a].valid[t], want.agents[a].valid[t]);
+          if (!want.agents[a].valid[t]) continue;
+          EXPECT_EQ(got.agents[a].x[t], want.agents[a].x[t]);
+          EXPECT_EQ(got.agents[a].heading[t], want.agents[a].heading[t]);
+        }
+      }
+      ASSERT_EQ(got.map.size(), want.map.size());
+      for (std::size_t m = 0; m < want.map.size(); ++m) {
+        EXPECT_EQ(got.map[m].kind, want.map[m].kind);
+        EXPECT_EQ(got.map[m].subtype, want.map[m].subtype);
+        ASSERT_EQ(got.map[m].points.size(), want.map[m].points.size());
+        kinds.insert(got.map[m].kind);
+      }
+      EXPECT_EQ(got.signals.size(), want.signals.size());
+    }
+  }
+  EXPECT_EQ(scene, 5u);
+  EXPECT_EQ(kinds.size(), static_cast<std::size_t>(kMapKindCount)) << "the built records cover every map kind";
+}
+
+struct BadCase {
+  const char* name;
+  std::string expect;  // in the error
+};
+
+TEST(Womd, BadRecordsNameTheFileAndRecordAndSkipBadGoesOn) {
+  testing::TempDir dir;
+  std::vector<std::vector<uint8_t>> good;
+  for (uint64_t i = 0; i < 3; ++i) good.push_back(testing::scenario_record(synth::generate_scene(32, i)));
+  std::vector<uint8_t> file;
+  for (const auto& p : good) womd::append_tfrecord(file, p);
+  const std::size_t second = 12 + good[0].size() + 4;  // offset of record 1
+
+  const auto bad_file = [&](const std::string& name, const std::vector<uint8_t>& bytes) {
+    const std::string path = dir.file(name);
+    testing::write_bytes(path, std::vector<char>(bytes.begin(), bytes.end()));
+    return path;
+  };
+  std::vector<std::pair<std::string, std::string>> cases;  // path, expected text
+  {
+    auto b = file;
+    b[second + 12 + 40] ^= 0x5A;  // a payload byte of record 1
+    cases.emplace_back(bad_file("crc.tfrecord", b), "record 1: payload CRC mismatch");
+  }
+  {
+    auto b = file;
+    b.resize(second + 12 + 100);  // record 1 cut short
+    cases.emplace_back(bad_file("truncated.tfrecord", b), "record 1: length");
+  }
+  {
+    auto b = file;
+    b[second + 3] ^= 0x01;  // record 1's length
+    cases.emplace_back(bad_file("length.tfrecord", b), "record 1: length CRC mismatch");
+  }
+  {
+    auto b = file;
+    b.resize(second + 7);  // record 1's header cut short
+    cases.emplace_back(bad_file("header.tfrecord", b), "record 1: truncated");
+  }
+  {
+    std::vector<uint8_t> junk(300);
+    for (std::size_t i = 0; i < junk.size(); ++i) junk[i] = static_cast<uint8_t>(i * 37 + 11);
+    cases.emplace_back(write_records(dir, "junk.tfrecord", {good[0], junk, good[2]}), "record 1: not a valid Scenario");
+  }
+  {
+    testing::PbWriter w;  // a well-formed message that is not a Scenario
+    w.string_field(1, "features");
+    cases.emplace_back(write_records(dir, "other.tfrecord", {good[0], w.bytes, good[2]}), "record 1: not a Scenario");
+  }
+  {
+    testing::RecordKnobs k;
+    k.drop_state_of_track = 2;
+    cases.emplace_back(write_records(dir, "short.tfrecord", {good[0], testing::scenario_record(synth::generate_scene(32, 1), k), good[2]}),
+                       "record 1: track 2 has 90 states, not 91");
+  }
+  for (const auto& [path, expect] : cases) {
+    const std::string out = dir.file("out_" + std::filesystem::path(path).stem().string());
+    auto r = testing::run_cli("import-womd " + path + " --out " + out + " --scenes-per-shard 1 --quiet");
+    EXPECT_EQ(r.exit_code, 1) << path;
+    EXPECT_EQ(testing::count_lines(r.err), 1) << r.err;
+    EXPECT_NE(r.err.find(path + ": " + expect), std::string::npos) << r.err;
+    // Record 0 was imported before the failure and stays whole.
+    ASSERT_EQ(list_shards({out}).size(), 1u) << path;
+    EXPECT_EQ(Shard::open(list_shards({out}).front(), Verify::kFull)->num_scenes(), 1u);
+    // --skip-bad: the bad record is listed, the good ones are imported.
+    r = testing::run_cli("import-womd " + path + " --out " + out + " --scenes-per-shard 1 --skip-bad");
+    EXPECT_EQ(r.exit_code, 0) << r.err;
+    EXPECT_NE(r.err.find("skipped: " + path + ": " + expect), std::string::npos) << r.err;
+    const bool framing = expect.find("CRC") != std::string::npos || expect.find("length") != std::string::npos ||
+                         expect.find("truncated") != std::string::npos;
+    EXPECT_EQ(list_shards({out}).size(), framing ? 1u : 2u) << path << ": a framing error ends the file, a bad record only itself";
+  }
+  // Nonsense arguments.
+  auto r = testing::run_cli("import-womd " + dir.file("missing.tfrecord") + " --out " + dir.file("x"));
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("missing.tfrecord: no such file"), std::string::npos) << r.err;
+  r = testing::run_cli("import-womd --out " + dir.file("x"));
+  EXPECT_EQ(r.exit_code, 2) << r.err;
 }
 
 }  // namespace
