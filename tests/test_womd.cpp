@@ -274,3 +274,45 @@ TEST(Womd, BadRecordsNameTheFileAndRecordAndSkipBadGoesOn) {
 
 }  // namespace
 }  // namespace trajrobust
+namespace trajrobust {
+namespace {
+
+TEST(Womd, RealExampleRecordImportsAsTheSameKindOfScene) {
+  const std::string path = kFixtures + "/motion_data_one_example.tfrecord";
+  if (!std::filesystem::exists(path)) GTEST_SKIP() << "the real WOMD fixture is not here (" << path << "): ../shared is absent";
+  const auto payload = only_record(path);
+  womd::ExampleFeatures ex;
+  ASSERT_TRUE(womd::is_example(payload.data(), payload.size(), ex));
+  const Scene s = womd::decode_record(payload.data(), payload.size());
+  EXPECT_FALSE(s.scenario_id.empty());
+  EXPECT_GT(s.agents.size(), 10u);
+  EXPECT_LE(s.agents.size(), 128u);
+  int predict = 0;
+  for (const auto& a : s.agents) predict += a.predict;
+  EXPECT_GE(predict, 1);
+  EXPECT_GE(s.sdc_index, 0);
+  EXPECT_GT(s.map.size(), 50u);
+  std::size_t points = 0;
+  std::set<MapKind> kinds;
+  for (const auto& m : s.map) {
+    points += m.points.size();
+    kinds.insert(m.kind);
+  }
+  EXPECT_GT(points, 1000u);
+  EXPECT_LE(points, 20000u);
+  EXPECT_GE(kinds.size(), 3u);
+  for (int k = 1; k < kSteps; ++k) EXPECT_NEAR(s.timestamps[k] - s.timestamps[k - 1], 0.1, 0.02) << k;
+  // The importer detects the format; the result validates and sweeps.
+  testing::TempDir dir;
+  auto r = testing::run_cli("import-womd " + path + " --out " + dir.file("ex"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  r = testing::run_cli("validate " + dir.file("ex"));
+  ASSERT_EQ(r.exit_code, 0) << r.err << r.out;
+  r = testing::run_cli("sweep --data " + dir.file("ex") + " --models cv --no-plots --quiet --out " + dir.file("run"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  std::printf("tf.Example: %s, %zu agents, %d to predict, %zu map features (%zu points), %zu signals\n", s.scenario_id.c_str(),
+              s.agents.size(), predict, s.map.size(), points, s.signals.size());
+}
+
+}  // namespace
+}  // namespace trajrobust

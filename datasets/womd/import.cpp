@@ -9,6 +9,12 @@
 
 namespace trajrobust::womd {
 
+Scene decode_record(const uint8_t* data, std::size_t size) {
+  ExampleFeatures ex;
+  if (is_example(data, size, ex)) return example_to_scene(ex);
+  return decode_scenario(data, size);
+}
+
 ImportResult import_scenarios(const std::vector<std::string>& files, const ImportOptions& opt) {
   if (opt.scenes_per_shard == 0) throw Error("--scenes-per-shard: must be at least 1");
   std::error_code ec;
@@ -36,7 +42,7 @@ ImportResult import_scenarios(const std::vector<std::string>& files, const Impor
       }
       ++res.records;
       try {
-        pending.push_back(decode_scenario(payload.data(), payload.size()));
+        pending.push_back(decode_record(payload.data(), payload.size()));
       } catch (const std::exception& e) {
         RecordError err(file, reader.index(), std::string(dynamic_cast<const pb::DecodeError*>(&e) ? "not a valid Scenario: " : "") + e.what());
         if (!opt.skip_bad) throw err;

@@ -6,6 +6,7 @@
 
 #include <cstdint>
 #include <functional>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -22,9 +23,29 @@ struct RecordError : Error {
   uint64_t record;
 };
 
+// One record's bytes -> Scene, a Scenario or a tf.Example, detected.
+Scene decode_record(const uint8_t* data, std::size_t size);
 // One Scenario record's bytes -> Scene. Throws pb::DecodeError or Error
 // (not a Scenario, arrays of disagreeing length, not 91 steps, ...).
 Scene decode_scenario(const uint8_t* data, std::size_t size);
+
+// A tf.Example's named lists (example.proto / feature.proto).
+struct ExampleFeatures {
+  struct List {
+    std::vector<float> floats;
+    std::vector<int64_t> ints;
+    std::vector<std::string> bytes;
+  };
+  std::map<std::string, List> lists;
+};
+ExampleFeatures decode_example_features(const uint8_t* data, std::size_t size);
+// Whether a record is a tf.Example (it decodes as one and has WOMD's keys); fills `out`.
+bool is_example(const uint8_t* data, std::size_t size, ExampleFeatures& out);
+// A v1.0 tf.Example -> Scene: agent slots with any valid step become tracks,
+// consecutive roadgraph samples with one id become one map feature, traffic
+// light slots become one signal per lane. Throws Error naming a missing key
+// or arrays that disagree in length.
+Scene example_to_scene(const ExampleFeatures& ex);
 
 struct ImportOptions {
   std::string out;                  // dataset folder (shard-NNNNN.trs)
