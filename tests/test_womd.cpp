@@ -2,6 +2,7 @@
 // read in place) and on records built here; the Embree raster's agreement
 // with OpenCV on the real map.
 #include <gtest/gtest.h>
+#include <tbb/global_control.h>
 
 #include <filesystem>
 #include <fstream>
@@ -14,7 +15,7 @@
 #include "datasets/womd/tfrecord.h"
 #include "datasets/womd/womd.h"
 #include "tests/test_util.h"
-#include "tests/womd_records.h"
+#include "datasets/womd/scenario_encoder.h"
 #include "trajrobust/batch.h"
 #include "trajrobust/rasterizer.h"
 
@@ -149,7 +150,7 @@ TEST(Womd, BuiltRecordsRoundTripThroughShards) {
   std::vector<std::vector<uint8_t>> payloads;
   for (uint64_t i = 0; i < 5; ++i) {
     scenes.push_back(synth::generate_scene(31, i));
-    payloads.push_back(testing::scenario_record(scenes.back()));
+    payloads.push_back(womd::encode_scenario(scenes.back()));
   }
   const std::string file = write_records(dir, "built.tfrecord", payloads);
   womd::ImportOptions opt;
@@ -190,6 +191,16 @@ TEST(Womd, BuiltRecordsRoundTripThroughShards) {
   }
   EXPECT_EQ(scene, 5u);
   EXPECT_EQ(kinds.size(), static_cast<std::size_t>(kMapKindCount)) << "the built records cover every map kind";
+  // One thread gives the same shards, byte for byte.
+  {
+    tbb::global_control one(tbb::global_control::max_allowed_parallelism, 1);
+    womd::ImportOptions single = opt;
+    single.out = dir.file("out1");
+    womd::import_scenarios({file}, single);
+  }
+  const auto a = list_shards({opt.out}), b = list_shards({dir.file("out1")});
+  ASSERT_EQ(a.size(), b.size());
+  for (std::size_t i = 0; i < a.size(); ++i) EXPECT_EQ(testing::read_bytes(a[i]), testing::read_bytes(b[i])) << a[i];
 }
 
 struct BadCase {
@@ -200,7 +211,7 @@ struct BadCase {
 TEST(Womd, BadRecordsNameTheFileAndRecordAndSkipBadGoesOn) {
   testing::TempDir dir;
   std::vector<std::vector<uint8_t>> good;
-  for (uint64_t i = 0; i < 3; ++i) good.push_back(testing::scenario_record(synth::generate_scene(32, i)));
+  for (uint64_t i = 0; i < 3; ++i) good.push_back(womd::encode_scenario(synth::generate_scene(32, i)));
   std::vector<uint8_t> file;
   for (const auto& p : good) womd::append_tfrecord(file, p);
   const std::size_t second = 12 + good[0].size() + 4;  // offset of record 1
@@ -237,14 +248,14 @@ TEST(Womd, BadRecordsNameTheFileAndRecordAndSkipBadGoesOn) {
     cases.emplace_back(write_records(dir, "junk.tfrecord", {good[0], junk, good[2]}), "record 1: not a valid Scenario");
   }
   {
-    testing::PbWriter w;  // a well-formed message that is not a Scenario
+    womd::PbWriter w;  // a well-formed message that is not a Scenario
     w.string_field(1, "features");
     cases.emplace_back(write_records(dir, "other.tfrecord", {good[0], w.bytes, good[2]}), "record 1: not a Scenario");
   }
   {
-    testing::RecordKnobs k;
+    womd::EncodeKnobs k;
     k.drop_state_of_track = 2;
-    cases.emplace_back(write_records(dir, "short.tfrecord", {good[0], testing::scenario_record(synth::generate_scene(32, 1), k), good[2]}),
+    cases.emplace_back(write_records(dir, "short.tfrecord", {good[0], womd::encode_scenario(synth::generate_scene(32, 1), k), good[2]}),
                        "record 1: track 2 has 90 states, not 91");
   }
   for (const auto& [path, expect] : cases) {

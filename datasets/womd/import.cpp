@@ -1,5 +1,10 @@
 // Streaming WOMD import: records -> scenes -> shards, one shard's scenes in memory.
+#include <tbb/parallel_pipeline.h>
+#include <tbb/task_arena.h>
+
 #include <filesystem>
+#include <memory>
+#include <optional>
 
 #include "datasets/womd/protowire.h"
 #include "datasets/womd/tfrecord.h"
@@ -15,6 +20,21 @@ Scene decode_record(const uint8_t* data, std::size_t size) {
   return decode_scenario(data, size);
 }
 
+namespace {
+
+// One record on its way through the pipeline.
+struct Item {
+  std::string file;
+  uint64_t record = 0;
+  std::vector<uint8_t> payload;
+  std::optional<Scene> scene;
+  std::string error;       // a record that is not a valid scene
+  std::string framing;     // a framing error: the rest of the file is skipped
+  bool fatal = false;      // without --skip-bad: stop here
+};
+
+}  // namespace
+
 ImportResult import_scenarios(const std::vector<std::string>& files, const ImportOptions& opt) {
   if (opt.scenes_per_shard == 0) throw Error("--scenes-per-shard: must be at least 1");
   std::error_code ec;
@@ -28,40 +48,91 @@ ImportResult import_scenarios(const std::vector<std::string>& files, const Impor
     ++res.shards;
     pending.clear();
   };
-  std::vector<uint8_t> payload;
-  for (const std::string& file : files) {
-    TfRecordReader reader(file);
-    ++res.files;
-    while (true) {
-      try {
-        if (!reader.next(payload)) break;
-      } catch (const RecordError& e) {
-        if (!opt.skip_bad) throw;
-        res.skipped.push_back(std::string(e.what()) + " (the rest of the file is skipped)");
-        break;
-      }
-      ++res.records;
-      try {
-        pending.push_back(decode_record(payload.data(), payload.size()));
-      } catch (const std::exception& e) {
-        RecordError err(file, reader.index(), std::string(dynamic_cast<const pb::DecodeError*>(&e) ? "not a valid Scenario: " : "") + e.what());
-        if (!opt.skip_bad) throw err;
-        res.skipped.push_back(err.what());
-        continue;
-      }
-      ++res.scenes;
-      if (pending.size() == opt.scenes_per_shard) flush();
-      if (opt.progress) opt.progress(res.records, res.bytes + reader.bytes_read());
-    }
-    res.bytes += reader.bytes_read();
-  }
-  flush();
+
+  // Read (serial, in file order) -> decode (parallel) -> shard (serial, in order):
+  // a bounded number of records in flight, so memory stays flat.
+  std::size_t next_file = 0;
+  std::unique_ptr<TfRecordReader> reader;
+  uint64_t bytes_done = 0;
+  std::optional<std::string> stop;  // the first fatal error, in record order
+  const std::size_t tokens = 4 * static_cast<std::size_t>(tbb::this_task_arena::max_concurrency());
+  tbb::parallel_pipeline(
+      tokens,
+      tbb::make_filter<void, std::shared_ptr<Item>>(tbb::filter_mode::serial_in_order,
+                                                    [&](tbb::flow_control& fc) -> std::shared_ptr<Item> {
+        while (true) {
+          if (stop) {
+            fc.stop();
+            return nullptr;
+          }
+          if (!reader) {
+            if (next_file == files.size()) {
+              fc.stop();
+              return nullptr;
+            }
+            reader = std::make_unique<TfRecordReader>(files[next_file++]);
+            ++res.files;
+          }
+          auto item = std::make_shared<Item>();
+          item->file = files[next_file - 1];
+          try {
+            if (!reader->next(item->payload)) {
+              bytes_done += reader->bytes_read();
+              reader.reset();
+              continue;
+            }
+          } catch (const RecordError& e) {
+            item->framing = e.what();
+            item->fatal = !opt.skip_bad;
+            if (item->fatal) stop = item->framing;
+            bytes_done += reader->bytes_read();
+            reader.reset();
+            return item;
+          }
+          item->record = reader->index();
+          return item;
+        }
+      }) &
+      tbb::make_filter<std::shared_ptr<Item>, std::shared_ptr<Item>>(tbb::filter_mode::parallel, [&](std::shared_ptr<Item> item) {
+        if (!item->framing.empty()) return item;
+        try {
+          item->scene = decode_record(item->payload.data(), item->payload.size());
+        } catch (const std::exception& e) {
+          item->error = RecordError(item->file, item->record,
+                                    std::string(dynamic_cast<const pb::DecodeError*>(&e) ? "not a valid Scenario: " : "") + e.what())
+                            .what();
+          item->fatal = !opt.skip_bad;
+        }
+        item->payload = {};
+        return item;
+      }) &
+      tbb::make_filter<std::shared_ptr<Item>, void>(tbb::filter_mode::serial_in_order, [&](std::shared_ptr<Item> item) {
+        if (res.fatal_error) return;  // after the first fatal record nothing more is imported
+        if (!item->framing.empty()) {
+          if (item->fatal) res.fatal_error = item->framing;
+          else res.skipped.push_back(item->framing + " (the rest of the file is skipped)");
+          return;
+        }
+        ++res.records;
+        if (!item->error.empty()) {
+          if (item->fatal) res.fatal_error = item->error;
+          else res.skipped.push_back(item->error);
+          return;
+        }
+        pending.push_back(std::move(*item->scene));
+        ++res.scenes;
+        if (pending.size() == opt.scenes_per_shard) flush();
+        if (opt.progress) opt.progress(res.records, bytes_done);
+      }));
+  res.bytes = bytes_done + (reader ? reader->bytes_read() : 0);
+  flush();  // what was imported before a fatal error stays, whole
   // The folder holds exactly this import: shards left by an earlier, larger one go.
   for (uint64_t i = res.shards;; ++i) {
     const auto stale = std::filesystem::path(opt.out) / shard_file_name(i);
     if (!std::filesystem::exists(stale)) break;
     std::filesystem::remove(stale, ec);
   }
+  if (res.fatal_error) throw Error(*res.fatal_error);
   return res;
 }
 

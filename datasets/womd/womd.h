@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <functional>
 #include <map>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -58,11 +59,15 @@ struct ImportOptions {
 struct ImportResult {
   uint64_t files = 0, records = 0, scenes = 0, shards = 0, bytes = 0;
   std::vector<std::string> skipped;  // "FILE: record N: problem"
+  std::optional<std::string> fatal_error;  // (internal) the record that stopped the import
 };
 
-// Streams every record of `files` (in order) into shards of `out`. A framing
-// error ends that file (with --skip-bad: listed, and the next file goes on).
-// Shards already written stay whole; nothing is half-written.
+// Streams every record of `files` (in order) into shards of `out`, decoding
+// in parallel on the current TBB arena (a bounded number of records in
+// flight). A framing error ends that file (with --skip-bad: listed, and the
+// next file goes on). The shards hold the records in file order whatever the
+// thread count. On an error, the scenes before the bad record are written
+// (whole shards, temp file and rename) and the error is thrown.
 ImportResult import_scenarios(const std::vector<std::string>& files, const ImportOptions& options);
 
 }  // namespace trajrobust::womd

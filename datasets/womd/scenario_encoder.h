@@ -1,5 +1,6 @@
-// Builds Scenario records (scenario.proto's wire format) from a Scene, for
-// the importer's tests: a minimal protobuf writer, with knobs to break them.
+// Encodes a Scene as a Scenario record (scenario.proto's wire format): the
+// importer's inverse, for tests and benchmarks (records built to full WOMD
+// size), with knobs to break the records the way bad files are broken.
 #pragma once
 
 #include <cstdint>
@@ -9,7 +10,7 @@
 
 #include "trajrobust/scene.h"
 
-namespace trajrobust::testing {
+namespace trajrobust::womd {
 
 class PbWriter {
  public:
@@ -46,7 +47,7 @@ class PbWriter {
   void string_field(uint32_t field, const std::string& s) { bytes_field(field, std::vector<uint8_t>(s.begin(), s.end())); }
 };
 
-struct RecordKnobs {
+struct EncodeKnobs {
   int drop_state_of_track = -1;  // this track gets 90 states
   bool unknown_fields = true;    // sprinkle fields this schema does not have
 };
@@ -59,7 +60,7 @@ inline std::vector<uint8_t> map_point_bytes(const MapPoint& p) {
   return w.bytes;
 }
 
-inline std::vector<uint8_t> scenario_record(const Scene& s, const RecordKnobs& knobs = {}) {
+inline std::vector<uint8_t> encode_scenario(const Scene& s, const EncodeKnobs& knobs = {}) {
   PbWriter w;
   if (knobs.unknown_fields) w.string_field(99, "a field from the future");
   {  // timestamps, packed
@@ -151,4 +152,4 @@ inline std::vector<uint8_t> scenario_record(const Scene& s, const RecordKnobs& k
   return w.bytes;
 }
 
-}  // namespace trajrobust::testing
+}  // namespace trajrobust::womd
