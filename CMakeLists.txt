@@ -23,6 +23,7 @@ find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 # libtorch from Debian (libtorch-dev): training and the reference backend.
 find_package(Torch REQUIRED)
 find_package(embree 3.13 REQUIRED)
+find_package(LibXml2 REQUIRED)
 # OpenCV's component -dev packages (core, imgproc, imgcodecs) ship no CMake
 # config (that comes with the whole libopencv-dev), so find them directly.
 find_path(OpenCV_INCLUDE_DIRS opencv2/imgproc.hpp PATH_SUFFIXES opencv4 REQUIRED)
@@ -45,10 +46,11 @@ file(GLOB TRAJROBUST_SOURCES CONFIGURE_DEPENDS
   ${CMAKE_SOURCE_DIR}/src/sweep/*.cpp
   ${CMAKE_SOURCE_DIR}/src/train/*.cpp
   ${CMAKE_SOURCE_DIR}/datasets/synthetic/*.cpp
-  ${CMAKE_SOURCE_DIR}/datasets/womd/*.cpp)
+  ${CMAKE_SOURCE_DIR}/datasets/womd/*.cpp
+  ${CMAKE_SOURCE_DIR}/datasets/sumo/*.cpp)
 add_library(trajrobust STATIC ${TRAJROBUST_SOURCES})
 target_include_directories(trajrobust PUBLIC ${CMAKE_SOURCE_DIR}/include ${CMAKE_SOURCE_DIR})
-target_link_libraries(trajrobust PUBLIC embree Threads::Threads ZLIB::ZLIB TBB::tbb nlohmann_json::nlohmann_json Eigen3::Eigen
+target_link_libraries(trajrobust PUBLIC embree LibXml2::LibXml2 Threads::Threads ZLIB::ZLIB TBB::tbb nlohmann_json::nlohmann_json Eigen3::Eigen
   ${TORCH_LIBRARIES} ${OpenCV_LIBS})
 target_include_directories(trajrobust PUBLIC ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(trajrobust PUBLIC TRAJROBUST_VERSION="${PROJECT_VERSION}"
@@ -75,9 +77,11 @@ if(TRAJROBUST_BUILD_TESTS)
     TRAJROBUST_CLI_PATH="$<TARGET_FILE:trajrobust_cli>"
     TRAJROBUST_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
   add_dependencies(trajrobust_tests trajrobust_cli)
-  # Tests whose name has "Slow" go to the slow tier (ctest -L slow).
-  gtest_discover_tests(trajrobust_tests DISCOVERY_TIMEOUT 60
+  # Tests whose name has "Slow" go to the slow tier (ctest -L slow), the rest to default.
+  gtest_discover_tests(trajrobust_tests DISCOVERY_TIMEOUT 60 TEST_FILTER "-*Slow*"
     PROPERTIES LABELS default)
+  gtest_discover_tests(trajrobust_tests DISCOVERY_TIMEOUT 60 TEST_FILTER "*Slow*"
+    PROPERTIES LABELS slow)
 endif()
 
 if(TRAJROBUST_BUILD_BENCH)

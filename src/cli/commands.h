@@ -11,5 +11,6 @@ int cmd_sweep(int argc, char** argv);
 int cmd_perturbations(int argc, char** argv);
 int cmd_train(int argc, char** argv);
 int cmd_import_womd(int argc, char** argv);
+int cmd_import_sumo(int argc, char** argv);
 
 }  // namespace trajrobust::cli

@@ -25,7 +25,8 @@ constexpr Command kCommands[] = {
     {"sweep", trajrobust::cli::cmd_sweep, "run models on original and perturbed inputs, write metrics and plots"},
     {"perturbations", trajrobust::cli::cmd_perturbations, "list the perturbations and their parameters"},
     {"train", trajrobust::cli::cmd_train, "train a learned model with libtorch"},
-    {"import-womd", trajrobust::cli::cmd_import_womd, "import Waymo Open Motion Dataset Scenario TFRecords into shards"},
+    {"import-womd", trajrobust::cli::cmd_import_womd, "import Waymo Open Motion Dataset TFRecords (Scenario or tf.Example) into shards"},
+    {"import-sumo", trajrobust::cli::cmd_import_sumo, "convert a SUMO network and floating-car data into shards"},
 };
 
 constexpr int kExitError = 1;
