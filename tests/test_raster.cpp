@@ -9,6 +9,7 @@
 #include <cstring>
 
 #include "datasets/synthetic/generator.h"
+#include "tests/raster_agreement.h"
 #include "tests/test_util.h"
 #include "trajrobust/batch.h"
 #include "trajrobust/dataset_writer.h"
@@ -18,35 +19,14 @@
 namespace trajrobust {
 namespace {
 
-// Agreement: a pixel is on in a channel when it is at least half lit.
-constexpr float kOnThreshold = 0.5f;
+using testing::Iou;
+using testing::rotated;
+
 constexpr double kMinIou = 0.9;
 // Channels with fewer on pixels than this over the whole test are not judged.
 constexpr double kMinPixels = 200;
 // The headings (radians added to each target's frame) the agreement covers.
 const float kRotations[] = {0.f, 0.3f, 0.785398f, 1.5708f, 2.4f, 3.14159f};
-
-struct Iou {
-  double inter = 0, uni = 0;
-  void add(bool a, bool b) {
-    inter += a && b;
-    uni += a || b;
-  }
-  double value() const { return uni > 0 ? inter / uni : 1.0; }
-};
-
-ModelInput rotated(const ModelInput& in, float angle) {
-  ModelInput r = in;
-  const float c = std::cos(angle), s = std::sin(angle);
-  for (std::size_t i = 0; i < r.frame.size(); ++i) {
-    auto& f = r.frame[i];
-    const float nc = f.cos_h * c - f.sin_h * s, ns = f.sin_h * c + f.cos_h * s;
-    f.cos_h = nc;
-    f.sin_h = ns;
-    r.frame_heading[i] += angle;
-  }
-  return r;
-}
 
 class Raster : public ::testing::Test {
  protected:
@@ -87,16 +67,14 @@ TEST_F(Raster, EmbreeAgreesWithOpenCvAtEveryHeading) {
         rasterize(r, s, RasterBackend::kEmbree, ctx, e.data());
         rasterize(r, s, RasterBackend::kOpenCvAA, ctx, aa.data());
         rasterize(r, s, RasterBackend::kOpenCv, ctx, l8.data());
-        for (int c = 0; c < raster::kChannels; ++c)
-          for (std::size_t p = 0; p < raster::kPixels; ++p) {
-            const std::size_t i = static_cast<std::size_t>(c) * raster::kPixels + p;
-            if (c < raster::kRoadChannels) {
-              road[c].add(e[i] >= kOnThreshold, aa[i] >= kOnThreshold);
-              road_l8[c].add(e[i] >= kOnThreshold, l8[i] >= kOnThreshold);
-            } else {
-              boxes[c].add(e[i] >= kOnThreshold, l8[i] >= kOnThreshold);
-            }
+        for (int c = 0; c < raster::kChannels; ++c) {
+          if (c < raster::kRoadChannels) {
+            road[c].add_channel(e.data(), aa.data(), c);
+            road_l8[c].add_channel(e.data(), l8.data(), c);
+          } else {
+            boxes[c].add_channel(e.data(), l8.data(), c);
           }
+        }
       }
     }
   }

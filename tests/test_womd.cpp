@@ -14,6 +14,7 @@
 #include "datasets/womd/protowire.h"
 #include "datasets/womd/tfrecord.h"
 #include "datasets/womd/womd.h"
+#include "tests/raster_agreement.h"
 #include "tests/test_util.h"
 #include "datasets/womd/scenario_encoder.h"
 #include "trajrobust/batch.h"
@@ -100,33 +101,21 @@ TEST(Womd, EmbreeRasterAgreesWithOpenCvOnTheRealMap) {
   EXPECT_GT(road.num_segments(), 1000);
   std::vector<float> e(raster::kFloats), aa(raster::kFloats), l8(raster::kFloats);
   SceneContext ctx;
-  double inter[raster::kChannels] = {}, uni[raster::kChannels] = {};
+  testing::Iou iou[raster::kChannels];
   for (float angle : {0.f, 0.3f, 0.785398f, 1.5708f, 2.4f, 3.14159f}) {
-    ModelInput r = in;
-    for (int s = 0; s < b.size(); ++s) {
-      auto& fr = r.frame[static_cast<std::size_t>(s)];
-      const float c = std::cos(angle), sn = std::sin(angle), nc = fr.cos_h * c - fr.sin_h * sn;
-      fr.sin_h = fr.sin_h * c + fr.cos_h * sn;
-      fr.cos_h = nc;
-      r.frame_heading[static_cast<std::size_t>(s)] += angle;
-    }
+    const ModelInput r = testing::rotated(in, angle);
     for (int s = 0; s < b.size(); ++s) {
       rasterize(r, s, RasterBackend::kEmbree, ctx, e.data());
       rasterize(r, s, RasterBackend::kOpenCvAA, ctx, aa.data());
       rasterize(r, s, RasterBackend::kOpenCv, ctx, l8.data());
-      for (int c = 0; c < raster::kChannels; ++c)
-        for (std::size_t p = 0; p < raster::kPixels; ++p) {
-          const std::size_t i = static_cast<std::size_t>(c) * raster::kPixels + p;
-          const bool a = e[i] >= 0.5f, o = (c < raster::kRoadChannels ? aa[i] : l8[i]) >= 0.5f;
-          inter[c] += a && o;
-          uni[c] += a || o;
-        }
+      // Roads against LINE_AA, boxes against the reference's aliased fill.
+      for (int c = 0; c < raster::kChannels; ++c) iou[c].add_channel(e.data(), c < raster::kRoadChannels ? aa.data() : l8.data(), c);
     }
   }
   for (int c = 0; c < raster::kChannels; ++c) {
-    if (uni[c] < 100) continue;
-    EXPECT_GE(inter[c] / uni[c], 0.9) << "channel " << c;
-    if (c < raster::kRoadChannels) std::printf("real map, road channel %d IoU against LINE_AA: %.3f\n", c, inter[c] / uni[c]);
+    if (iou[c].uni < 100) continue;
+    EXPECT_GE(iou[c].value(), 0.9) << "channel " << c;
+    if (c < raster::kRoadChannels) std::printf("real map, road channel %d IoU against LINE_AA: %.3f\n", c, iou[c].value());
   }
 }
 

@@ -344,22 +344,12 @@ Scene window_scene(const Network& net, const std::deque<Frame>& frames, uint64_t
 }  // namespace
 
 ImportResult import_fcd(const Network& net, const std::string& fcd_path, const ImportOptions& opt) {
-  if (opt.scenes_per_shard == 0) throw Error("--scenes-per-shard: must be at least 1");
   if (!(opt.stride_seconds >= 0.1)) throw Error("--stride: at least 0.1 s");
-  std::error_code ec;
-  std::filesystem::create_directories(opt.out, ec);
-  if (ec) throw Error(opt.out + ": cannot create the dataset folder: " + ec.message());
   const int stride = std::max(1, static_cast<int>(std::lround(opt.stride_seconds * 10)));
   const std::string stem = std::filesystem::path(fcd_path).stem().string();
   ImportResult res;
-  std::vector<Scene> pending;
-  const auto flush = [&] {
-    if (pending.empty()) return;
-    write_shard((std::filesystem::path(opt.out) / shard_file_name(res.shards)).string(), pending, opt.producer);
-    ++res.shards;
-    pending.clear();
-  };
   Xml x(fcd_path);
+  ShardSink sink(opt.out, opt.scenes_per_shard, opt.producer);
   std::deque<Frame> frames;
   bool root = false;
   const auto emit = [&] {
@@ -369,47 +359,47 @@ ImportResult import_fcd(const Network& net, const std::string& fcd_path, const I
       bool any = false;
       for (const auto& a : s.agents) any = any || a.predict;
       if (any) {  // a window nothing can be predicted in is not a scene
-        pending.push_back(std::move(s));
+        sink.push(std::move(s));
         ++res.scenes;
-        if (pending.size() == opt.scenes_per_shard) flush();
       }
       for (int i = 0; i < stride && !frames.empty(); ++i) frames.pop_front();
     }
   };
-  while (x.next_element()) {
-    const std::string n = x.name();
-    if (!root) {
-      if (n != "fcd-export") x.fail("not SUMO floating-car data: the root element is <" + n + ">, not <fcd-export>");
-      root = true;
-    } else if (n == "timestep") {
-      const double t = x.number("time");
-      if (!frames.empty() && std::fabs(t - frames.back().time - 0.1) > 1e-6)
-        x.fail("time " + std::to_string(t) + " follows " + std::to_string(frames.back().time) +
-               ": the FCD must have a 0.1 s step (sumo --step-length 0.1)");
-      emit();
-      frames.push_back({t, {}});
-      ++res.steps;
-    } else if (n == "vehicle" || n == "person") {
-      if (frames.empty()) x.fail("<" + n + "> outside a <timestep>");
-      Obs o;
-      o.id = x.attr("id");
-      o.person = n == "person";
-      o.type = x.attr("type");
-      o.x = x.number("x");
-      o.y = x.number("y");
-      o.angle = x.number("angle");
-      o.speed = x.number("speed", 0);
-      frames.back().obs.push_back(std::move(o));
+  try {
+    while (x.next_element()) {
+      const std::string n = x.name();
+      if (!root) {
+        if (n != "fcd-export") x.fail("not SUMO floating-car data: the root element is <" + n + ">, not <fcd-export>");
+        root = true;
+      } else if (n == "timestep") {
+        const double t = x.number("time");
+        if (!frames.empty() && std::fabs(t - frames.back().time - 0.1) > 1e-6)
+          x.fail("time " + std::to_string(t) + " follows " + std::to_string(frames.back().time) +
+                 ": the FCD must have a 0.1 s step (sumo --step-length 0.1)");
+        emit();
+        frames.push_back({t, {}});
+        ++res.steps;
+      } else if (n == "vehicle" || n == "person") {
+        if (frames.empty()) x.fail("<" + n + "> outside a <timestep>");
+        Obs o;
+        o.id = x.attr("id");
+        o.person = n == "person";
+        o.type = x.attr("type");
+        o.x = x.number("x");
+        o.y = x.number("y");
+        o.angle = x.number("angle");
+        o.speed = x.number("speed", 0);
+        frames.back().obs.push_back(std::move(o));
+      }
     }
+  } catch (...) {
+    sink.finish();  // the scenes before the bad step stay, in whole shards
+    throw;
   }
   if (!root) throw Error(fcd_path + ": empty file");
   emit();
-  flush();
-  for (uint64_t i = res.shards;; ++i) {
-    const auto stale = std::filesystem::path(opt.out) / shard_file_name(i);
-    if (!std::filesystem::exists(stale)) break;
-    std::filesystem::remove(stale, ec);
-  }
+  sink.finish();
+  res.shards = sink.shards();
   return res;
 }
 

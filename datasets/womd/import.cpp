@@ -36,18 +36,8 @@ struct Item {
 }  // namespace
 
 ImportResult import_scenarios(const std::vector<std::string>& files, const ImportOptions& opt) {
-  if (opt.scenes_per_shard == 0) throw Error("--scenes-per-shard: must be at least 1");
-  std::error_code ec;
-  std::filesystem::create_directories(opt.out, ec);
-  if (ec) throw Error(opt.out + ": cannot create the dataset folder: " + ec.message());
   ImportResult res;
-  std::vector<Scene> pending;
-  const auto flush = [&] {
-    if (pending.empty()) return;
-    write_shard((std::filesystem::path(opt.out) / shard_file_name(res.shards)).string(), pending, opt.producer);
-    ++res.shards;
-    pending.clear();
-  };
+  ShardSink sink(opt.out, opt.scenes_per_shard, opt.producer);
 
   // Read (serial, in file order) -> decode (parallel) -> shard (serial, in order):
   // a bounded number of records in flight, so memory stays flat.
@@ -119,19 +109,13 @@ ImportResult import_scenarios(const std::vector<std::string>& files, const Impor
           else res.skipped.push_back(item->error);
           return;
         }
-        pending.push_back(std::move(*item->scene));
+        sink.push(std::move(*item->scene));
         ++res.scenes;
-        if (pending.size() == opt.scenes_per_shard) flush();
         if (opt.progress) opt.progress(res.records, bytes_done);
       }));
   res.bytes = bytes_done + (reader ? reader->bytes_read() : 0);
-  flush();  // what was imported before a fatal error stays, whole
-  // The folder holds exactly this import: shards left by an earlier, larger one go.
-  for (uint64_t i = res.shards;; ++i) {
-    const auto stale = std::filesystem::path(opt.out) / shard_file_name(i);
-    if (!std::filesystem::exists(stale)) break;
-    std::filesystem::remove(stale, ec);
-  }
+  sink.finish();  // what was imported before a fatal error stays, whole
+  res.shards = sink.shards();
   if (res.fatal_error) throw Error(*res.fatal_error);
   return res;
 }

@@ -38,12 +38,41 @@ void write_dataset(const std::string& dir, uint64_t num_scenes, const std::funct
     write_shard((fs::path(dir) / shard_file_name(s)).string(), scenes, options.producer);
     if (options.progress) options.progress(end, num_scenes);
   }
-  // Remove stale shards of an earlier, larger dataset in the same folder.
-  for (uint64_t s = num_shards;; ++s) {
+  remove_shards_from(dir, num_shards);  // stale shards of an earlier, larger dataset
+}
+
+void remove_shards_from(const std::string& dir, uint64_t first) {
+  std::error_code ec;
+  for (uint64_t s = first;; ++s) {
     const fs::path stale = fs::path(dir) / shard_file_name(s);
     if (!fs::exists(stale)) break;
     fs::remove(stale, ec);
   }
+}
+
+ShardSink::ShardSink(std::string dir, uint32_t scenes_per_shard, std::string producer)
+    : dir_(std::move(dir)), producer_(std::move(producer)), per_shard_(scenes_per_shard) {
+  if (per_shard_ == 0) throw Error("--scenes-per-shard: must be at least 1");
+  std::error_code ec;
+  fs::create_directories(dir_, ec);
+  if (ec) fail(dir_, "cannot create folder: " + ec.message());
+}
+
+void ShardSink::push(Scene scene) {
+  pending_.push_back(std::move(scene));
+  if (pending_.size() == per_shard_) flush();
+}
+
+void ShardSink::flush() {
+  if (pending_.empty()) return;
+  write_shard((fs::path(dir_) / shard_file_name(shards_)).string(), pending_, producer_);
+  ++shards_;
+  pending_.clear();
+}
+
+void ShardSink::finish() {
+  flush();
+  remove_shards_from(dir_, shards_);
 }
 
 }  // namespace trajrobust
