@@ -115,6 +115,7 @@ TEST(Sumo, FcdBecomesScenesWithBoxCentresAndTracksToPredict) {
   EXPECT_NEAR(car.vx[10], 10.f, 1e-5);
   EXPECT_NEAR(car.x[10], 20 + 10 * 1.0 - 2.5, 1e-3) << "SUMO's position is the front bumper";
   EXPECT_EQ(s.agents[1].type, AgentType::kCyclist);
+  EXPECT_FLOAT_EQ(s.agents[1].length, 1.6f);
   EXPECT_NEAR(std::fabs(s.agents[1].heading[10]), M_PI, 1e-5);
   EXPECT_EQ(s.agents[2].type, AgentType::kPedestrian);
   EXPECT_NEAR(s.agents[2].heading[10], M_PI / 2, 1e-5);
@@ -128,6 +129,31 @@ TEST(Sumo, FcdBecomesScenesWithBoxCentresAndTracksToPredict) {
   // And it sweeps.
   r = testing::run_cli("sweep --data " + dir.file("ds") + " --models cv,motioncnn,multipath --no-plots --quiet --out " + dir.file("run"));
   ASSERT_EQ(r.exit_code, 0) << r.err;
+}
+
+TEST(Sumo, TypeFilesGiveBoxesAndClasses) {
+  testing::TempDir dir;
+  write_text(dir.file("types.xml"), R"(<routes><vType id="DEFAULT_VEHTYPE" length="4.2" width="1.7"/>
+    <vType id="bike_bicycle" vClass="bicycle"/><vType id="coach" vClass="bus" length="14"/></routes>)");
+  const auto t = sumo::read_types({dir.file("types.xml")});
+  ASSERT_EQ(t.size(), 3u);
+  EXPECT_FLOAT_EQ(t.at("DEFAULT_VEHTYPE").length, 4.2f);
+  EXPECT_EQ(t.at("bike_bicycle").type, AgentType::kCyclist);
+  EXPECT_FLOAT_EQ(t.at("coach").length, 14.f);
+  EXPECT_FLOAT_EQ(t.at("coach").width, 2.5f);  // the bus default
+  write_text(dir.file("n.net.xml"), kNet);
+  write_text(dir.file("f.fcd.xml"), fcd());
+  auto r = testing::run_cli("import-sumo --net " + dir.file("n.net.xml") + " --fcd " + dir.file("f.fcd.xml") + " --types " +
+                            dir.file("types.xml") + " --out " + dir.file("ds"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const Scene s = Shard::open(list_shards({dir.file("ds")}).front())->materialize(0);
+  EXPECT_FLOAT_EQ(s.agents[0].length, 4.2f);
+  EXPECT_NEAR(s.agents[0].x[10], 20 + 10 * 1.0 - 2.1, 1e-3);
+  write_text(dir.file("bad.xml"), R"(<routes><vType id="x" length="-1"/></routes>)");
+  r = testing::run_cli("import-sumo --net " + dir.file("n.net.xml") + " --fcd " + dir.file("f.fcd.xml") + " --types " +
+                       dir.file("bad.xml") + " --out " + dir.file("ds2"));
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("bad.xml:1: type x: length and width must be positive"), std::string::npos) << r.err;
 }
 
 TEST(Sumo, BadFilesAreNamed) {

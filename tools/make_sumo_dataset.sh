@@ -30,7 +30,8 @@ for name in grid spider rand; do
   /usr/bin/python3 "$TRIPS" -n "$net" -o "$WORK/$name.peds.xml" --period 4 -e "$END" --seed 13 --pedestrians --prefix ped >/dev/null
   sumo -n "$net" -r "$WORK/$name.cars.xml,$WORK/$name.bikes.xml,$WORK/$name.peds.xml" --step-length 0.1 --begin 0 \
     --end "$END" --seed 1 --fcd-output "$WORK/$name.fcd.xml" --no-step-log true --no-warnings true --duration-log.disable true
-  "$BIN" import-sumo --net "$net" --fcd "$WORK/$name.fcd.xml" --out "$OUT/$name" --seed 1
+  "$BIN" import-sumo --net "$net" --fcd "$WORK/$name.fcd.xml" --types "$WORK/$name.cars.xml,$WORK/$name.bikes.xml" \
+    --out "$OUT/$name" --seed 1
 done
 rm -f "$WORK"/*.fcd.xml  # large; the shards hold what the sweep needs
 "$BIN" validate --quiet "$OUT/grid" "$OUT/spider" "$OUT/rand"

@@ -248,6 +248,35 @@ Network read_network(const std::string& path) {
   return net;
 }
 
+TypeSize default_size(const std::string& c) {
+  if (c == "pedestrian") return {0.215f, 0.478f, 1.72f, AgentType::kPedestrian};
+  if (c == "bicycle") return {1.6f, 0.65f, 1.7f, AgentType::kCyclist};
+  if (c == "moped" || c == "motorcycle") return {2.2f, 0.9f, 1.5f, AgentType::kCyclist};
+  if (c == "bus" || c == "coach") return {12.f, 2.5f, 3.4f, AgentType::kVehicle};
+  if (c == "truck" || c == "trailer" || c == "delivery") return {7.1f, 2.4f, 2.4f, AgentType::kVehicle};
+  return {5.f, 1.8f, 1.5f, AgentType::kVehicle};
+}
+
+std::map<std::string, TypeSize> read_types(const std::vector<std::string>& paths) {
+  std::map<std::string, TypeSize> out;
+  for (const auto& path : paths) {
+    Xml x(path);
+    while (x.next_element()) {
+      const std::string n = x.name();
+      if (n != "vType" && n != "pType") continue;
+      const std::string id = x.attr("id");
+      if (id.empty()) x.fail("<" + n + "> without an id");
+      TypeSize t = default_size(x.attr("vClass", n == "pType" ? "pedestrian" : "passenger"));
+      t.length = static_cast<float>(x.number("length", t.length));
+      t.width = static_cast<float>(x.number("width", t.width));
+      t.height = static_cast<float>(x.number("height", t.height));
+      if (!(t.length > 0 && t.width > 0)) x.fail("type " + id + ": length and width must be positive");
+      out[id] = t;
+    }
+  }
+  return out;
+}
+
 namespace {
 
 struct Obs {
@@ -262,20 +291,16 @@ struct Frame {
   std::vector<Obs> obs;
 };
 
-struct Size {
-  float length, width, height;
-  AgentType type;
-};
-
-// SUMO's default sizes by class; the FCD position is the front bumper.
-Size size_of(const Obs& o) {
-  if (o.person) return {0.215f, 0.478f, 1.72f, AgentType::kPedestrian};
+// The type's box: from the type files, else SUMO's defaults (randomTrips'
+// DEFAULT_VEHTYPE, DEFAULT_BIKETYPE, DEFAULT_PEDTYPE, or a class named in the id).
+TypeSize size_of(const Obs& o, const std::map<std::string, TypeSize>& types) {
+  if (const auto it = types.find(o.type); it != types.end()) return it->second;
+  if (o.person) return default_size("pedestrian");
   std::string t = o.type;
   std::transform(t.begin(), t.end(), t.begin(), [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
-  if (t.find("bike") != std::string::npos || t.find("bicycle") != std::string::npos) return {1.6f, 0.65f, 1.7f, AgentType::kCyclist};
-  if (t.find("bus") != std::string::npos) return {12.f, 2.5f, 3.4f, AgentType::kVehicle};
-  if (t.find("truck") != std::string::npos) return {7.1f, 2.4f, 2.4f, AgentType::kVehicle};
-  return {5.f, 1.8f, 1.5f, AgentType::kVehicle};
+  for (const char* c : {"bicycle", "bike", "bus", "truck", "motorcycle"})
+    if (t.find(c) != std::string::npos) return default_size(c == std::string("bike") ? "bicycle" : c);
+  return default_size("passenger");
 }
 
 Scene window_scene(const Network& net, const std::deque<Frame>& frames, uint64_t index, const std::string& stem, const ImportOptions& opt) {
@@ -288,7 +313,7 @@ Scene window_scene(const Network& net, const std::deque<Frame>& frames, uint64_t
     for (const Obs& o : f.obs) {
       const std::string key = (o.person ? "p:" : "v:") + o.id;
       auto [it, inserted] = slot.emplace(key, s.agents.size());
-      const Size z = size_of(o);
+      const TypeSize z = size_of(o, opt.types);
       if (inserted) {
         AgentTrack a;
         a.id = static_cast<int32_t>(s.agents.size());

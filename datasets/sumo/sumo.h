@@ -34,6 +34,17 @@ struct Network {
 
 Network read_network(const std::string& path);  // throws Error naming the file
 
+// A vehicle or person type's box and class (from <vType> / <pType>).
+struct TypeSize {
+  float length, width, height;
+  AgentType type;
+};
+// Every <vType>/<pType> of route or additional files, by id; attributes a type
+// leaves out take SUMO's defaults for its vClass.
+std::map<std::string, TypeSize> read_types(const std::vector<std::string>& paths);
+// SUMO's default box for a vClass ("passenger", "bicycle", "pedestrian", "bus", ...).
+TypeSize default_size(const std::string& vclass);
+
 struct ImportOptions {
   std::string out;
   uint32_t scenes_per_shard = 100;
@@ -41,6 +52,7 @@ struct ImportOptions {
   double map_margin_m = 80;     // map features within this of the scene's agents
   uint64_t seed = 0;            // the tracks-to-predict choice
   std::string producer;
+  std::map<std::string, TypeSize> types;  // from read_types; unknown ids use defaults
 };
 
 struct ImportResult {

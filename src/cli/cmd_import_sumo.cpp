@@ -15,6 +15,7 @@ const CommandSpec kSpec{
     {{"net", "NET.xml", "the SUMO network (.net.xml)", ""},
      {"fcd", "FCD.xml", "sumo's --fcd-output at --step-length 0.1", ""},
      {"out", "DIR", "output dataset folder (created if missing)", ""},
+     {"types", "FILE[,FILE]", "route or additional files whose <vType>/<pType> give boxes and classes", "SUMO's defaults"},
      {"stride", "S", "seconds between scene starts (9.1: back to back)", "9.1"},
      {"scenes-per-shard", "M", "scenes per shard file", "100"},
      {"seed", "S", "seed of the tracks-to-predict choice", "0"},
@@ -32,6 +33,7 @@ int cmd_import_sumo(int argc, char** argv) {
   opt.scenes_per_shard = static_cast<uint32_t>(args->integer("scenes-per-shard", 1, 1'000'000));
   opt.seed = args->seed("seed");
   opt.producer = "trajrobust import-sumo";
+  if (args->has("types")) opt.types = sumo::read_types(split_commas(args->str("types")));
   const sumo::Network net = sumo::read_network(net_path);
   const auto res = sumo::import_fcd(net, fcd, opt);
   if (!args->has("quiet"))
