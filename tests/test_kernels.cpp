@@ -192,7 +192,9 @@ TEST_P(KernelsVsScalar, TileSegmentCoverageAndCompositeMatch) {
   for (int i = 0; i < 3 * T * T; ++i) {
     ASSERT_NEAR(ra[i], rb[i], kCoverageTolerance) << i;
     const int row = (i % (T * T)) / T;
-    if (row < 3 || row >= 11) ASSERT_EQ(rb[i], 0.2f) << "rows outside the range are untouched";
+    if (row < 3 || row >= 11) {
+      ASSERT_EQ(rb[i], 0.2f) << "rows outside the range are untouched";
+    }
   }
 }
 
