@@ -13,9 +13,17 @@ const KernelTable& kernels_for(Isa isa) {
   switch (isa) {
     case Isa::kScalar: return scalar::kTable;
     case Isa::kAvx2: return avx2::kTable;
-    // The float kernels have no VNNI-specific version; the int8 ones will.
-    case Isa::kAvx512:
-    case Isa::kAvx512Vnni: return avx512::kTable;
+    case Isa::kAvx512: return avx512::kTable;
+    case Isa::kAvx512Vnni: {
+      // The AVX-512 table with the VNNI int8 GEMM; the float kernels are the same.
+      static const KernelTable vnni = [] {
+        KernelTable t = avx512::kTable;
+        t.isa = Isa::kAvx512Vnni;
+        t.gemm_u8s8 = gemm_u8s8_avx512vnni;
+        return t;
+      }();
+      return vnni;
+    }
   }
   return scalar::kTable;
 }

@@ -6,8 +6,10 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <vector>
 
 #include "kernels/isa.h"
+#include "trajrobust/aligned.h"
 
 namespace trajrobust::kernels {
 
@@ -36,6 +38,22 @@ inline float edge_coverage(float signed_distance_px) {
   return c <= 0.f ? 0.f : (c >= 1.f ? 1.f : c);
 }
 
+// Int8 weights prepacked once at load for gemm_u8s8: n output channels x k
+// inputs, in blocks of 16 channels x 4 inputs ([n_pad/16][k_pad/4][16][4]
+// bytes, zero-padded), plus each channel's weight sum (for an activation
+// zero point: sum (a - z) w = sum a w - z * col_sum).
+struct PackedS8 {
+  int n = 0, k = 0, n_pad = 0, k_pad = 0;
+  AlignedVector<int8_t> data;
+  std::vector<int32_t> col_sum;
+};
+// From row-major weights w[n][k].
+PackedS8 pack_s8(const int8_t* w, int n, int k);
+// Activations for gemm_u8s8 are u8 in [0, kMaxActivation]: 7 bits, so the
+// AVX2 / AVX-512BW path (vpmaddubsw: pairs of u8 x s8 summed into int16)
+// cannot saturate and every ISA gives the same exact int32 results.
+inline constexpr int kMaxActivation = 127;
+
 struct KernelTable {
   Isa isa;
   // Points into / out of an agent frame; vectors (velocities) are only rotated.
@@ -62,6 +80,11 @@ struct KernelTable {
   void (*tile_segment)(float* tile, int row0, int row1, float x0, float y0, float x1, float y1, float half_width);
   // Composites a feature over tile rows [row0, row1): rgb[c][i] += (colour[c] - rgb[c][i]) * cov[i], c < 3.
   void (*tile_composite)(float* rgb, const float* cov, const float* colour, int row0, int row1);
+  // c[i][j] = sum_t a[i][t] * w[j][t], i < m, j < w.n: u8 activations (row
+  // stride lda, values <= kMaxActivation) times prepacked s8 weights, exact
+  // int32 (row stride ldc). AVX-512 VNNI: vpdpbusd; AVX2 / AVX-512BW:
+  // vpmaddubsw + vpmaddwd; scalar: the reference.
+  void (*gemm_u8s8)(const uint8_t* a, std::size_t lda, int m, const PackedS8& w, int32_t* c, std::size_t ldc);
 };
 
 inline constexpr int kTile = 16;  // tile_segment's tile side

@@ -13,7 +13,9 @@
 
 namespace trajrobust::kernels::avx2 {
 #define THIS_ISA Isa::kAvx2
+#define GEMM_U8S8 gemm_u8s8_avx2
 #include "kernels/kernels_generic.inc"
+#undef GEMM_U8S8
 #undef THIS_ISA
 }  // namespace trajrobust::kernels::avx2
 #pragma GCC pop_options

@@ -16,7 +16,9 @@
 
 namespace trajrobust::kernels::avx512 {
 #define THIS_ISA Isa::kAvx512
+#define GEMM_U8S8 gemm_u8s8_avx512
 #include "kernels/kernels_generic.inc"
+#undef GEMM_U8S8
 #undef THIS_ISA
 }  // namespace trajrobust::kernels::avx512
 #pragma GCC pop_options

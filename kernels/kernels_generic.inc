@@ -203,4 +203,5 @@ void tile_composite(float* rgb, const float* cov, const float* colour, int row0,
 }  // namespace
 
 const KernelTable kTable = {THIS_ISA, to_frame,   from_frame,   rotate, cv_extrapolate,
-                            distances, masked_sum, add_gaussian, dropout, draw_box, tile_segment, tile_composite};
+                            distances, masked_sum, add_gaussian, dropout, draw_box, tile_segment, tile_composite,
+                            GEMM_U8S8};

@@ -101,6 +101,7 @@ void tile_composite(float* rgb, const float* cov, const float* colour, int row0,
 }  // namespace
 
 const KernelTable kTable = {Isa::kScalar, to_frame,   from_frame,   rotate, cv_extrapolate,
-                            distances,    masked_sum, add_gaussian, dropout, draw_box, tile_segment, tile_composite};
+                            distances,    masked_sum, add_gaussian, dropout, draw_box, tile_segment, tile_composite,
+                            gemm_u8s8_scalar};
 
 }  // namespace trajrobust::kernels::scalar

@@ -122,3 +122,26 @@ INSTANTIATE_TEST_SUITE_P(
 
 }  // namespace
 }  // namespace trajrobust
+
+namespace trajrobust {
+namespace {
+
+TEST(CliInfo, CpuSaysWhatItDetectedAndChose) {
+  auto r = testing::run_cli("info --cpu");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("kernel sets   scalar"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("(the best supported)"), std::string::npos) << r.out;
+  ::setenv("TRAJROBUST_ISA", "scalar", 1);
+  r = testing::run_cli("info --cpu");
+  ::unsetenv("TRAJROBUST_ISA");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("chosen        scalar (forced by TRAJROBUST_ISA=scalar)"), std::string::npos) << r.out;
+  ::setenv("TRAJROBUST_ISA", "sse9", 1);
+  r = testing::run_cli("info --cpu");
+  ::unsetenv("TRAJROBUST_ISA");
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.err.find("TRAJROBUST_ISA"), std::string::npos) << r.err;
+}
+
+}  // namespace
+}  // namespace trajrobust

@@ -2,6 +2,7 @@
 // random inputs with ragged sizes, with named error budgets.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <random>
 #include <vector>
@@ -196,6 +197,46 @@ TEST_P(KernelsVsScalar, TileSegmentCoverageAndCompositeMatch) {
       ASSERT_EQ(rb[i], 0.2f) << "rows outside the range are untouched";
     }
   }
+}
+
+TEST_P(KernelsVsScalar, Int8GemmIsExactOnRaggedAndRealShapes) {
+  std::mt19937 rng(29);
+  // Ragged sizes around the vector widths, and the models' real layer shapes
+  // (MotionCNN's stem: 400 inputs x 16 channels; MultiPath++'s 64-wide MLPs).
+  const int shapes[][3] = {{1, 1, 1},   {3, 15, 3},   {4, 16, 4},  {5, 17, 5},   {17, 33, 31},
+                           {7, 96, 64}, {9, 16, 400}, {64, 64, 64}, {2, 130, 13}, {13, 1, 7}};
+  for (const auto& sh : shapes) {
+    const int m = sh[0], n = sh[1], k = sh[2];
+    std::vector<uint8_t> a(static_cast<std::size_t>(m) * k);
+    std::vector<int8_t> w(static_cast<std::size_t>(n) * k);
+    for (auto& v : a) v = static_cast<uint8_t>(rng() % (kMaxActivation + 1));
+    for (auto& v : w) v = static_cast<int8_t>(static_cast<int>(rng() % 256) - 128);
+    // The extremes too: every activation at its maximum and weights at -128.
+    if (m == 64) std::fill(a.begin(), a.end(), static_cast<uint8_t>(kMaxActivation)), std::fill(w.begin(), w.end(), int8_t{-128});
+    const PackedS8 p = pack_s8(w.data(), n, k);
+    std::vector<int32_t> ref_c(static_cast<std::size_t>(m) * n), c(ref_c.size(), -7);
+    ref().gemm_u8s8(a.data(), static_cast<std::size_t>(k), m, p, ref_c.data(), static_cast<std::size_t>(n));
+    simd().gemm_u8s8(a.data(), static_cast<std::size_t>(k), m, p, c.data(), static_cast<std::size_t>(n));
+    for (int i = 0; i < m; ++i)
+      for (int j = 0; j < n; ++j) {
+        int32_t naive = 0;
+        for (int t = 0; t < k; ++t) naive += a[static_cast<std::size_t>(i) * k + t] * w[static_cast<std::size_t>(j) * k + t];
+        ASSERT_EQ(ref_c[static_cast<std::size_t>(i) * n + j], naive) << m << "x" << n << "x" << k;
+        ASSERT_EQ(c[static_cast<std::size_t>(i) * n + j], naive) << m << "x" << n << "x" << k << " at " << i << "," << j;
+      }
+    for (int j = 0; j < n; ++j) {
+      int32_t sum = 0;
+      for (int t = 0; t < k; ++t) sum += w[static_cast<std::size_t>(j) * k + t];
+      ASSERT_EQ(p.col_sum[static_cast<std::size_t>(j)], sum);
+    }
+  }
+}
+
+TEST(Isa, VnniTableHasItsOwnInt8Gemm) {
+  if (!isa_supported(Isa::kAvx512Vnni)) GTEST_SKIP() << "no AVX-512 VNNI on this CPU";
+  EXPECT_EQ(kernels_for(Isa::kAvx512Vnni).isa, Isa::kAvx512Vnni);
+  EXPECT_NE(kernels_for(Isa::kAvx512Vnni).gemm_u8s8, kernels_for(Isa::kAvx512).gemm_u8s8);
+  EXPECT_EQ(kernels_for(Isa::kAvx512Vnni).tile_segment, kernels_for(Isa::kAvx512).tile_segment);
 }
 
 INSTANTIATE_TEST_SUITE_P(EverySimdIsa, KernelsVsScalar, ::testing::ValuesIn(simd_isas()),

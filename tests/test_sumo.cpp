@@ -86,8 +86,11 @@ TEST(Sumo, NetworkBecomesWomdMapFeaturesAndSignalSchedules) {
   EXPECT_EQ(kinds[MapKind::kCrosswalk], 1);
   EXPECT_EQ(kinds[MapKind::kRoadEdge], 2);  // each direction's right-hand edge
   EXPECT_EQ(kinds[MapKind::kRoadLine], 4);  // white between lanes, yellow centre line on each side
-  for (const auto& m : net.map)
-    if (m.kind == MapKind::kRoadEdge && m.points.front().y < 0) EXPECT_NEAR(m.points.front().y, -6.4, 1e-4);  // lane 1 right border
+  for (const auto& m : net.map) {
+    if (m.kind == MapKind::kRoadEdge && m.points.front().y < 0) {
+      EXPECT_NEAR(m.points.front().y, -6.4, 1e-4);  // lane 1's right border
+    }
+  }
   ASSERT_EQ(net.links.size(), 1u);
   const auto& link = net.links.front();
   EXPECT_EQ(net.state(link, 0.0), SignalState::kGo);

@@ -64,8 +64,11 @@ TEST(Womd, RealScenarioRecordHasWhatItsReadmeSays) {
   EXPECT_TRUE(sdc.valid[10]);
   EXPECT_GT(sdc.length, 2.f);
   EXPECT_LT(sdc.length, 10.f);
-  for (const auto& m : s.map)
-    if (m.kind == MapKind::kStopSign) EXPECT_EQ(m.points.size(), 1u);
+  for (const auto& m : s.map) {
+    if (m.kind == MapKind::kStopSign) {
+      EXPECT_EQ(m.points.size(), 1u);
+    }
+  }
 }
 
 TEST(Womd, RealScenarioImportsAndSweeps) {
