@@ -3,7 +3,6 @@
 // vpdpbusd chains; each vpdpbusd is 64 MACs, and Zen 5 can issue two per
 // cycle per core).
 #include <benchmark/benchmark.h>
-#include <immintrin.h>
 
 #include <random>
 
@@ -50,28 +49,17 @@ void BM_Int8Gemm(benchmark::State& state, Isa isa, Shape s) {
   state.counters["GMAC/s"] = benchmark::Counter(macs / 1e9, benchmark::Counter::kIsRate);
 }
 
-// The peak: 12 independent vpdpbusd chains, so latency never binds.
-__attribute__((target("avx512f,avx512bw,avx512vnni"))) void BM_Int8Peak(benchmark::State& state) {
+// The peak: kernels::int8_peak_probe's independent vpdpbusd chains.
+void BM_Int8Peak(benchmark::State& state) {
   if (!kernels::isa_supported(Isa::kAvx512Vnni)) {
     state.SkipWithError("no AVX-512 VNNI here");
     return;
   }
-  __m512i acc[12];
-  for (auto& x : acc) x = _mm512_setzero_si512();
-  const __m512i a = _mm512_set1_epi32(0x01010101), b = _mm512_set1_epi32(0x01020304);
-  constexpr int kInner = 1000;
-  for (auto _ : state) {
-    for (int i = 0; i < kInner; ++i)
-      for (auto& x : acc) {
-        x = _mm512_dpbusd_epi32(x, a, b);
-        __asm__ volatile("" : "+v"(x));
-      }
-  }
+  uint64_t macs = 0;
   int32_t sink = 0;
-  for (auto& x : acc) sink += _mm512_reduce_add_epi32(x);
+  for (auto _ : state) macs += kernels::int8_peak_probe(1000, &sink);
   benchmark::DoNotOptimize(sink);
-  const double macs = 12.0 * kInner * 64.0 * static_cast<double>(state.iterations());
-  state.counters["GMAC/s"] = benchmark::Counter(macs / 1e9, benchmark::Counter::kIsRate);
+  state.counters["GMAC/s"] = benchmark::Counter(static_cast<double>(macs) / 1e9, benchmark::Counter::kIsRate);
 }
 
 const bool kRegistered = [] {
