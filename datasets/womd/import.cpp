@@ -44,14 +44,15 @@ ImportResult import_scenarios(const std::vector<std::string>& files, const Impor
   std::size_t next_file = 0;
   std::unique_ptr<TfRecordReader> reader;
   uint64_t bytes_done = 0;
-  std::optional<std::string> stop;  // the first fatal error, in record order
+  bool stop_reading = false;        // a fatal framing error: nothing after it can be trusted
+  std::optional<std::string> fatal;  // the first fatal record, in record order
   const std::size_t tokens = 4 * static_cast<std::size_t>(tbb::this_task_arena::max_concurrency());
   tbb::parallel_pipeline(
       tokens,
       tbb::make_filter<void, std::shared_ptr<Item>>(tbb::filter_mode::serial_in_order,
                                                     [&](tbb::flow_control& fc) -> std::shared_ptr<Item> {
         while (true) {
-          if (stop) {
+          if (stop_reading) {
             fc.stop();
             return nullptr;
           }
@@ -74,7 +75,7 @@ ImportResult import_scenarios(const std::vector<std::string>& files, const Impor
           } catch (const RecordError& e) {
             item->framing = e.what();
             item->fatal = !opt.skip_bad;
-            if (item->fatal) stop = item->framing;
+            stop_reading = item->fatal;
             bytes_done += reader->bytes_read();
             reader.reset();
             return item;
@@ -97,15 +98,15 @@ ImportResult import_scenarios(const std::vector<std::string>& files, const Impor
         return item;
       }) &
       tbb::make_filter<std::shared_ptr<Item>, void>(tbb::filter_mode::serial_in_order, [&](std::shared_ptr<Item> item) {
-        if (res.fatal_error) return;  // after the first fatal record nothing more is imported
+        if (fatal) return;  // after the first fatal record nothing more is imported
         if (!item->framing.empty()) {
-          if (item->fatal) res.fatal_error = item->framing;
+          if (item->fatal) fatal = item->framing;
           else res.skipped.push_back(item->framing + " (the rest of the file is skipped)");
           return;
         }
         ++res.records;
         if (!item->error.empty()) {
-          if (item->fatal) res.fatal_error = item->error;
+          if (item->fatal) fatal = item->error;
           else res.skipped.push_back(item->error);
           return;
         }
@@ -116,7 +117,7 @@ ImportResult import_scenarios(const std::vector<std::string>& files, const Impor
   res.bytes = bytes_done + (reader ? reader->bytes_read() : 0);
   sink.finish();  // what was imported before a fatal error stays, whole
   res.shards = sink.shards();
-  if (res.fatal_error) throw Error(*res.fatal_error);
+  if (fatal) throw Error(*fatal);
   return res;
 }
 

@@ -59,7 +59,6 @@ struct ImportOptions {
 struct ImportResult {
   uint64_t files = 0, records = 0, scenes = 0, shards = 0, bytes = 0;
   std::vector<std::string> skipped;  // "FILE: record N: problem"
-  std::optional<std::string> fatal_error;  // (internal) the record that stopped the import
 };
 
 // Streams every record of `files` (in order) into shards of `out`, decoding
