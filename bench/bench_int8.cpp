@@ -41,8 +41,12 @@ void BM_Int8Gemm(benchmark::State& state, Isa isa, Shape s) {
   for (auto& v : w) v = static_cast<int8_t>(static_cast<int>(rng() % 256) - 128);
   const auto p = kernels::pack_s8(w.data(), s.n, s.k);
   std::vector<int32_t> c(static_cast<std::size_t>(s.m) * s.n);
+  kernels::GemmOut o;
+  o.data = c.data();
+  o.map = kernels::RowMap::dense(static_cast<std::size_t>(s.n));
+  const kernels::GemmA in{a.data(), static_cast<std::size_t>(s.k), s.m};
   for (auto _ : state) {
-    k.gemm_u8s8(a.data(), static_cast<std::size_t>(s.k), s.m, p, c.data(), static_cast<std::size_t>(s.n));
+    k.gemm_u8s8(in, p, o);
     benchmark::DoNotOptimize(c.data());
   }
   const double macs = static_cast<double>(s.m) * s.n * s.k * static_cast<double>(state.iterations());

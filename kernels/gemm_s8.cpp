@@ -1,34 +1,58 @@
 // The int8 GEMM (kernels.h: gemm_u8s8) for every ISA, and its weight packing.
-// Each SIMD version is compiled for its ISA by a function target attribute
-// and only ever called through the kernel table.
+// The SIMD versions share one register-blocked driver (gemm_s8.inc), compiled
+// three times under `#pragma GCC target` with each ISA's few primitives
+// (`Ops`): load a 16-channel x 4-input weight block, add one broadcast
+// 4-byte activation times it into an accumulator, and the fused epilogue.
 #include <immintrin.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstring>
 
 #include "kernels/kernels_impl.h"
+
+// GCC 12 warns about the intrinsics headers' own undefined-vector idiom.
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#pragma GCC diagnostic ignored "-Wuninitialized"
 
 namespace trajrobust::kernels {
 
 namespace {
 
 constexpr int kBlockN = 16, kBlockK = 4;
-constexpr int kRows = 4;  // activation rows per pass: each weight block loaded once per 4 rows
 
-inline const int8_t* block(const PackedS8& w, int nb, int kq) {
-  return w.data.data() + (static_cast<std::size_t>(nb) * (w.k_pad / kBlockK) + static_cast<std::size_t>(kq)) * (kBlockN * kBlockK);
+inline int8_t packed_at(const PackedS8& w, int j, int t) {
+  return w.data[(static_cast<std::size_t>(j / kBlockN) * (w.k_pad / kBlockK) + static_cast<std::size_t>(t / kBlockK)) *
+                    (kBlockN * kBlockK) +
+                static_cast<std::size_t>(j % kBlockN) * kBlockK + static_cast<std::size_t>(t % kBlockK)];
 }
 
-// Four activations a[t .. t+3] as one little-endian word, zero past k.
-inline uint32_t quad(const uint8_t* a, int t, int k) {
-  if (t + kBlockK <= k) {
-    uint32_t v;
-    std::memcpy(&v, a + t, 4);
-    return v;
+inline std::size_t row_at(const RowMap& strides, const RowMap& shape, int i) {
+  if (shape.group == 0) return static_cast<std::size_t>(i) * strides.ld;
+  return static_cast<std::size_t>(i / shape.group) * strides.group_stride + static_cast<std::size_t>(i % shape.group) * strides.ld;
+}
+inline bool row_kept(const RowMap& shape, int i) { return shape.group == 0 || i % shape.group < shape.valid; }
+
+// The epilogue for one result (kernels.h: GemmOut), the definition the SIMD versions match bit for bit.
+inline void epilogue_one(const GemmOut& o, const PackedS8& w, int i, int j, int32_t c) {
+  const std::size_t at = row_at(o.map, o.map, i) + static_cast<std::size_t>(j);
+  if (o.kind == GemmOut::kS32) {
+    static_cast<int32_t*>(o.data)[at] = c;
+    return;
   }
-  uint32_t v = 0;
-  for (int i = 0; t + i < k; ++i) v |= static_cast<uint32_t>(a[t + i]) << (8 * i);
-  return v;
+  float v = std::fma(o.scale[j], static_cast<float>(c - o.a_zero * w.col_sum[static_cast<std::size_t>(j)]), o.bias ? o.bias[j] : 0.f);
+  if (o.accumulate && o.kind == GemmOut::kF32) v = v + static_cast<const float*>(o.data)[at];
+  if (o.residual) {
+    const int32_t r = o.residual[row_at(o.res_map, o.map, i) + static_cast<std::size_t>(j)];
+    v = std::fma(o.res_scale, static_cast<float>(r - o.res_zero), v);
+  }
+  if (o.relu) v = std::max(v, 0.f);
+  if (o.kind == GemmOut::kF32) {
+    static_cast<float*>(o.data)[at] = v;
+    return;
+  }
+  const int32_t q = convert_i32(v * o.out_inv_scale) + o.out_zero;
+  static_cast<uint8_t*>(o.data)[at] = static_cast<uint8_t>(std::clamp(q, 0, kMaxActivation));
 }
 
 }  // namespace
@@ -53,98 +77,157 @@ PackedS8 pack_s8(const int8_t* w, int n, int k) {
   return p;
 }
 
-void gemm_u8s8_scalar(const uint8_t* a, std::size_t lda, int m, const PackedS8& w, int32_t* c, std::size_t ldc) {
-  for (int i = 0; i < m; ++i)
+void gemm_u8s8_scalar(const GemmA& a, const PackedS8& w, const GemmOut& o) {
+  const int k_tap = w.k / a.taps;
+  for (int i = 0; i < a.m; ++i) {
+    if (!row_kept(o.map, i)) continue;
     for (int j = 0; j < w.n; ++j) {
       int32_t acc = 0;
-      const int nb = j / kBlockN, lane = j % kBlockN;
-      for (int t = 0; t < w.k; ++t)
-        acc += static_cast<int32_t>(a[static_cast<std::size_t>(i) * lda + t]) *
-               block(w, nb, t / kBlockK)[lane * kBlockK + t % kBlockK];
-      c[static_cast<std::size_t>(i) * ldc + j] = acc;
+      for (int t = 0; t < a.taps; ++t) {
+        const uint8_t* row = a.data + static_cast<std::size_t>(i) * a.row_stride + (a.tap_offset ? a.tap_offset[t] : 0);
+        for (int q = 0; q < k_tap; ++q) acc += static_cast<int32_t>(row[q]) * packed_at(w, j, t * k_tap + q);
+      }
+      epilogue_one(o, w, i, j, acc);
     }
-}
-
-// One row tile (up to kRows rows) by one 16-channel block, for the three SIMD
-// paths; `Dot` adds one 4-input step of 16 channels into an accumulator.
-#define TRAJROBUST_GEMM_BODY(VEC, ZERO, DOT, STORE_FULL, STORE_PART)                                              \
-  const int kq_count = w.k_pad / kBlockK;                                                                         \
-  for (int i0 = 0; i0 < m; i0 += kRows) {                                                                         \
-    const int rows = std::min(kRows, m - i0);                                                                     \
-    for (int nb = 0; nb < w.n_pad / kBlockN; ++nb) {                                                              \
-      VEC acc[kRows];                                                                                             \
-      for (int r = 0; r < kRows; ++r) acc[r] = ZERO;                                                              \
-      for (int kq = 0; kq < kq_count; ++kq) {                                                                     \
-        const int8_t* b = block(w, nb, kq);                                                                       \
-        for (int r = 0; r < rows; ++r) DOT(acc[r], quad(a + static_cast<std::size_t>(i0 + r) * lda, kq * kBlockK, w.k), b); \
-      }                                                                                                           \
-      const int cols = std::min(kBlockN, w.n - nb * kBlockN);                                                     \
-      for (int r = 0; r < rows; ++r) {                                                                            \
-        int32_t* out = c + static_cast<std::size_t>(i0 + r) * ldc + static_cast<std::size_t>(nb) * kBlockN;       \
-        if (cols == kBlockN) STORE_FULL(out, acc[r]);                                                             \
-        else STORE_PART(out, acc[r], cols);                                                                       \
-      }                                                                                                           \
-    }                                                                                                             \
   }
+}
 
-namespace {
+}  // namespace trajrobust::kernels
 
-struct V512 {
-  __m512i v;
+// ---- AVX-512 VNNI: vpdpbusd ----
+#pragma GCC push_options
+#pragma GCC target("avx512f,avx512bw,avx512dq,avx512vl,avx512vnni,avx2,fma")
+namespace trajrobust::kernels::gemm_vnni {
+struct Ops {
+  using Acc = __m512i;
+  using W = __m512i;
+  static constexpr int kMaxBlocks = 4;
+  static constexpr int rows_for(int blocks) { return blocks == 1 ? 24 : (blocks == 2 ? 12 : (blocks == 3 ? 8 : 6)); }
+  static Acc zero() { return _mm512_setzero_si512(); }
+  static W load_w(const int8_t* p) { return _mm512_load_si512(p); }
+  static Acc dot(Acc acc, const uint8_t* a4, W w) {
+    int32_t v;
+    std::memcpy(&v, a4, 4);
+    return _mm512_dpbusd_epi32(acc, _mm512_set1_epi32(v), w);
+  }
 };
-struct V256x2 {
-  __m256i lo, hi;
+#include "kernels/gemm_s8_avx512_epilogue.inc"
+#include "kernels/gemm_s8.inc"
+}  // namespace trajrobust::kernels::gemm_vnni
+#pragma GCC pop_options
+
+// ---- AVX-512BW: vpmaddubsw + vpmaddwd ----
+#pragma GCC push_options
+#pragma GCC target("avx512f,avx512bw,avx512dq,avx512vl,avx2,fma")
+namespace trajrobust::kernels::gemm_avx512 {
+struct Ops {
+  using Acc = __m512i;
+  using W = __m512i;
+  static constexpr int kMaxBlocks = 4;
+  static constexpr int rows_for(int blocks) { return blocks <= 1 ? 12 : (blocks == 2 ? 12 : (blocks == 3 ? 8 : 6)); }
+  static Acc zero() { return _mm512_setzero_si512(); }
+  static W load_w(const int8_t* p) { return _mm512_load_si512(p); }
+  static Acc dot(Acc acc, const uint8_t* a4, W w) {
+    int32_t v;
+    std::memcpy(&v, a4, 4);
+    const __m512i t = _mm512_maddubs_epi16(_mm512_set1_epi32(v), w);
+    return _mm512_add_epi32(acc, _mm512_madd_epi16(t, _mm512_set1_epi16(1)));
+  }
 };
+#include "kernels/gemm_s8_avx512_epilogue.inc"
+#include "kernels/gemm_s8.inc"
+}  // namespace trajrobust::kernels::gemm_avx512
+#pragma GCC pop_options
 
-__attribute__((target("avx512f,avx512bw,avx512vnni"))) inline void dot_vnni(V512& acc, uint32_t a4, const int8_t* b) {
-  acc.v = _mm512_dpbusd_epi32(acc.v, _mm512_set1_epi32(static_cast<int>(a4)), _mm512_loadu_si512(b));
-}
+// ---- AVX2: vpmaddubsw + vpmaddwd on two 8-lane halves ----
+#pragma GCC push_options
+#pragma GCC target("avx2,fma")
+namespace trajrobust::kernels::gemm_avx2 {
+struct Ops {
+  struct Acc {
+    __m256i lo, hi;
+  };
+  using W = Acc;
+  static constexpr int kMaxBlocks = 1;
+  static constexpr int rows_for(int) { return 4; }
+  static Acc zero() { return {_mm256_setzero_si256(), _mm256_setzero_si256()}; }
+  static W load_w(const int8_t* p) {
+    return {_mm256_load_si256(reinterpret_cast<const __m256i*>(p)), _mm256_load_si256(reinterpret_cast<const __m256i*>(p + 32))};
+  }
+  static Acc dot(Acc acc, const uint8_t* a4, W w) {
+    int32_t v;
+    std::memcpy(&v, a4, 4);
+    const __m256i av = _mm256_set1_epi32(v), ones = _mm256_set1_epi16(1);
+    acc.lo = _mm256_add_epi32(acc.lo, _mm256_madd_epi16(_mm256_maddubs_epi16(av, w.lo), ones));
+    acc.hi = _mm256_add_epi32(acc.hi, _mm256_madd_epi16(_mm256_maddubs_epi16(av, w.hi), ones));
+    return acc;
+  }
+};
+// The epilogue on 16 channels through a lane buffer; the arithmetic in 8-lane halves.
+  struct Chan {
+    __m256i colsum_z[2];
+    __m256 scale[2], bias[2];
+  };
+  static Chan chan(const GemmOut& o, const PackedS8& w, int c0, int cols) {
+    alignas(32) int32_t cz[16] = {};
+    alignas(32) float sc[16] = {}, bi[16] = {};
+    for (int l = 0; l < cols; ++l) {
+      cz[l] = o.a_zero * w.col_sum[static_cast<std::size_t>(c0 + l)];
+      if (o.scale) sc[l] = o.scale[c0 + l];
+      if (o.bias) bi[l] = o.bias[c0 + l];
+    }
+    Chan ch;
+    for (int h = 0; h < 2; ++h) {
+      ch.colsum_z[h] = _mm256_load_si256(reinterpret_cast<const __m256i*>(cz + 8 * h));
+      ch.scale[h] = _mm256_load_ps(sc + 8 * h);
+      ch.bias[h] = _mm256_load_ps(bi + 8 * h);
+    }
+    return ch;
+  }
+  static void store(const Ops::Acc& acc, const GemmOut& o, const Chan& ch, int cols, void* out, const uint8_t* res) {
+    const __m256i parts[2] = {acc.lo, acc.hi};
+    if (o.kind == GemmOut::kS32) {
+      alignas(32) int32_t tmp[16];
+      _mm256_store_si256(reinterpret_cast<__m256i*>(tmp), acc.lo);
+      _mm256_store_si256(reinterpret_cast<__m256i*>(tmp + 8), acc.hi);
+      std::memcpy(out, tmp, static_cast<std::size_t>(cols) * 4);
+      return;
+    }
+    alignas(32) float f[16];
+    alignas(32) int32_t q[16];
+    alignas(16) uint8_t rb[16] = {};
+    if (res) std::memcpy(rb, res, static_cast<std::size_t>(cols));
+    alignas(32) float prev[16] = {};
+    if (o.accumulate && o.kind == GemmOut::kF32) std::memcpy(prev, out, static_cast<std::size_t>(cols) * 4);
+    for (int h = 0; h < 2; ++h) {
+      __m256 v = _mm256_fmadd_ps(ch.scale[h], _mm256_cvtepi32_ps(_mm256_sub_epi32(parts[h], ch.colsum_z[h])), ch.bias[h]);
+      if (o.accumulate && o.kind == GemmOut::kF32) v = _mm256_add_ps(v, _mm256_load_ps(prev + 8 * h));
+      if (res) {
+        const __m256i r = _mm256_cvtepu8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(rb + 8 * h)));
+        v = _mm256_fmadd_ps(_mm256_set1_ps(o.res_scale), _mm256_cvtepi32_ps(_mm256_sub_epi32(r, _mm256_set1_epi32(o.res_zero))), v);
+      }
+      if (o.relu) v = _mm256_max_ps(v, _mm256_setzero_ps());
+      if (o.kind == GemmOut::kF32) {
+        _mm256_store_ps(f + 8 * h, v);
+      } else {
+        __m256i t = _mm256_add_epi32(_mm256_cvtps_epi32(_mm256_mul_ps(v, _mm256_set1_ps(o.out_inv_scale))), _mm256_set1_epi32(o.out_zero));
+        t = _mm256_min_epi32(_mm256_max_epi32(t, _mm256_setzero_si256()), _mm256_set1_epi32(kMaxActivation));
+        _mm256_store_si256(reinterpret_cast<__m256i*>(q + 8 * h), t);
+      }
+    }
+    if (o.kind == GemmOut::kF32) {
+      std::memcpy(out, f, static_cast<std::size_t>(cols) * 4);
+    } else {
+      uint8_t* d = static_cast<uint8_t*>(out);
+      for (int l = 0; l < cols; ++l) d[l] = static_cast<uint8_t>(q[l]);
+    }
+  }
+#include "kernels/gemm_s8.inc"
+}  // namespace trajrobust::kernels::gemm_avx2
+#pragma GCC pop_options
 
-__attribute__((target("avx512f,avx512bw"))) inline void dot_avx512(V512& acc, uint32_t a4, const int8_t* b) {
-  const __m512i t = _mm512_maddubs_epi16(_mm512_set1_epi32(static_cast<int>(a4)), _mm512_loadu_si512(b));
-  acc.v = _mm512_add_epi32(acc.v, _mm512_madd_epi16(t, _mm512_set1_epi16(1)));
-}
-
-__attribute__((target("avx2,fma"))) inline void dot_avx2(V256x2& acc, uint32_t a4, const int8_t* b) {
-  const __m256i av = _mm256_set1_epi32(static_cast<int>(a4)), ones = _mm256_set1_epi16(1);
-  const __m256i lo = _mm256_maddubs_epi16(av, _mm256_loadu_si256(reinterpret_cast<const __m256i*>(b)));
-  const __m256i hi = _mm256_maddubs_epi16(av, _mm256_loadu_si256(reinterpret_cast<const __m256i*>(b + 32)));
-  acc.lo = _mm256_add_epi32(acc.lo, _mm256_madd_epi16(lo, ones));
-  acc.hi = _mm256_add_epi32(acc.hi, _mm256_madd_epi16(hi, ones));
-}
-
-__attribute__((target("avx512f"))) inline void store512(int32_t* out, const V512& v) { _mm512_storeu_si512(out, v.v); }
-__attribute__((target("avx512f"))) inline void store512_part(int32_t* out, const V512& v, int cols) {
-  _mm512_mask_storeu_epi32(out, static_cast<__mmask16>((1u << cols) - 1u), v.v);
-}
-__attribute__((target("avx2"))) inline void store256x2(int32_t* out, const V256x2& v) {
-  _mm256_storeu_si256(reinterpret_cast<__m256i*>(out), v.lo);
-  _mm256_storeu_si256(reinterpret_cast<__m256i*>(out + 8), v.hi);
-}
-__attribute__((target("avx2"))) inline void store256x2_part(int32_t* out, const V256x2& v, int cols) {
-  alignas(32) int32_t tmp[kBlockN];
-  _mm256_store_si256(reinterpret_cast<__m256i*>(tmp), v.lo);
-  _mm256_store_si256(reinterpret_cast<__m256i*>(tmp + 8), v.hi);
-  std::memcpy(out, tmp, static_cast<std::size_t>(cols) * sizeof(int32_t));
-}
-
-}  // namespace
-
-__attribute__((target("avx512f,avx512bw,avx512vnni"))) void gemm_u8s8_avx512vnni(const uint8_t* a, std::size_t lda, int m,
-                                                                                  const PackedS8& w, int32_t* c, std::size_t ldc) {
-  TRAJROBUST_GEMM_BODY(V512, V512{_mm512_setzero_si512()}, dot_vnni, store512, store512_part)
-}
-
-__attribute__((target("avx512f,avx512bw"))) void gemm_u8s8_avx512(const uint8_t* a, std::size_t lda, int m, const PackedS8& w,
-                                                                  int32_t* c, std::size_t ldc) {
-  TRAJROBUST_GEMM_BODY(V512, V512{_mm512_setzero_si512()}, dot_avx512, store512, store512_part)
-}
-
-__attribute__((target("avx2,fma"))) void gemm_u8s8_avx2(const uint8_t* a, std::size_t lda, int m, const PackedS8& w, int32_t* c,
-                                                        std::size_t ldc) {
-  TRAJROBUST_GEMM_BODY(V256x2, (V256x2{_mm256_setzero_si256(), _mm256_setzero_si256()}), dot_avx2, store256x2, store256x2_part)
-}
-
-#undef TRAJROBUST_GEMM_BODY
-
+namespace trajrobust::kernels {
+void gemm_u8s8_avx512vnni(const GemmA& a, const PackedS8& w, const GemmOut& o) { gemm_vnni::gemm(a, w, o); }
+void gemm_u8s8_avx512(const GemmA& a, const PackedS8& w, const GemmOut& o) { gemm_avx512::gemm(a, w, o); }
+void gemm_u8s8_avx2(const GemmA& a, const PackedS8& w, const GemmOut& o) { gemm_avx2::gemm(a, w, o); }
 }  // namespace trajrobust::kernels

@@ -4,6 +4,7 @@
 // reference twin every SIMD version is tested against.
 #pragma once
 
+#include <cmath>
 #include <cstddef>
 #include <cstdint>
 #include <vector>
@@ -41,7 +42,8 @@ inline float edge_coverage(float signed_distance_px) {
 // Int8 weights prepacked once at load for gemm_u8s8: n output channels x k
 // inputs, in blocks of 16 channels x 4 inputs ([n_pad/16][k_pad/4][16][4]
 // bytes, zero-padded), plus each channel's weight sum (for an activation
-// zero point: sum (a - z) w = sum a w - z * col_sum).
+// zero point: sum (a - z) w = sum a w - z * col_sum). With taps > 1 (an
+// implicit-GEMM convolution) k = taps * k_tap, tap-major, k_tap % 4 == 0.
 struct PackedS8 {
   int n = 0, k = 0, n_pad = 0, k_pad = 0;
   AlignedVector<int8_t> data;
@@ -53,6 +55,55 @@ PackedS8 pack_s8(const int8_t* w, int n, int k);
 // AVX2 / AVX-512BW path (vpmaddubsw: pairs of u8 x s8 summed into int16)
 // cannot saturate and every ISA gives the same exact int32 results.
 inline constexpr int kMaxActivation = 127;
+
+// Where GEMM row i lives in a strided 2-D layout: rows come in groups of
+// `group` (an image row), of which the first `valid` exist; row i is at
+// (i / group) * group_stride + (i % group) * ld elements. group == 0: one
+// group of every row (plain row-major with stride ld).
+struct RowMap {
+  int group = 0, valid = 0;
+  std::size_t group_stride = 0, ld = 0;
+  static RowMap dense(std::size_t ld) { return RowMap{0, 0, 0, ld}; }
+};
+
+// The activation operand: row i, tap t, input byte q is data[i * row_stride +
+// tap_offset[t] + q] (taps == 1: tap_offset may be null). Every row must have
+// w.k_pad / taps readable bytes per tap; with taps > 1, rows up to m rounded up
+// to kGemmRowBlock must be readable too (gemm_readable_rows).
+struct GemmA {
+  const uint8_t* data = nullptr;
+  std::size_t row_stride = 0;
+  int m = 0;
+  const int32_t* tap_offset = nullptr;
+  int taps = 1;
+};
+inline constexpr int kGemmRowBlock = 24;  // a multiple of every ISA's tile height (12, 8, 6, 4)
+inline int gemm_readable_rows(int m) { return (m + kGemmRowBlock - 1) / kGemmRowBlock * kGemmRowBlock; }
+
+// What gemm_u8s8 does with each exact int32 result c[i][j] (j < w.n):
+//   kS32: stores c;
+//   else  v = fma(scale[j], float(c - a_zero * col_sum[j]), bias[j]),
+//         v + out[i][j] if accumulate (kF32: adds to what the output holds),
+//         fma(res_scale, float(residual[i][j] - res_zero), v) if residual,
+//         max(v, 0) if relu; kF32 stores v, kU8 stores
+//         clamp(nearbyint(v * out_inv_scale) + out_zero, 0, kMaxActivation).
+// Every ISA computes these with the same roundings: identical bytes.
+struct GemmOut {
+  enum Kind { kS32, kF32, kU8 } kind = kS32;
+  void* data = nullptr;
+  RowMap map;
+  const float* scale = nullptr;  // [n] (kF32, kU8)
+  const float* bias = nullptr;   // [n] or null
+  int32_t a_zero = 0;
+  bool accumulate = false;  // kF32 only
+  bool relu = false;
+  const uint8_t* residual = nullptr;  // u8, rows addressed by res_map (group and valid from map)
+  RowMap res_map;
+  float res_scale = 0.f;
+  int32_t res_zero = 0;
+  float out_inv_scale = 1.f;
+  int32_t out_zero = 0;
+};
 
 struct KernelTable {
   Isa isa;
@@ -80,12 +131,40 @@ struct KernelTable {
   void (*tile_segment)(float* tile, int row0, int row1, float x0, float y0, float x1, float y1, float half_width);
   // Composites a feature over tile rows [row0, row1): rgb[c][i] += (colour[c] - rgb[c][i]) * cov[i], c < 3.
   void (*tile_composite)(float* rgb, const float* cov, const float* colour, int row0, int row1);
-  // c[i][j] = sum_t a[i][t] * w[j][t], i < m, j < w.n: u8 activations (row
-  // stride lda, values <= kMaxActivation) times prepacked s8 weights, exact
-  // int32 (row stride ldc). AVX-512 VNNI: vpdpbusd; AVX2 / AVX-512BW:
-  // vpmaddubsw + vpmaddwd; scalar: the reference.
-  void (*gemm_u8s8)(const uint8_t* a, std::size_t lda, int m, const PackedS8& w, int32_t* c, std::size_t ldc);
+  // c[i][j] = sum_t a[i][t] * w[j][t], i < a.m, j < w.n: u8 activations
+  // (values <= kMaxActivation) times prepacked s8 weights, exact int32, then
+  // the fused epilogue `out`. AVX-512 VNNI: vpdpbusd; AVX2 / AVX-512BW:
+  // vpmaddubsw + vpmaddwd; register-blocked tiles of up to kGemmRowBlock rows
+  // x 64 channels; scalar: the reference.
+  void (*gemm_u8s8)(const GemmA& a, const PackedS8& w, const GemmOut& out);
+  // q[i] = clamp(nearbyint(x[i] * inv_scale) + zero, 0, kMaxActivation); NaN -> 0.
+  // Exact: every ISA gives the same bytes.
+  void (*quantize_u8)(const float* x, uint8_t* q, std::size_t n, float inv_scale, int32_t zero);
+  // One LSTM step's cell for `count` samples: gates [count][4 * hidden]
+  // pre-activations in PyTorch's order (i, f, g, o); c [count][hidden] is
+  // updated to sigmoid(f) c + sigmoid(i) tanh(g) and h [count][hidden] set to
+  // sigmoid(o) tanh(c). SIMD: polynomial exp (kernels_generic.inc) to a few ulp.
+  void (*lstm_cell)(const float* gates, float* c, float* h, int hidden, int count);
+  // x[0 .. n) <- softmax(x), max-subtracted.
+  void (*softmax)(float* x, int n);
+  // Multi-context gating's combine over a set of n elements of d floats
+  // (element i at [i * d]): gated_i *= gate; valid elements get set_i +=
+  // gated_i, the others set_i = 0; context += max over valid gated_i (nothing
+  // if none is valid). Exact (no fused operations): every ISA agrees.
+  void (*mcg_combine)(float* set, float* gated, const float* gate, int d, int n, const uint8_t* valid, float* context);
+  // One attention head: out_i = sum_j softmax_j(scale * q_i . k_j) v_j for
+  // nq queries and nk <= kMaxAttentionKeys keys of dh floats (rows at the given strides).
+  void (*attention_head)(const float* q, std::size_t ldq, int nq, const float* k, std::size_t ldk, const float* v,
+                         std::size_t ldv, int nk, int dh, float scale, float* out, std::size_t ldo);
 };
+inline constexpr int kMaxAttentionKeys = 256;
+
+// x86's float -> int32 conversion: round to nearest even, NaN or out of range
+// -> INT32_MIN (cvtps2dq); the scalar twins use it so every ISA agrees.
+inline int32_t convert_i32(float v) {
+  const float r = std::nearbyint(v);
+  return (r >= -2147483648.f && r < 2147483648.f) ? static_cast<int32_t>(r) : INT32_MIN;
+}
 
 inline constexpr int kTile = 16;  // tile_segment's tile side
 

@@ -200,8 +200,110 @@ void tile_composite(float* rgb, const float* cov, const float* colour, int row0,
   }
 }
 
+void quantize_u8(const float* x, uint8_t* q, std::size_t n, float inv_scale, int32_t zero) {
+  const F inv = F::set1(inv_scale);
+  const I z = I::set1(static_cast<uint32_t>(zero)), nan = I::set1(0x80000000u);
+  for_lanes(n, [&](std::size_t i, int lanes) {
+    const I v = I::convert(load(x + i, lanes) * inv);
+    // INT32_MIN (NaN, overflow) must not wrap when the zero point is added.
+    const I r = (v + z).clamp_signed(0, kMaxActivation);
+    I::select_eq(v, nan, I::set1(0), r).store_u8(q + i, lanes);
+  });
+}
+
+// e^x: Cody-Waite reduction x = n ln2 + r, Cephes expf's polynomial on r,
+// 2^n through the exponent bits; inputs clamped to [-87.3, 88.3] (~2 ulp).
+inline F exp_poly(F x) {
+  x = min(max(x, F::set1(-87.3f)), F::set1(88.3f));
+  const F n = round_nearest(x * F::set1(1.44269504088896341f));
+  F r = fnma(n, F::set1(0.693359375f), x);
+  r = fnma(n, F::set1(-2.12194440e-4f), r);
+  F p = F::set1(1.9875691500e-4f);
+  for (float c : {1.3981999507e-3f, 8.3334519073e-3f, 4.1665795894e-2f, 1.6666665459e-1f, 5.0000001201e-1f}) p = fma(p, r, F::set1(c));
+  p = fma(p, r * r, r + F::set1(1.f));
+  const I e = (I::convert(n) + I::set1(127)).shl(23);
+  return p * e.as_float();
+}
+inline F sigmoid(F x) { return F::set1(1.f) / (F::set1(1.f) + exp_poly(F::set1(0.f) - x)); }
+inline F tanh_poly(F x) { return F::set1(1.f) - F::set1(2.f) / (exp_poly(x + x) + F::set1(1.f)); }
+
+void lstm_cell(const float* gates, float* c, float* h, int hidden, int count) {
+  for (int s = 0; s < count; ++s) {
+    const float* g = gates + static_cast<std::size_t>(s) * 4 * hidden;
+    float* cs = c + static_cast<std::size_t>(s) * hidden;
+    float* hs = h + static_cast<std::size_t>(s) * hidden;
+    for_lanes(static_cast<std::size_t>(hidden), [&](std::size_t j, int lanes) {
+      const F i = sigmoid(load(g + j, lanes)), f = sigmoid(load(g + hidden + j, lanes));
+      const F gg = tanh_poly(load(g + 2 * hidden + j, lanes)), o = sigmoid(load(g + 3 * hidden + j, lanes));
+      const F cn = fma(f, load(cs + j, lanes), i * gg);
+      store(cn, cs + j, lanes);
+      store(o * tanh_poly(cn), hs + j, lanes);
+    });
+  }
+}
+
+void softmax(float* x, int n) {
+  if (n <= 0) return;
+  F mx = F::set1(-INFINITY);
+  float tail_max = -INFINITY;
+  for_lanes(static_cast<std::size_t>(n), [&](std::size_t i, int lanes) {
+    if (lanes == kW) mx = max(mx, F::load(x + i));
+    else
+      for (int l = 0; l < lanes; ++l) tail_max = std::max(tail_max, x[i + static_cast<std::size_t>(l)]);
+  });
+  const F m = F::set1(std::max(max_of(mx), tail_max));
+  F sum = F::set1(0.f);
+  for_lanes(static_cast<std::size_t>(n), [&](std::size_t i, int lanes) {
+    const F e = exp_poly(load(x + i, lanes) - m);
+    store(e, x + i, lanes);
+    sum = sum + (lanes == kW ? e : F::load(x + i, lanes));
+  });
+  const F inv = F::set1(1.f / sum.sum());
+  for_lanes(static_cast<std::size_t>(n), [&](std::size_t i, int lanes) { store(load(x + i, lanes) * inv, x + i, lanes); });
+}
+
+void mcg_combine(float* set, float* gated, const float* gate, int d, int n, const uint8_t* valid, float* context) {
+  for_lanes(static_cast<std::size_t>(d), [&](std::size_t j, int lanes) {
+    const F g = load(gate + j, lanes);
+    F pooled = F::set1(0.f);
+    bool any = false;
+    for (int i = 0; i < n; ++i) {
+      float* gi = gated + static_cast<std::size_t>(i) * d + j;
+      float* si = set + static_cast<std::size_t>(i) * d + j;
+      const F x = load(gi, lanes) * g;
+      store(x, gi, lanes);
+      if (valid[i]) {
+        pooled = any ? max(pooled, x) : x;
+        any = true;
+        store(load(si, lanes) + x, si, lanes);
+      } else {
+        store(F::set1(0.f), si, lanes);
+      }
+    }
+    if (any) store(load(context + j, lanes) + pooled, context + j, lanes);
+  });
+}
+
+void attention_head(const float* q, std::size_t ldq, int nq, const float* k, std::size_t ldk, const float* v, std::size_t ldv, int nk,
+                    int dh, float scale, float* out, std::size_t ldo) {
+  float s[kMaxAttentionKeys];
+  for (int i = 0; i < nq; ++i) {
+    for (int j = 0; j < nk; ++j) {
+      F acc = F::set1(0.f);
+      for_lanes(static_cast<std::size_t>(dh), [&](std::size_t t, int lanes) { acc = fma(load(q + i * ldq + t, lanes), load(k + j * ldk + t, lanes), acc); });
+      s[j] = acc.sum() * scale;
+    }
+    softmax(s, nk);
+    for_lanes(static_cast<std::size_t>(dh), [&](std::size_t t, int lanes) {
+      F acc = F::set1(0.f);
+      for (int j = 0; j < nk; ++j) acc = fma(F::set1(s[j]), load(v + j * ldv + t, lanes), acc);
+      store(acc, out + i * ldo + t, lanes);
+    });
+  }
+}
+
 }  // namespace
 
 const KernelTable kTable = {THIS_ISA, to_frame,   from_frame,   rotate, cv_extrapolate,
                             distances, masked_sum, add_gaussian, dropout, draw_box, tile_segment, tile_composite,
-                            GEMM_U8S8};
+                            GEMM_U8S8, quantize_u8, lstm_cell, softmax, mcg_combine, attention_head};

@@ -98,10 +98,77 @@ void tile_composite(float* rgb, const float* cov, const float* colour, int row0,
       rgb[c * n + i] += (colour[c] - rgb[c * n + i]) * cov[i];
 }
 
+void quantize_u8(const float* x, uint8_t* q, std::size_t n, float inv_scale, int32_t zero) {
+  for (std::size_t i = 0; i < n; ++i) {
+    const int32_t v = convert_i32(x[i] * inv_scale);
+    q[i] = static_cast<uint8_t>(v == INT32_MIN ? 0 : std::clamp(v + zero, 0, kMaxActivation));
+  }
+}
+
+float sigmoid(float x) { return 1.f / (1.f + std::exp(-x)); }
+
+void lstm_cell(const float* gates, float* c, float* h, int hidden, int count) {
+  for (int s = 0; s < count; ++s) {
+    const float* g = gates + static_cast<std::size_t>(s) * 4 * hidden;
+    float* cs = c + static_cast<std::size_t>(s) * hidden;
+    float* hs = h + static_cast<std::size_t>(s) * hidden;
+    for (int j = 0; j < hidden; ++j) {
+      cs[j] = sigmoid(g[hidden + j]) * cs[j] + sigmoid(g[j]) * std::tanh(g[2 * hidden + j]);
+      hs[j] = sigmoid(g[3 * hidden + j]) * std::tanh(cs[j]);
+    }
+  }
+}
+
+void softmax(float* x, int n) {
+  if (n <= 0) return;
+  const float mx = *std::max_element(x, x + n);
+  float sum = 0;
+  for (int i = 0; i < n; ++i) sum += (x[i] = std::exp(x[i] - mx));
+  for (int i = 0; i < n; ++i) x[i] /= sum;
+}
+
+void mcg_combine(float* set, float* gated, const float* gate, int d, int n, const uint8_t* valid, float* context) {
+  for (int j = 0; j < d; ++j) {
+    bool any = false;
+    float pooled = 0;
+    for (int i = 0; i < n; ++i) {
+      float& g = gated[static_cast<std::size_t>(i) * d + j];
+      float& v = set[static_cast<std::size_t>(i) * d + j];
+      g *= gate[j];
+      if (valid[i]) {
+        pooled = any ? std::max(pooled, g) : g;
+        any = true;
+        v += g;
+      } else {
+        v = 0.f;
+      }
+    }
+    if (any) context[j] += pooled;
+  }
+}
+
+void attention_head(const float* q, std::size_t ldq, int nq, const float* k, std::size_t ldk, const float* v, std::size_t ldv, int nk,
+                    int dh, float scale, float* out, std::size_t ldo) {
+  float s[kMaxAttentionKeys];
+  for (int i = 0; i < nq; ++i) {
+    for (int j = 0; j < nk; ++j) {
+      float dot = 0;
+      for (int t = 0; t < dh; ++t) dot += q[i * ldq + t] * k[j * ldk + t];
+      s[j] = dot * scale;
+    }
+    softmax(s, nk);
+    for (int t = 0; t < dh; ++t) {
+      float acc = 0;
+      for (int j = 0; j < nk; ++j) acc += s[j] * v[j * ldv + t];
+      out[i * ldo + t] = acc;
+    }
+  }
+}
+
 }  // namespace
 
 const KernelTable kTable = {Isa::kScalar, to_frame,   from_frame,   rotate, cv_extrapolate,
                             distances,    masked_sum, add_gaussian, dropout, draw_box, tile_segment, tile_composite,
-                            gemm_u8s8_scalar};
+                            gemm_u8s8_scalar, quantize_u8, lstm_cell, softmax, mcg_combine, attention_head};
 
 }  // namespace trajrobust::kernels::scalar

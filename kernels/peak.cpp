@@ -1,24 +1,40 @@
-// The int8 peak probe: independent register-resident vpdpbusd chains, so
+// The int8 peak probe: 24 independent register-resident vpdpbusd chains, so
 // neither latency nor memory binds; what bench/bench_int8.cpp divides by.
-#include <immintrin.h>
-
+// Written in assembly: with intrinsics GCC either spills 24 accumulators or,
+// with an optimisation barrier per instruction (the first version), halves the
+// issue rate; both under-reported the peak by 25-60%.
 #include "kernels/kernels.h"
 
 namespace trajrobust::kernels {
 
 __attribute__((target("avx512f,avx512bw,avx512vnni"))) uint64_t int8_peak_probe(uint64_t rounds, int32_t* sink) {
-  constexpr int kChains = 12;
-  __m512i acc[kChains];
-  for (auto& x : acc) x = _mm512_setzero_si512();
-  const __m512i a = _mm512_set1_epi32(0x01010101), b = _mm512_set1_epi32(0x01020304);
-  for (uint64_t i = 0; i < rounds; ++i)
-    for (auto& x : acc) {
-      x = _mm512_dpbusd_epi32(x, a, b);
-      __asm__ volatile("" : "+v"(x));  // keep every chain
-    }
-  int32_t s = 0;
-  for (auto& x : acc) s += _mm512_reduce_add_epi32(x);
-  *sink = s;
+  constexpr int kChains = 24;
+  if (rounds == 0) return 0;
+  uint64_t n = rounds;
+  int32_t out = 0;
+  __asm__ volatile(
+      "vpternlogd $0xff, %%zmm30, %%zmm30, %%zmm30\n\t"
+      "vpabsb %%zmm30, %%zmm31\n\t"  // all 1 bytes: u8 x s8 = 1
+      ".irp r,0,1,2,3,4,5,6,7,8,9,10,11,12,13,14,15,16,17,18,19,20,21,22,23\n\t"
+      "vpxord %%zmm\\r, %%zmm\\r, %%zmm\\r\n\t"
+      ".endr\n\t"
+      "1:\n\t"
+      ".irp r,0,1,2,3,4,5,6,7,8,9,10,11,12,13,14,15,16,17,18,19,20,21,22,23\n\t"
+      "vpdpbusd %%zmm31, %%zmm31, %%zmm\\r\n\t"
+      ".endr\n\t"
+      "dec %0\n\t"
+      "jnz 1b\n\t"
+      ".irp r,1,2,3,4,5,6,7,8,9,10,11,12,13,14,15,16,17,18,19,20,21,22,23\n\t"
+      "vpaddd %%zmm\\r, %%zmm0, %%zmm0\n\t"
+      ".endr\n\t"
+      "vmovd %%xmm0, %1\n\t"
+      "vzeroupper\n\t"
+      : "+r"(n), "=r"(out)
+      :
+      : "cc", "memory", "xmm0", "xmm1", "xmm2", "xmm3", "xmm4", "xmm5", "xmm6", "xmm7", "xmm8", "xmm9", "xmm10", "xmm11",
+        "xmm12", "xmm13", "xmm14", "xmm15", "xmm16", "xmm17", "xmm18", "xmm19", "xmm20", "xmm21", "xmm22", "xmm23", "xmm30",
+        "xmm31");
+  *sink = out;
   return rounds * kChains * 64;  // MACs: 16 lanes x 4 products per vpdpbusd
 }
 

@@ -53,6 +53,13 @@ inline VF max(VF a, VF b) { return _mm256_max_ps(a.v, b.v); }
 inline VF abs(VF a) { return _mm256_andnot_ps(_mm256_set1_ps(-0.0f), a.v); }
 inline VF round_nearest(VF a) { return _mm256_round_ps(a.v, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC); }
 inline VF select_lt(VF a, VF b, VF x, VF y) { return _mm256_blendv_ps(y.v, x.v, _mm256_cmp_ps(a.v, b.v, _CMP_LT_OQ)); }
+inline VF operator/(VF a, VF b) { return _mm256_div_ps(a.v, b.v); }
+inline float max_of(VF a) {
+  __m128 m = _mm_max_ps(_mm256_castps256_ps128(a.v), _mm256_extractf128_ps(a.v, 1));
+  m = _mm_max_ps(m, _mm_movehl_ps(m, m));
+  m = _mm_max_ss(m, _mm_shuffle_ps(m, m, 1));
+  return _mm_cvtss_f32(m);
+}
 
 struct VI {
   static constexpr int N = 8;
@@ -67,6 +74,20 @@ struct VI {
   static VI from_bits(VF f) { return _mm256_castps_si256(f.v); }
   VF as_float() const { return _mm256_castsi256_ps(v); }
   VI sub(VI b) const { return _mm256_sub_epi32(v, b.v); }
+  static VI select_eq(VI a, VI b, VI x, VI y) { return _mm256_blendv_epi8(y.v, x.v, _mm256_cmpeq_epi32(a.v, b.v)); }
+  // Round to nearest even (the MXCSR default); NaN and out-of-range give INT32_MIN.
+  static VI convert(VF f) { return _mm256_cvtps_epi32(f.v); }
+  VI clamp_signed(int lo, int hi) const {
+    return _mm256_min_epi32(_mm256_max_epi32(v, _mm256_set1_epi32(lo)), _mm256_set1_epi32(hi));
+  }
+  // The low byte of each of the first n lanes (values already in 0..255).
+  void store_u8(uint8_t* p, int n) const {
+    const __m256i w = _mm256_packus_epi32(v, v);                    // lanes 0-3, 0-3 | 4-7, 4-7 as u16
+    const __m256i b = _mm256_packus_epi16(w, w);                    // bytes 0-3 .. | 4-7 ..
+    const uint32_t lo = static_cast<uint32_t>(_mm256_extract_epi32(b, 0)), hi = static_cast<uint32_t>(_mm256_extract_epi32(b, 4));
+    const uint64_t all = lo | (static_cast<uint64_t>(hi) << 32);
+    for (int i = 0; i < n; ++i) p[i] = static_cast<uint8_t>(all >> (8 * i));
+  }
 };
 inline VI operator+(VI a, VI b) { return _mm256_add_epi32(a.v, b.v); }
 inline VI operator*(VI a, VI b) { return _mm256_mullo_epi32(a.v, b.v); }

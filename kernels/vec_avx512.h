@@ -38,6 +38,8 @@ inline VF max(VF a, VF b) { return _mm512_max_ps(a.v, b.v); }
 inline VF abs(VF a) { return _mm512_abs_ps(a.v); }
 inline VF round_nearest(VF a) { return _mm512_roundscale_ps(a.v, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC); }
 inline VF select_lt(VF a, VF b, VF x, VF y) { return _mm512_mask_blend_ps(_mm512_cmp_ps_mask(a.v, b.v, _CMP_LT_OQ), y.v, x.v); }
+inline VF operator/(VF a, VF b) { return _mm512_div_ps(a.v, b.v); }
+inline float max_of(VF a) { return _mm512_reduce_max_ps(a.v); }
 
 struct VI {
   static constexpr int N = 16;
@@ -55,6 +57,14 @@ struct VI {
   static VI from_bits(VF f) { return _mm512_castps_si512(f.v); }
   VF as_float() const { return _mm512_castsi512_ps(v); }
   VI sub(VI b) const { return _mm512_sub_epi32(v, b.v); }
+  static VI select_eq(VI a, VI b, VI x, VI y) { return _mm512_mask_blend_epi32(_mm512_cmpeq_epi32_mask(a.v, b.v), y.v, x.v); }
+  // Round to nearest even (the MXCSR default); NaN and out-of-range give INT32_MIN.
+  static VI convert(VF f) { return _mm512_cvtps_epi32(f.v); }
+  VI clamp_signed(int lo, int hi) const {
+    return _mm512_min_epi32(_mm512_max_epi32(v, _mm512_set1_epi32(lo)), _mm512_set1_epi32(hi));
+  }
+  // The low byte of each of the first n lanes (values already in 0..255).
+  void store_u8(uint8_t* p, int n) const { _mm_mask_storeu_epi8(p, VF::tail_mask(n), _mm512_cvtepi32_epi8(v)); }
 };
 inline VI operator+(VI a, VI b) { return _mm512_add_epi32(a.v, b.v); }
 inline VI operator*(VI a, VI b) { return _mm512_mullo_epi32(a.v, b.v); }

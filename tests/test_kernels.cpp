@@ -3,6 +3,8 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <array>
+#include <cstring>
 #include <cmath>
 #include <random>
 #include <vector>
@@ -199,36 +201,174 @@ TEST_P(KernelsVsScalar, TileSegmentCoverageAndCompositeMatch) {
   }
 }
 
-TEST_P(KernelsVsScalar, Int8GemmIsExactOnRaggedAndRealShapes) {
-  std::mt19937 rng(29);
-  // Ragged sizes around the vector widths, and the models' real layer shapes
-  // (MotionCNN's stem: 400 inputs x 16 channels; MultiPath++'s 64-wide MLPs).
-  const int shapes[][3] = {{1, 1, 1},   {3, 15, 3},   {4, 16, 4},  {5, 17, 5},   {17, 33, 31},
-                           {7, 96, 64}, {9, 16, 400}, {64, 64, 64}, {2, 130, 13}, {13, 1, 7}};
-  for (const auto& sh : shapes) {
-    const int m = sh[0], n = sh[1], k = sh[2];
-    std::vector<uint8_t> a(static_cast<std::size_t>(m) * k);
-    std::vector<int8_t> w(static_cast<std::size_t>(n) * k);
+// Random u8 activations (<= kMaxActivation) and s8 weights.
+struct Int8Case {
+  int m, n, k;
+  std::vector<uint8_t> a;  // [m][lda]
+  std::size_t lda;
+  std::vector<int8_t> w;   // [n][k]
+  PackedS8 p;
+  Int8Case(std::mt19937& rng, int m_, int n_, int k_) : m(m_), n(n_), k(k_) {
+    lda = static_cast<std::size_t>((k + 3) / 4 * 4 + 5);  // ragged stride, padding bytes filled with junk
+    a.resize(static_cast<std::size_t>(m) * lda);
+    w.resize(static_cast<std::size_t>(n) * k);
     for (auto& v : a) v = static_cast<uint8_t>(rng() % (kMaxActivation + 1));
     for (auto& v : w) v = static_cast<int8_t>(static_cast<int>(rng() % 256) - 128);
+    p = pack_s8(w.data(), n, k);
+  }
+  int32_t naive(int i, int j) const {
+    int32_t s = 0;
+    for (int t = 0; t < k; ++t) s += a[static_cast<std::size_t>(i) * lda + t] * w[static_cast<std::size_t>(j) * k + t];
+    return s;
+  }
+  GemmA operand() const { return GemmA{a.data(), lda, m}; }
+};
+
+TEST_P(KernelsVsScalar, Int8GemmIsExactOnRaggedAndRealShapes) {
+  std::mt19937 rng(29);
+  // Ragged sizes around the vector widths and the register tiles (12 / 8 / 6
+  // rows, 1-4 blocks of 16 channels), and the models' real layer shapes
+  // (MotionCNN's stem: 400 inputs x 16 channels; its 3x3 layers; MultiPath++'s
+  // 64-wide MLPs and 401-output head; the LSTM's 512 gates).
+  const int shapes[][3] = {{1, 1, 1},     {3, 15, 3},   {4, 16, 4},    {5, 17, 5},     {17, 33, 31},  {7, 96, 64},
+                           {9, 16, 400},  {64, 64, 64}, {2, 130, 13},  {13, 1, 7},     {25, 48, 20},  {23, 80, 12},
+                           {49, 96, 864}, {96, 64, 64}, {6, 401, 64},  {32, 512, 128}, {100, 32, 144}};
+  for (const auto& sh : shapes) {
+    Int8Case t(rng, sh[0], sh[1], sh[2]);
     // The extremes too: every activation at its maximum and weights at -128.
-    if (m == 64) std::fill(a.begin(), a.end(), static_cast<uint8_t>(kMaxActivation)), std::fill(w.begin(), w.end(), int8_t{-128});
-    const PackedS8 p = pack_s8(w.data(), n, k);
-    std::vector<int32_t> ref_c(static_cast<std::size_t>(m) * n), c(ref_c.size(), -7);
-    ref().gemm_u8s8(a.data(), static_cast<std::size_t>(k), m, p, ref_c.data(), static_cast<std::size_t>(n));
-    simd().gemm_u8s8(a.data(), static_cast<std::size_t>(k), m, p, c.data(), static_cast<std::size_t>(n));
-    for (int i = 0; i < m; ++i)
-      for (int j = 0; j < n; ++j) {
-        int32_t naive = 0;
-        for (int t = 0; t < k; ++t) naive += a[static_cast<std::size_t>(i) * k + t] * w[static_cast<std::size_t>(j) * k + t];
-        ASSERT_EQ(ref_c[static_cast<std::size_t>(i) * n + j], naive) << m << "x" << n << "x" << k;
-        ASSERT_EQ(c[static_cast<std::size_t>(i) * n + j], naive) << m << "x" << n << "x" << k << " at " << i << "," << j;
-      }
-    for (int j = 0; j < n; ++j) {
-      int32_t sum = 0;
-      for (int t = 0; t < k; ++t) sum += w[static_cast<std::size_t>(j) * k + t];
-      ASSERT_EQ(p.col_sum[static_cast<std::size_t>(j)], sum);
+    if (t.m == 64) {
+      std::fill(t.a.begin(), t.a.end(), static_cast<uint8_t>(kMaxActivation));
+      std::fill(t.w.begin(), t.w.end(), int8_t{-128});
+      t.p = pack_s8(t.w.data(), t.n, t.k);
     }
+    std::vector<int32_t> ref_c(static_cast<std::size_t>(t.m) * t.n), c(ref_c.size(), -7);
+    GemmOut o;
+    o.kind = GemmOut::kS32;
+    o.map = RowMap::dense(static_cast<std::size_t>(t.n));
+    o.data = ref_c.data();
+    ref().gemm_u8s8(t.operand(), t.p, o);
+    o.data = c.data();
+    simd().gemm_u8s8(t.operand(), t.p, o);
+    for (int i = 0; i < t.m; ++i)
+      for (int j = 0; j < t.n; ++j) {
+        const int32_t naive = t.naive(i, j);
+        ASSERT_EQ(ref_c[static_cast<std::size_t>(i) * t.n + j], naive) << t.m << "x" << t.n << "x" << t.k;
+        ASSERT_EQ(c[static_cast<std::size_t>(i) * t.n + j], naive) << t.m << "x" << t.n << "x" << t.k << " at " << i << "," << j;
+      }
+    for (int j = 0; j < t.n; ++j) {
+      int32_t sum = 0;
+      for (int q = 0; q < t.k; ++q) sum += t.w[static_cast<std::size_t>(j) * t.k + q];
+      ASSERT_EQ(t.p.col_sum[static_cast<std::size_t>(j)], sum);
+    }
+  }
+}
+
+// The fused epilogues: dequantise with a zero point, bias, u8 residual, ReLU,
+// requantise, into a row map with skipped rows. Every ISA gives the same bytes.
+TEST_P(KernelsVsScalar, Int8GemmEpiloguesAreBitIdentical) {
+  std::mt19937 rng(31);
+  std::uniform_real_distribution<float> u(-1.f, 1.f);
+  for (const auto& sh : {std::array<int, 3>{30, 16, 144}, {29, 96, 64}, {13, 40, 7}, {7, 64, 576}}) {
+    Int8Case t(rng, sh[0], sh[1], sh[2]);
+    std::vector<float> scale(static_cast<std::size_t>(t.n)), bias(scale.size());
+    for (auto& v : scale) v = 1e-3f * (1.f + u(rng));
+    for (auto& v : bias) v = u(rng);
+    // Rows in groups of 10 of which 8 exist, as a stride-1 convolution on a padded grid.
+    const RowMap map{10, 8, static_cast<std::size_t>(8 * t.n + 3), static_cast<std::size_t>(t.n)};
+    const std::size_t out_size = static_cast<std::size_t>(t.m / 10 + 1) * map.group_stride;
+    std::vector<uint8_t> res(out_size);
+    for (auto& v : res) v = static_cast<uint8_t>(rng() % 128);
+    for (GemmOut::Kind kind : {GemmOut::kF32, GemmOut::kU8}) {
+      for (bool with_res : {false, true}) {
+        GemmOut o;
+        o.kind = kind;
+        o.map = map;
+        o.scale = scale.data();
+        o.bias = bias.data();
+        o.a_zero = 37;
+        o.relu = with_res;
+        if (with_res) o.residual = res.data(), o.res_map = map, o.res_scale = 0.01f, o.res_zero = 5;
+        o.out_inv_scale = 40.f;
+        o.out_zero = 20;
+        const std::size_t bytes = out_size * (kind == GemmOut::kU8 ? 1 : 4);
+        std::vector<char> ref_out(bytes, 0), out(bytes, 0);
+        o.data = ref_out.data();
+        ref().gemm_u8s8(t.operand(), t.p, o);
+        o.data = out.data();
+        simd().gemm_u8s8(t.operand(), t.p, o);
+        ASSERT_EQ(ref_out, out) << t.m << "x" << t.n << "x" << t.k << " kind " << kind << " residual " << with_res;
+        // Spot-check the reference against the definition.
+        for (int i : {0, 9, 11, t.m - 1}) {
+          if (i >= t.m || i % 10 >= 8) continue;
+          const int j = t.n - 1;
+          const std::size_t at = static_cast<std::size_t>(i / 10) * map.group_stride + static_cast<std::size_t>(i % 10) * map.ld + j;
+          float v = std::fma(scale[j], static_cast<float>(t.naive(i, j) - 37 * t.p.col_sum[j]), bias[j]);
+          if (with_res) v = std::max(std::fma(0.01f, static_cast<float>(res[at] - 5), v), 0.f);
+          if (kind == GemmOut::kF32) {
+            float got;
+            std::memcpy(&got, ref_out.data() + at * 4, 4);
+            ASSERT_EQ(got, v) << t.m << "x" << t.n << " row " << i;
+          } else {
+            const int q = std::clamp(static_cast<int>(std::nearbyint(v * 40.f)) + 20, 0, kMaxActivation);
+            ASSERT_EQ(static_cast<uint8_t>(ref_out[at]), q);
+          }
+        }
+        // Rows the map skips are never written.
+        if (kind == GemmOut::kF32) {
+          float skipped;
+          std::memcpy(&skipped, out.data() + (8 * map.ld) * 4, 4);
+          ASSERT_EQ(skipped, 0.f);
+        }
+      }
+    }
+  }
+}
+
+// A 3x3 convolution as an implicit GEMM over a zero-padded image: taps are
+// offsets into the padded input, rows run over the padded grid and the two
+// border columns per row are dropped by the row map.
+TEST_P(KernelsVsScalar, Int8GemmImplicitConvolutionMatchesDirect) {
+  std::mt19937 rng(37);
+  for (const auto& sh : {std::array<int, 3>{7, 7, 16}, {14, 9, 32}, {5, 3, 4}}) {
+    const int h = sh[0], wd = sh[1], c = sh[2], n = 24, wp = wd + 2;
+    std::vector<uint8_t> img(static_cast<std::size_t>(gemm_readable_rows(h * wp) + 3 * wp) * c, 0);
+    std::vector<uint8_t> plain(static_cast<std::size_t>(h) * wd * c);
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < wd; ++x)
+        for (int q = 0; q < c; ++q) {
+          const auto v = static_cast<uint8_t>(rng() % 128);
+          plain[(static_cast<std::size_t>(y) * wd + x) * c + q] = v;
+          img[(static_cast<std::size_t>(y + 1) * wp + x + 1) * c + q] = v;
+        }
+    std::vector<int8_t> w(static_cast<std::size_t>(n) * 9 * c);  // [n][tap][c]
+    for (auto& v : w) v = static_cast<int8_t>(static_cast<int>(rng() % 256) - 128);
+    const PackedS8 p = pack_s8(w.data(), n, 9 * c);
+    int32_t taps[9];
+    for (int ky = 0; ky < 3; ++ky)
+      for (int kx = 0; kx < 3; ++kx) taps[ky * 3 + kx] = (ky * wp + kx) * c;
+    const GemmA a{img.data(), static_cast<std::size_t>(c), h * wp, taps, 9};
+    GemmOut o;
+    o.kind = GemmOut::kS32;
+    o.map = RowMap{wp, wd, static_cast<std::size_t>(wd) * n, static_cast<std::size_t>(n)};
+    std::vector<int32_t> ref_c(static_cast<std::size_t>(h) * wd * n), got(ref_c.size());
+    o.data = ref_c.data();
+    ref().gemm_u8s8(a, p, o);
+    o.data = got.data();
+    simd().gemm_u8s8(a, p, o);
+    ASSERT_EQ(ref_c, got);
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < wd; ++x)
+        for (int j = 0; j < n; j += 7) {
+          int32_t s = 0;
+          for (int ky = 0; ky < 3; ++ky)
+            for (int kx = 0; kx < 3; ++kx) {
+              const int iy = y + ky - 1, ix = x + kx - 1;
+              if (iy < 0 || iy >= h || ix < 0 || ix >= wd) continue;
+              for (int q = 0; q < c; ++q)
+                s += plain[(static_cast<std::size_t>(iy) * wd + ix) * c + q] * w[(static_cast<std::size_t>(j) * 9 + ky * 3 + kx) * c + q];
+            }
+          ASSERT_EQ(ref_c[(static_cast<std::size_t>(y) * wd + x) * n + j], s) << y << "," << x << "," << j;
+        }
   }
 }
 

@@ -29,6 +29,13 @@ struct Prediction {
   void to_world(const ModelInput& in);
 };
 
+// Which weight matrices an int8 version quantises, and the activation point
+// whose calibrated range quantises each one's input (docs/quantization.md).
+struct QuantPoint {
+  std::string weight, point;
+};
+using QuantPlan = std::vector<QuantPoint>;
+
 class Predictor {
  public:
   virtual ~Predictor() = default;
@@ -37,13 +44,19 @@ class Predictor {
   virtual int modes() const = 0;
   // Fills out.x / out.y (agent frame) and out.prob for every slot with an observation.
   virtual void predict(const ModelInput& in, Prediction& out) const = 0;
+  // An fp32 engine model's quantisation plan (empty for others).
+  virtual QuantPlan quant_plan() const { return {}; }
 };
 
 enum class Backend { kEngine, kTorch };
+// The engine's arithmetic: int8 loads <name>.int8.safetensors (trajrobust quantize).
+enum class Precision { kInt8, kFp32 };
+std::string_view precision_name(Precision p);
 
 struct ModelOptions {
   std::string weights_dir;  // learned models load <weights_dir>/<name>.safetensors
   Backend backend = Backend::kEngine;
+  Precision precision = Precision::kFp32;
   // MotionCNN's rasteriser; unset: the one its weights were trained on.
   std::optional<RasterBackend> raster;
 };
@@ -55,5 +68,7 @@ bool is_learned(std::string_view name);
 std::unique_ptr<Predictor> make_predictor(std::string_view name, const ModelOptions& options = {});
 // The default weights folder: the project's shipped models/.
 std::string default_weights_dir();
+// Where a model's weights are for a precision: <dir>/<name>.safetensors or <dir>/<name>.int8.safetensors.
+std::string weights_path(std::string_view name, const ModelOptions& options);
 
 }  // namespace trajrobust

@@ -6,6 +6,8 @@
 #include <string>
 #include <vector>
 
+#include "src/models/quant.h"
+#include "trajrobust/aligned.h"
 #include "trajrobust/safetensors.h"
 
 namespace trajrobust::layers {
@@ -25,53 +27,85 @@ inline Vec vector(const TensorFile& f, const std::string& name) { return matrix(
 inline Mat sigmoid(const Mat& x) { return (1.0f + (-x.array()).exp()).inverse().matrix(); }
 inline Mat relu(const Mat& x) { return x.cwiseMax(0.f); }
 
+// y = W x + b; int8 when its file says so (quant::Dense). `raw`: the input is
+// raw features, which stay fp32.
 struct Linear {
-  Mat w;
-  Vec b;
+  quant::Dense d;
   Linear() = default;
-  Linear(const TensorFile& f, const std::string& p) : w(matrix(f, p + ".weight")), b(vector(f, p + ".bias")) {}
+  Linear(const TensorFile& f, const std::string& p, QuantPlan* plan, bool raw = false)
+      : d(f, p + ".weight", p + ".bias", raw ? std::string() : p, plan) {}
+  Mat operator()(const Mat& x, bool relu = false) const { return d(x, relu); }
+};
+
+// Linear -> ReLU -> Linear, as torchm::Mlp. In int8 the hidden layer stays
+// u8: the first GEMM's epilogue applies ReLU and requantises into the second's range.
+struct Mlp {
+  Linear l1, l2;
+  Mlp() = default;
+  Mlp(const TensorFile& f, const std::string& p, QuantPlan* plan) : l1(f, p + ".l1", plan), l2(f, p + ".l2", plan) {}
   Mat operator()(const Mat& x) const {
-    Mat y = w * x;
-    y.colwise() += b;
+    if (!(l1.d.int8() && l2.d.int8())) return l2(l1(x, true));
+    thread_local AlignedVector<uint8_t> hidden;
+    const int rows = static_cast<int>(x.cols());
+    const std::size_t stride = static_cast<std::size_t>((l2.d.inputs() + 3) / 4 * 4);
+    hidden.assign(stride * static_cast<std::size_t>(rows), 0);
+    kernels::GemmOut h;
+    h.kind = kernels::GemmOut::kU8;
+    h.data = hidden.data();
+    h.map = kernels::RowMap::dense(stride);
+    h.relu = true;
+    h.out_inv_scale = 1.f / l2.d.input_range().scale;
+    h.out_zero = l2.d.input_range().zero;
+    l1.d.gemm(l1.d.quantized_input(x), h);
+    Mat y(l2.d.outputs(), rows);
+    kernels::GemmOut o;
+    o.kind = kernels::GemmOut::kF32;
+    o.data = y.data();
+    o.map = kernels::RowMap::dense(static_cast<std::size_t>(l2.d.outputs()));
+    l2.d.gemm(kernels::GemmA{hidden.data(), stride, rows}, o);
     return y;
   }
 };
 
-// Linear -> ReLU -> Linear, as torchm::Mlp.
-struct Mlp {
-  Linear l1, l2;
-  Mlp() = default;
-  Mlp(const TensorFile& f, const std::string& p) : l1(f, p + ".l1"), l2(f, p + ".l2") {}
-  Mat operator()(const Mat& x) const { return l2(relu(l1(x))); }
-};
-
 struct LstmLayer {
-  Mat w_ih, w_hh;  // [4H, in], [4H, H]
-  Vec bias;        // b_ih + b_hh
+  quant::Dense ih, hh;  // [4H, in], [4H, H]
+  Vec bias;             // b_ih + b_hh
+  int hidden() const { return hh.inputs(); }
 };
 
-inline std::vector<LstmLayer> load_lstm(const TensorFile& f, const std::string& prefix, int layers) {
+// `raw_input`: layer 0's input is raw features (kept fp32).
+inline std::vector<LstmLayer> load_lstm(const TensorFile& f, const std::string& prefix, int layers, QuantPlan* plan,
+                                        bool raw_input = true) {
   std::vector<LstmLayer> out;
   for (int l = 0; l < layers; ++l) {
-    const std::string s = std::to_string(l);
-    out.push_back({matrix(f, prefix + ".weight_ih_l" + s), matrix(f, prefix + ".weight_hh_l" + s),
+    const std::string s = std::to_string(l), ih = prefix + ".weight_ih_l" + s, hh = prefix + ".weight_hh_l" + s;
+    out.push_back({quant::Dense(f, ih, "", l == 0 && raw_input ? std::string() : ih, plan), quant::Dense(f, hh, "", hh, plan),
                    vector(f, prefix + ".bias_ih_l" + s) + vector(f, prefix + ".bias_hh_l" + s)});
   }
   return out;
 }
 
 // One step of a stacked LSTM over a batch (columns); PyTorch's gate order i, f, g, o.
+// fp32: Eigen's own exp; int8: the lstm_cell kernel.
 inline void lstm_step(const std::vector<LstmLayer>& layers, const Mat& input, std::vector<Mat>& h, std::vector<Mat>& c) {
   const Mat* x = &input;
+  thread_local Mat g, h_new;
   for (std::size_t l = 0; l < layers.size(); ++l) {
     const auto& L = layers[l];
-    const Eigen::Index H = L.w_hh.cols();
-    Mat g = L.w_ih * *x + L.w_hh * h[l];
+    const Eigen::Index H = L.hidden();
+    L.hh.apply(h[l], g);
+    L.ih.apply(*x, g, false, true);
     g.colwise() += L.bias;
-    const Mat i = sigmoid(g.middleRows(0, H)), f = sigmoid(g.middleRows(H, H)), o = sigmoid(g.middleRows(3 * H, H));
-    const Mat gg = g.middleRows(2 * H, H).array().tanh();
-    c[l] = (f.array() * c[l].array() + i.array() * gg.array()).matrix();
-    h[l] = (o.array() * c[l].array().tanh()).matrix();
+    if (L.hh.int8()) {
+      h_new.resize(H, g.cols());
+      kernels::kernels().lstm_cell(g.data(), c[l].data(), h_new.data(), static_cast<int>(H), static_cast<int>(g.cols()));
+      h[l].swap(h_new);
+    } else {
+      const Mat i = sigmoid(g.middleRows(0, H)), f = sigmoid(g.middleRows(H, H)), o = sigmoid(g.middleRows(3 * H, H));
+      const Mat gg = g.middleRows(2 * H, H).array().tanh();
+      c[l] = (f.array() * c[l].array() + i.array() * gg.array()).matrix();
+      h[l] = (o.array() * c[l].array().tanh()).matrix();
+    }
     x = &h[l];
   }
 }

@@ -1,8 +1,11 @@
-// The LSTM encoder-decoder on the engine's own code (Eigen, fp32), from the
-// same safetensors the torch model writes.
+// The LSTM encoder-decoder on the engine's own code, from the same
+// safetensors the torch model writes: fp32 (Eigen) or, from a quantised file,
+// int8 gate products (the recurrent and inter-layer matrices; the raw-feature
+// input matrices stay fp32) with the vectorised cell.
 #include "src/models/eigen_layers.h"
 
 #include "src/models/model_loading.h"
+#include "src/models/quant.h"
 #include "trajrobust/error.h"
 #include "trajrobust/features.h"
 #include "trajrobust/predictor.h"
@@ -20,12 +23,12 @@ using layers::Vec;
 class EngineLstm final : public Predictor {
  public:
   EngineLstm(const TensorFile& f, const LstmConfig& c, const std::string& where) : c_(c) {
-    check_tensors(f, lstm_tensor_specs(c), where);
-    enc_ = layers::load_lstm(f, "encoder", c.layers);
-    dec_ = layers::load_lstm(f, "decoder", c.layers);
-    head_w_ = matrix(f, "head.weight");
-    head_b_ = layers::vector(f, "head.bias");
+    quant::check_weights(f, lstm_tensor_specs(c), where);
+    enc_ = layers::load_lstm(f, "encoder", c.layers, &plan_);
+    dec_ = layers::load_lstm(f, "decoder", c.layers, &plan_);
+    head_ = layers::Linear(f, "head", &plan_);
   }
+  QuantPlan quant_plan() const override { return plan_; }
   std::string_view name() const override { return "lstm"; }
   uint32_t uses() const override { return learned_model_uses("lstm"); }
   int modes() const override { return 1; }
@@ -53,9 +56,7 @@ class EngineLstm final : public Predictor {
     const float inv = 1.0f / c_.position_scale;
     for (int k = 0; k < kFutureSteps; ++k) {
       lstm_step(dec_, p, h, cs);
-      Mat delta = head_w_ * h.back();
-      delta.colwise() += head_b_;
-      p += delta;
+      p += head_(h.back());
       for (int s = 0; s < B; ++s) {
         out.x[out.at(s, 0) + k] = p(0, s) * inv;
         out.y[out.at(s, 0) + k] = p(1, s) * inv;
@@ -66,9 +67,9 @@ class EngineLstm final : public Predictor {
 
  private:
   LstmConfig c_;
+  QuantPlan plan_;
   std::vector<LstmLayer> enc_, dec_;
-  Mat head_w_;
-  Vec head_b_;
+  layers::Linear head_;
 };
 
 }  // namespace

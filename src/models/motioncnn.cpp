@@ -3,6 +3,7 @@
 #include <Eigen/Core>
 
 #include "src/models/model_loading.h"
+#include "src/models/quant.h"
 #include "trajrobust/error.h"
 #include "trajrobust/predictor.h"
 #include "trajrobust/rasterizer.h"
@@ -76,7 +77,7 @@ struct Block {
 class EngineMotionCnn final : public Predictor {
  public:
   EngineMotionCnn(const TensorFile& f, const MotionCnnConfig& c, const std::string& where) : c_(c) {
-    check_tensors(f, motioncnn_tensor_specs(c), where);
+    quant::check_weights(f, motioncnn_tensor_specs(c), where);
     stem_ = folded(f, "stem_conv", "stem_bn", 25, c.stem_channels, c.stem_kernel, c.stem_stride, 0);
     int in = c.stem_channels;
     for (std::size_t i = 0; i < c.stages.size(); ++i)

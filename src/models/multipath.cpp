@@ -4,6 +4,7 @@
 
 #include "src/models/eigen_layers.h"
 #include "src/models/model_loading.h"
+#include "src/models/quant.h"
 #include "trajrobust/error.h"
 #include "trajrobust/features.h"
 #include "trajrobust/predictor.h"
@@ -24,30 +25,20 @@ constexpr float kLogSigmaMin = -3.f, kLogSigmaMax = 5.f;
 struct Mcg {
   std::vector<Mlp> set_mlp, ctx_mlp;
   Mcg() = default;
-  Mcg(const TensorFile& f, const std::string& p, int blocks) {
+  Mcg(const TensorFile& f, const std::string& p, int blocks, QuantPlan* plan) {
     for (int k = 0; k < blocks; ++k) {
-      set_mlp.emplace_back(f, p + ".s" + std::to_string(k));
-      ctx_mlp.emplace_back(f, p + ".c" + std::to_string(k));
+      set_mlp.emplace_back(f, p + ".s" + std::to_string(k), plan);
+      ctx_mlp.emplace_back(f, p + ".c" + std::to_string(k), plan);
     }
   }
-  // `valid[i]` false: element i is padding (kept at zero, left out of the max).
-  void apply(Mat& set, const std::vector<bool>& valid, Vec& context) const {
-    bool any = false;
-    for (bool v : valid) any = any || v;
-    for (std::size_t k = 0; k < set_mlp.size(); ++k) {
-      Mat gated = set_mlp[k](set);
-      const Vec g = ctx_mlp[k](context);
-      gated = (gated.array().colwise() * g.array()).matrix();
-      Vec pooled = Vec::Zero(context.size());
-      if (any) {
-        pooled.setConstant(-1e30f);
-        for (Eigen::Index i = 0; i < set.cols(); ++i)
-          if (valid[static_cast<std::size_t>(i)]) pooled = pooled.cwiseMax(gated.col(i));
-      }
-      set += gated;
-      for (Eigen::Index i = 0; i < set.cols(); ++i)
-        if (!valid[static_cast<std::size_t>(i)]) set.col(i).setZero();
-      context += pooled;
+  // `valid[i]` 0: element i is padding (kept at zero, left out of the max).
+  void apply(Mat& set, const std::vector<uint8_t>& valid, Vec& context) const {
+    const auto& k = kernels::kernels();
+    for (std::size_t b = 0; b < set_mlp.size(); ++b) {
+      Mat gated = set_mlp[b](set);
+      const Vec g = ctx_mlp[b](context);
+      k.mcg_combine(set.data(), gated.data(), g.data(), static_cast<int>(set.rows()), static_cast<int>(set.cols()), valid.data(),
+                    context.data());
     }
   }
 };
@@ -56,29 +47,36 @@ class EngineMultipath final : public Predictor {
  public:
   EngineMultipath(const TensorFile& f, const MultipathConfig& c, std::string name, const std::string& where)
       : c_(c), name_(std::move(name)) {
-    check_tensors(f, multipath_tensor_specs(c), where);
-    state_ = layers::load_lstm(f, "state_lstm", 1);
-    diff_ = layers::load_lstm(f, "diff_lstm", 1);
-    step_proj_ = Linear(f, "step_proj");
-    agent_proj_ = Linear(f, "agent_proj");
-    road_proj_ = Linear(f, "road_proj");
-    step_mcg_ = Mcg(f, "step_mcg", c.mcg_blocks);
-    agent_mcg_ = Mcg(f, "agent_mcg", c.mcg_blocks);
-    road_mcg_ = Mcg(f, "road_mcg", c.mcg_blocks);
-    target_mlp_ = Mlp(f, "target_mlp");
-    context_mlp_ = Mlp(f, "context_mlp");
+    quant::check_weights(f, multipath_tensor_specs(c), where);
+    QuantPlan* plan = &plan_;
+    state_ = layers::load_lstm(f, "state_lstm", 1, plan);
+    diff_ = layers::load_lstm(f, "diff_lstm", 1, plan);
+    step_proj_ = Linear(f, "step_proj", plan, true);
+    agent_proj_ = Linear(f, "agent_proj", plan, true);
+    road_proj_ = Linear(f, "road_proj", plan, true);
+    step_mcg_ = Mcg(f, "step_mcg", c.mcg_blocks, plan);
+    agent_mcg_ = Mcg(f, "agent_mcg", c.mcg_blocks, plan);
+    road_mcg_ = Mcg(f, "road_mcg", c.mcg_blocks, plan);
+    target_mlp_ = Mlp(f, "target_mlp", plan);
+    context_mlp_ = Mlp(f, "context_mlp", plan);
     for (int d = 0; d < c.decoders; ++d) {
       anchors_.push_back(layers::matrix(f, "anchors" + std::to_string(d)).transpose());  // [D, M]
-      decoder_mcg_.emplace_back(f, "decoder_mcg" + std::to_string(d), c.mcg_blocks);
+      decoder_mcg_.emplace_back(f, "decoder_mcg" + std::to_string(d), c.mcg_blocks, plan);
     }
     if (c.decoders > 1) {
-      queries_ = layers::matrix(f, "queries").transpose();
-      in_proj_w_ = layers::matrix(f, "attention.in_proj_weight");
-      in_proj_b_ = layers::vector(f, "attention.in_proj_bias");
-      out_proj_ = Linear(f, "attention.out_proj");
+      // Keys and values through one projection (rows D .. 3D of in_proj); the
+      // queries are learned constants, so their projection is done here, in fp32.
+      in_proj_ = quant::Dense(f, "attention.in_proj_weight", "attention.in_proj_bias", "attention.in_proj", plan);
+      const Mat queries = layers::matrix(f, "queries").transpose();
+      const Vec b = layers::vector(f, "attention.in_proj_bias");
+      const int D = c.hidden;
+      q_ = in_proj_.weights_fp32().topRows(D) * queries;
+      q_.colwise() += b.head(D);
+      out_proj_ = Linear(f, "attention.out_proj", plan);
     }
-    head_ = Mlp(f, "head");
+    head_ = Mlp(f, "head", plan);
   }
+  QuantPlan quant_plan() const override { return plan_; }
   std::string_view name() const override { return name_; }
   uint32_t uses() const override { return learned_model_uses(name_); }
   int modes() const override { return c_.modes; }
@@ -98,7 +96,7 @@ class EngineMultipath final : public Predictor {
     // Target history: the two LSTMs, then gating over the steps.
     std::vector<Mat> hs(1, Mat::Zero(D, 1)), cs(1, Mat::Zero(D, 1)), hd(1, Mat::Zero(D, 1)), cd(1, Mat::Zero(D, 1));
     Mat steps(kMpTargetFeatures, kHistorySteps);
-    std::vector<bool> step_valid(kHistorySteps);
+    std::vector<uint8_t> step_valid(kHistorySteps);
     for (int t = 0; t < kHistorySteps; ++t) {
       const Eigen::Map<const Vec> f(&x.target[static_cast<std::size_t>(t) * kMpTargetFeatures], kMpTargetFeatures);
       steps.col(t) = f;
@@ -116,7 +114,7 @@ class EngineMultipath final : public Predictor {
     auto encode_set = [&](const std::vector<float>& feats, int n_max, int dim, int n, const Linear& proj, const Mcg& mcg) {
       const Eigen::Map<const Mat> m(feats.data(), dim, n_max);
       Mat set = proj(m);
-      std::vector<bool> valid(static_cast<std::size_t>(n_max));
+      std::vector<uint8_t> valid(static_cast<std::size_t>(n_max));
       for (int i = 0; i < n_max; ++i) valid[static_cast<std::size_t>(i)] = i < n;
       for (int i = n; i < n_max; ++i) set.col(i).setZero();
       Vec context = e;
@@ -129,7 +127,7 @@ class EngineMultipath final : public Predictor {
     const Vec context = context_mlp_(cat);
     // Decoders: anchors gated by the context; several are aggregated by attention.
     std::vector<Mat> modes;
-    const std::vector<bool> all(static_cast<std::size_t>(M), true);
+    const std::vector<uint8_t> all(static_cast<std::size_t>(M), 1);
     for (int d = 0; d < c_.decoders; ++d) {
       Mat z = anchors_[static_cast<std::size_t>(d)];
       Vec zc = context;
@@ -155,14 +153,19 @@ class EngineMultipath final : public Predictor {
     const int D = c_.hidden, H = c_.attention_heads, dh = D / H, M = c_.modes;
     Mat kv(D, static_cast<Eigen::Index>(modes.size()) * M);
     for (std::size_t d = 0; d < modes.size(); ++d) kv.middleCols(static_cast<Eigen::Index>(d) * M, M) = modes[d];
-    Mat q = in_proj_w_.topRows(D) * queries_;
-    q.colwise() += in_proj_b_.head(D);
-    Mat k = in_proj_w_.middleRows(D, D) * kv;
-    k.colwise() += in_proj_b_.segment(D, D);
-    Mat v = in_proj_w_.bottomRows(D) * kv;
-    v.colwise() += in_proj_b_.tail(D);
+    const Mat& q = q_;
+    const Mat qkv = in_proj_(kv);  // rows D .. 2D: keys, 2D .. 3D: values
     Mat heads(D, M);
     const float scale = 1.0f / std::sqrt(static_cast<float>(dh));
+    if (in_proj_.int8()) {
+      const auto& kt = kernels::kernels();
+      const std::size_t ld = static_cast<std::size_t>(3 * D);
+      for (int h = 0; h < H; ++h)
+        kt.attention_head(q.data() + h * dh, static_cast<std::size_t>(D), M, qkv.data() + D + h * dh, ld, qkv.data() + 2 * D + h * dh, ld,
+                          static_cast<int>(kv.cols()), dh, scale, heads.data() + h * dh, static_cast<std::size_t>(D));
+      return out_proj_(heads);
+    }
+    const auto k = qkv.middleRows(D, D), v = qkv.bottomRows(D);
     for (int h = 0; h < H; ++h) {
       Mat s = (q.middleRows(h * dh, dh).transpose() * k.middleRows(h * dh, dh)) * scale;  // [M, keys]
       for (Eigen::Index i = 0; i < s.rows(); ++i) {
@@ -184,8 +187,9 @@ class EngineMultipath final : public Predictor {
   Mlp target_mlp_, context_mlp_, head_;
   std::vector<Mat> anchors_;
   std::vector<Mcg> decoder_mcg_;
-  Mat queries_, in_proj_w_;
-  Vec in_proj_b_;
+  QuantPlan plan_;
+  quant::Dense in_proj_;
+  Mat q_;  // the projected queries [D, M]
 };
 
 void add_mlp(std::map<std::string, TensorSpec>& m, const std::string& p, int64_t in, int64_t hidden, int64_t out) {

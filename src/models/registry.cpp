@@ -1,6 +1,9 @@
 // The model registry and the prediction buffers every model fills.
 #include "trajrobust/error.h"
+#include <filesystem>
+
 #include "src/models/model_loading.h"
+#include "src/models/quant.h"
 #include "trajrobust/predictor.h"
 
 namespace trajrobust {
@@ -63,6 +66,13 @@ nlohmann::json weights_architecture(const TensorFile& f, const std::string& wher
   }
 }
 
+std::string_view precision_name(Precision p) { return p == Precision::kInt8 ? "int8" : "fp32"; }
+
+std::string weights_path(std::string_view name, const ModelOptions& options) {
+  const std::string dir = options.weights_dir.empty() ? default_weights_dir() : options.weights_dir;
+  return dir + "/" + std::string(name) + (options.precision == Precision::kInt8 ? ".int8" : "") + ".safetensors";
+}
+
 std::unique_ptr<Predictor> make_predictor(std::string_view name, const ModelOptions& options) {
   if (name == "cv") return make_constant_velocity();
   bool known = false;
@@ -72,12 +82,18 @@ std::unique_ptr<Predictor> make_predictor(std::string_view name, const ModelOpti
     for (const auto& n : model_names()) list += (list.empty() ? "" : ", ") + n;
     throw Error("--models: unknown model '" + std::string(name) + "' (this build has " + list + ")");
   }
-  const std::string dir = options.weights_dir.empty() ? default_weights_dir() : options.weights_dir;
-  const std::string path = dir + "/" + std::string(name) + ".safetensors";
+  if (options.backend == Backend::kTorch && options.precision == Precision::kInt8)
+    throw Error("--precision int8: the torch backend runs fp32 only (use --precision fp32 with --backend torch)");
+  const std::string path = weights_path(name, options);
+  if (options.precision == Precision::kInt8 && !std::filesystem::exists(path))
+    fail(path, "no int8 weights (make them with: trajrobust quantize --model " + std::string(name) + "), or use --precision fp32");
   const TensorFile f = read_safetensors(path);
   if (const auto it = f.metadata.find(kMetaModel); it == f.metadata.end() || it->second != name)
     fail(path, "holds weights of model '" + (it == f.metadata.end() ? std::string("?") : it->second) + "', not '" +
                    std::string(name) + "'");
+  if ((options.precision == Precision::kInt8) != quant::is_int8(f))
+    fail(path, std::string("holds ") + (quant::is_int8(f) ? "int8" : "fp32") + " weights, but --precision is " +
+                   std::string(precision_name(options.precision)));
   if (options.backend == Backend::kTorch) return make_torch_predictor(name, f, path, options);
   if (name == "motioncnn") return make_engine_motioncnn(f, path, options);
   if (name == "multipath" || name == "multipath_ens") return make_engine_multipath(f, std::string(name), path);

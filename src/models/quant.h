@@ -1,0 +1,122 @@
+// Internal to src/models: int8 quantisation. The plan (which weight matrices
+// are int8 and which activation point feeds each), the calibration observer,
+// activation ranges, per-channel weight quantisation, and `Dense`, the matrix
+// layer every learned model uses in both precisions (docs/quantization.md).
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "kernels/kernels.h"
+#include "trajrobust/predictor.h"
+#include "trajrobust/safetensors.h"
+
+namespace trajrobust::quant {
+
+using Mat = Eigen::MatrixXf;
+
+inline constexpr const char* kMetaPrecision = "precision";        // "int8" in quantised files
+inline constexpr const char* kMetaQuantization = "quantization";  // JSON: plan, method, calibration data
+
+// An activation's u8 code: x ~ scale * (q - zero), q in [0, kernels::kMaxActivation].
+struct Range {
+  float scale = 1.f;
+  int32_t zero = 0;
+};
+
+// Tensor names in a quantised file: the int8 weight keeps its name (dtype I8)
+// and gains per-output-channel scales; each activation point gets its range.
+inline std::string scale_name(const std::string& weight) { return weight + "_scale"; }
+inline std::string range_name(const std::string& point) { return point + ".input_range"; }
+
+// Calibration: a thread-local observer sees every named activation point the
+// fp32 engine computes (null outside `trajrobust quantize`).
+class Observer {
+ public:
+  virtual ~Observer() = default;
+  virtual void see(const std::string& point, const float* x, std::size_t n) = 0;
+};
+Observer* observer();
+class ScopedObserver {
+ public:
+  explicit ScopedObserver(Observer* o);
+  ~ScopedObserver();
+  ScopedObserver(const ScopedObserver&) = delete;
+  ScopedObserver& operator=(const ScopedObserver&) = delete;
+
+ private:
+  Observer* previous_;
+};
+inline void observe(const std::string& point, const float* x, std::size_t n) {
+  if (Observer* o = observer()) o->see(point, x, n);
+}
+
+// A quantised file: metadata precision == "int8" and its plan.
+bool is_int8(const TensorFile& f);
+QuantPlan plan_of(const TensorFile& f, const std::string& where);
+// An fp32 model's tensor list as its quantised file holds it.
+std::map<std::string, TensorSpec> quantized_specs(std::map<std::string, TensorSpec> specs, const QuantPlan& plan);
+Range read_range(const TensorFile& f, const std::string& point);
+// check_tensors against an fp32 model's tensor list, rewritten by the plan for an int8 file.
+void check_weights(const TensorFile& f, const std::map<std::string, TensorSpec>& fp32_specs, const std::string& where);
+
+// Per-output-channel symmetric int8: w[j][t] ~ scale[j] * q[j][t], |q| <= 127.
+struct Weights {
+  int n = 0, k = 0;
+  std::vector<int8_t> q;
+  std::vector<float> scale;
+};
+Weights quantize_weights(const float* w, int n, int k);
+Weights read_weights(const TensorFile& f, const std::string& weight);  // an I8 tensor [n, ...] and its scales
+
+// The calibration method: the range with the least quantisation error on a
+// sample of a point's activations, among clipping candidates.
+Range choose_range(std::vector<float> sample);
+
+// Quantises a float matrix (Eigen column-major [k, cols]: column = row of the
+// GEMM) into u8 rows of `stride` bytes (stride >= k, padding zero).
+void quantize_rows(const float* x, int k, int rows, Range r, uint8_t* out, std::size_t stride);
+
+// y = W x (+ b) over a set of columns: fp32 (Eigen) or int8 (gemm_u8s8, input
+// quantised with the calibrated range, per-channel scales and bias fused).
+class Dense {
+ public:
+  Dense() = default;
+  // `point` empty: the input is raw features, kept fp32 and never observed.
+  // Otherwise an fp32 file adds {weight, point} to `plan` (if given) and
+  // observes the input during calibration; an int8 file loads it as int8.
+  Dense(const TensorFile& f, const std::string& weight, const std::string& bias, std::string point, QuantPlan* plan);
+  int outputs() const { return n_; }
+  int inputs() const { return k_; }
+  bool int8() const { return int8_; }
+  Range input_range() const { return in_; }
+  // The weights in fp32 (dequantised for int8), [n, k].
+  const Mat& weights_fp32() const { return w_; }
+  // y = W x + b (relu: max(., 0)); accumulate: y += W x + b.
+  void apply(const Mat& x, Mat& y, bool relu = false, bool accumulate = false) const;
+  Mat operator()(const Mat& x, bool relu = false) const {
+    Mat y;
+    apply(x, y, relu);
+    return y;
+  }
+  // int8 only: from u8 rows (GemmA), into `out` (the caller sets kind and map).
+  void gemm(const kernels::GemmA& a, kernels::GemmOut out) const;
+  // int8 only: quantises x with this layer's input range into a thread-local buffer.
+  kernels::GemmA quantized_input(const Mat& x) const;
+
+ private:
+  int n_ = 0, k_ = 0;
+  bool int8_ = false;
+  std::string point_;
+  Mat w_;  // fp32 (int8: dequantised)
+  Eigen::VectorXf b_;
+  bool has_bias_ = false;
+  kernels::PackedS8 packed_;  // int8
+  std::vector<float> scale_;  // in.scale * weight scale[j]
+  Range in_;
+};
+
+}  // namespace trajrobust::quant
