@@ -15,7 +15,7 @@ constexpr int kStep = 4;            // inputs per dot
 constexpr int kBlockBytes = 16 * 4;  // one 16-channel x 4-input weight block
 
 struct Prep {
-  int32_t off[64];
+  int32_t off[kMaxTaps];
   int taps = 1, kq_tap = 0;
   std::size_t w_stride = 0;  // bytes between 16-channel blocks
 };

@@ -67,7 +67,7 @@ struct RowMap {
 };
 
 // The activation operand: row i, tap t, input byte q is data[i * row_stride +
-// tap_offset[t] + q] (taps == 1: tap_offset may be null). Every row must have
+// tap_offset[t] + q] (taps == 1: tap_offset may be null; taps <= kMaxTaps). Every row must have
 // w.k_pad / taps readable bytes per tap; with taps > 1, rows up to m rounded up
 // to kGemmRowBlock must be readable too (gemm_readable_rows).
 struct GemmA {
@@ -77,6 +77,7 @@ struct GemmA {
   const int32_t* tap_offset = nullptr;
   int taps = 1;
 };
+inline constexpr int kMaxTaps = 128;
 inline constexpr int kGemmRowBlock = 24;  // a multiple of every ISA's tile height (12, 8, 6, 4)
 inline int gemm_readable_rows(int m) { return (m + kGemmRowBlock - 1) / kGemmRowBlock * kGemmRowBlock; }
 
@@ -140,6 +141,10 @@ struct KernelTable {
   // q[i] = clamp(nearbyint(x[i] * inv_scale) + zero, 0, kMaxActivation); NaN -> 0.
   // Exact: every ISA gives the same bytes.
   void (*quantize_u8)(const float* x, uint8_t* q, std::size_t n, float inv_scale, int32_t zero);
+  // Two u7 digits for 14-bit activations: hi as quantize_u8, then the
+  // remainder r = fma(-scale, hi - zero, x) as lo = clamp(nearbyint(r * 127 /
+  // scale) + 64, 0, 127): x ~ scale (hi - zero) + scale / 127 (lo - 64). Exact.
+  void (*quantize2_u8)(const float* x, uint8_t* hi, uint8_t* lo, std::size_t n, float scale, int32_t zero);
   // One LSTM step's cell for `count` samples: gates [count][4 * hidden]
   // pre-activations in PyTorch's order (i, f, g, o); c [count][hidden] is
   // updated to sigmoid(f) c + sigmoid(i) tanh(g) and h [count][hidden] set to

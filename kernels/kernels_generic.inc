@@ -211,6 +211,20 @@ void quantize_u8(const float* x, uint8_t* q, std::size_t n, float inv_scale, int
   });
 }
 
+void quantize2_u8(const float* x, uint8_t* hi, uint8_t* lo, std::size_t n, float scale, int32_t zero) {
+  const F inv = F::set1(1.f / scale), inv_lo = F::set1(127.f / scale), neg_s = F::set1(-scale);
+  const I z = I::set1(static_cast<uint32_t>(zero)), mid = I::set1(64), nan = I::set1(0x80000000u), none = I::set1(0);
+  for_lanes(n, [&](std::size_t i, int lanes) {
+    const F xv = load(x + i, lanes);
+    const I v = I::convert(xv * inv);
+    const I h = I::select_eq(v, nan, none, (v + z).clamp_signed(0, kMaxActivation));
+    const F r = fma(neg_s, h.sub(z).to_float(), xv);
+    const I l = I::convert(r * inv_lo);
+    h.store_u8(hi + i, lanes);
+    I::select_eq(l, nan, none, (l + mid).clamp_signed(0, kMaxActivation)).store_u8(lo + i, lanes);
+  });
+}
+
 // e^x: Cody-Waite reduction x = n ln2 + r, Cephes expf's polynomial on r,
 // 2^n through the exponent bits; inputs clamped to [-87.3, 88.3] (~2 ulp).
 inline F exp_poly(F x) {
@@ -306,4 +320,4 @@ void attention_head(const float* q, std::size_t ldq, int nq, const float* k, std
 
 const KernelTable kTable = {THIS_ISA, to_frame,   from_frame,   rotate, cv_extrapolate,
                             distances, masked_sum, add_gaussian, dropout, draw_box, tile_segment, tile_composite,
-                            GEMM_U8S8, quantize_u8, lstm_cell, softmax, mcg_combine, attention_head};
+                            GEMM_U8S8, quantize_u8, quantize2_u8, lstm_cell, softmax, mcg_combine, attention_head};

@@ -105,6 +105,18 @@ void quantize_u8(const float* x, uint8_t* q, std::size_t n, float inv_scale, int
   }
 }
 
+void quantize2_u8(const float* x, uint8_t* hi, uint8_t* lo, std::size_t n, float scale, int32_t zero) {
+  const float inv = 1.f / scale, inv_lo = 127.f / scale;
+  for (std::size_t i = 0; i < n; ++i) {
+    const int32_t v = convert_i32(x[i] * inv);
+    const int32_t h = v == INT32_MIN ? 0 : std::clamp(v + zero, 0, kMaxActivation);
+    const float r = std::fma(-scale, static_cast<float>(h - zero), x[i]);
+    const int32_t l = convert_i32(r * inv_lo);
+    hi[i] = static_cast<uint8_t>(h);
+    lo[i] = static_cast<uint8_t>(l == INT32_MIN ? 0 : std::clamp(l + 64, 0, kMaxActivation));
+  }
+}
+
 float sigmoid(float x) { return 1.f / (1.f + std::exp(-x)); }
 
 void lstm_cell(const float* gates, float* c, float* h, int hidden, int count) {
@@ -169,6 +181,6 @@ void attention_head(const float* q, std::size_t ldq, int nq, const float* k, std
 
 const KernelTable kTable = {Isa::kScalar, to_frame,   from_frame,   rotate, cv_extrapolate,
                             distances,    masked_sum, add_gaussian, dropout, draw_box, tile_segment, tile_composite,
-                            gemm_u8s8_scalar, quantize_u8, lstm_cell, softmax, mcg_combine, attention_head};
+                            gemm_u8s8_scalar, quantize_u8, quantize2_u8, lstm_cell, softmax, mcg_combine, attention_head};
 
 }  // namespace trajrobust::kernels::scalar

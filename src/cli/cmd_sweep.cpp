@@ -30,6 +30,7 @@ const CommandSpec kSpec{
      {"models", "M[,M]", "models to run: cv, lstm, motioncnn, multipath, multipath_ens", "cv"},
      {"weights", "DIR", "folder of the learned models' weights (<model>.safetensors)", "the shipped models/"},
      {"backend", "B", "engine (the project's own inference) or torch (libtorch, the reference)", "engine"},
+     {"precision", "P", "the engine's arithmetic: int8 (<model>.int8.safetensors) or fp32", "int8 (engine), fp32 (torch)"},
      {"raster", "R", "MotionCNN's rasteriser: embree, opencv (1-pixel lines) or opencv-aa (LINE_AA)",
       "the one its weights were trained on"},
      {"perturbations", "P[,P]", "perturbations (trajrobust perturbations lists them)",
@@ -83,6 +84,10 @@ int cmd_sweep(int argc, char** argv) {
   if (backend == "engine") cfg.model_options.backend = Backend::kEngine;
   else if (backend == "torch") cfg.model_options.backend = Backend::kTorch;
   else throw UsageError("--backend: '" + backend + "' is not engine or torch");
+  const std::string precision = args->has("precision") ? args->str("precision") : (backend == "torch" ? "fp32" : "int8");
+  if (precision == "int8") cfg.model_options.precision = Precision::kInt8;
+  else if (precision == "fp32") cfg.model_options.precision = Precision::kFp32;
+  else throw UsageError("--precision: '" + precision + "' is not int8 or fp32");
   if (args->has("raster")) cfg.model_options.raster = parse_raster_backend(args->str("raster"));
   for (const auto& m : cfg.models) make_predictor(m, cfg.model_options);  // unknown names, bad weights fail before any work
   cfg.shards = list_shards(split_commas(data));
@@ -107,6 +112,7 @@ int cmd_sweep(int argc, char** argv) {
   for (const auto& p : reducer.perturbations()) labels.push_back(p.name);
   config["perturbations"] = labels;
   config["backend"] = backend;
+  config["precision"] = precision;
   if (cfg.model_options.raster) config["raster"] = std::string(raster_backend_name(*cfg.model_options.raster));
   config["weights"] = cfg.model_options.weights_dir.empty() ? default_weights_dir() : cfg.model_options.weights_dir;
   config["seed"] = cfg.seed;

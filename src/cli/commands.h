@@ -10,6 +10,7 @@ int cmd_validate(int argc, char** argv);
 int cmd_sweep(int argc, char** argv);
 int cmd_perturbations(int argc, char** argv);
 int cmd_train(int argc, char** argv);
+int cmd_quantize(int argc, char** argv);
 int cmd_import_womd(int argc, char** argv);
 int cmd_import_sumo(int argc, char** argv);
 

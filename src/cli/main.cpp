@@ -25,6 +25,7 @@ constexpr Command kCommands[] = {
     {"sweep", trajrobust::cli::cmd_sweep, "run models on original and perturbed inputs, write metrics and plots"},
     {"perturbations", trajrobust::cli::cmd_perturbations, "list the perturbations and their parameters"},
     {"train", trajrobust::cli::cmd_train, "train a learned model with libtorch"},
+    {"quantize", trajrobust::cli::cmd_quantize, "calibrate and quantise a learned model to int8"},
     {"import-womd", trajrobust::cli::cmd_import_womd, "import Waymo Open Motion Dataset TFRecords (Scenario or tf.Example) into shards"},
     {"import-sumo", trajrobust::cli::cmd_import_sumo, "convert a SUMO network and floating-car data into shards"},
 };

@@ -73,13 +73,15 @@ struct LstmLayer {
   int hidden() const { return hh.inputs(); }
 };
 
-// `raw_input`: layer 0's input is raw features (kept fp32).
+// `raw_input`: layer 0's input is raw features (kept fp32). The int8 gate
+// products take two-digit (14-bit) inputs: with one 7-bit digit the
+// recurrence drifts (LSTM minADE +2.5%, docs/quantization.md).
 inline std::vector<LstmLayer> load_lstm(const TensorFile& f, const std::string& prefix, int layers, QuantPlan* plan,
                                         bool raw_input = true) {
   std::vector<LstmLayer> out;
   for (int l = 0; l < layers; ++l) {
     const std::string s = std::to_string(l), ih = prefix + ".weight_ih_l" + s, hh = prefix + ".weight_hh_l" + s;
-    out.push_back({quant::Dense(f, ih, "", l == 0 && raw_input ? std::string() : ih, plan), quant::Dense(f, hh, "", hh, plan),
+    out.push_back({quant::Dense(f, ih, "", l == 0 && raw_input ? std::string() : ih, plan, 2), quant::Dense(f, hh, "", hh, plan, 2),
                    vector(f, prefix + ".bias_ih_l" + s) + vector(f, prefix + ".bias_hh_l" + s)});
   }
   return out;

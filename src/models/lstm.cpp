@@ -26,7 +26,7 @@ class EngineLstm final : public Predictor {
     quant::check_weights(f, lstm_tensor_specs(c), where);
     enc_ = layers::load_lstm(f, "encoder", c.layers, &plan_);
     dec_ = layers::load_lstm(f, "decoder", c.layers, &plan_);
-    head_ = layers::Linear(f, "head", &plan_);
+    head_ = layers::Linear(f, "head", &plan_, true);  // fp32: its output is summed over the 80 decoder steps
   }
   QuantPlan quant_plan() const override { return plan_; }
   std::string_view name() const override { return "lstm"; }

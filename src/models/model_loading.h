@@ -31,6 +31,9 @@ std::map<std::string, TensorSpec> motioncnn_tensor_specs(const MotionCnnConfig& 
 std::unique_ptr<Predictor> make_engine_motioncnn(const TensorFile& f, const std::string& where, const ModelOptions& options);
 std::map<std::string, TensorSpec> multipath_tensor_specs(const MultipathConfig& c);
 std::unique_ptr<Predictor> make_engine_multipath(const TensorFile& f, const std::string& name, const std::string& where);
+// The engine's predictor for weights already read (fp32 or int8, as the file says).
+std::unique_ptr<Predictor> make_engine_predictor(std::string_view name, const TensorFile& f, const std::string& where,
+                                                 const ModelOptions& options);
 // The same weights through libtorch (src/train/torch_backend.cpp).
 std::unique_ptr<Predictor> make_torch_predictor(std::string_view name, const TensorFile& f, const std::string& where,
                                                 const ModelOptions& options);

@@ -1,6 +1,11 @@
-// MotionCNN on the engine's own code (Eigen, fp32): batch-norm folded into the
-// convolutions at load, convolutions as im2col + GEMM.
+// MotionCNN on the engine's own code. fp32: Eigen, batch-norm folded into the
+// convolutions at load, convolutions as im2col + GEMM. int8 (from a quantised
+// file): NHWC u8 activations end to end, convolutions as implicit GEMMs
+// (kernels/conv_s8.h) with batch-norm folded into the per-channel scales at
+// load and bias, residual, ReLU and requantisation fused into each epilogue.
 #include <Eigen/Core>
+
+#include "kernels/conv_s8.h"
 
 #include "src/models/model_loading.h"
 #include "src/models/quant.h"
@@ -27,7 +32,9 @@ struct Conv {
   int in = 0, out = 0, k = 1, stride = 1, pad = 0;
   Mat w;  // [out, in*k*k], index (c*k + ky)*k + kx
   Vec b;
+  std::string point;  // the calibration point of its input (empty: observed elsewhere)
   Act apply(const Act& x) const {
+    if (!point.empty()) quant::observe(point, x.a.data(), static_cast<std::size_t>(x.a.size()));
     Act y;
     y.h = (x.h + 2 * pad - k) / stride + 1;
     y.w = (x.w + 2 * pad - k) / stride + 1;
@@ -53,55 +60,253 @@ struct Conv {
 
 const float* data(const TensorFile& f, const std::string& name) { return f.tensors.at(name).f32_data(); }
 
+// Batch norm as a per-channel affine map: y = s x + t.
+struct BnFold {
+  std::vector<float> s, t;
+};
+BnFold bn_fold(const TensorFile& f, const std::string& bn, int out) {
+  const float *g = data(f, bn + ".weight"), *beta = data(f, bn + ".bias"), *mean = data(f, bn + ".running_mean"),
+              *var = data(f, bn + ".running_var");
+  BnFold b;
+  for (int o = 0; o < out; ++o) {
+    b.s.push_back(g[o] / std::sqrt(var[o] + kBatchNormEps));
+    b.t.push_back(beta[o] - mean[o] * b.s.back());
+  }
+  return b;
+}
+
 // A bias-free convolution followed by batch norm, folded into one convolution.
 Conv folded(const TensorFile& f, const std::string& conv, const std::string& bn, int in, int out, int k, int stride, int pad) {
   Conv c{in, out, k, stride, pad, Eigen::Map<const RowMajor>(data(f, conv + ".weight"), out, static_cast<Eigen::Index>(in) * k * k),
-         Vec(out)};
-  const float *g = data(f, bn + ".weight"), *beta = data(f, bn + ".bias"), *mean = data(f, bn + ".running_mean"),
-              *var = data(f, bn + ".running_var");
+         Vec(out), {}};
+  const BnFold b = bn_fold(f, bn, out);
   for (int o = 0; o < out; ++o) {
-    const float s = g[o] / std::sqrt(var[o] + kBatchNormEps);
-    c.w.row(o) *= s;
-    c.b(o) = beta[o] - mean[o] * s;
+    c.w.row(o) *= b.s[static_cast<std::size_t>(o)];
+    c.b(o) = b.t[static_cast<std::size_t>(o)];
   }
   return c;
 }
+
+// The calibration points (docs/quantization.md): each convolution's input,
+// a projection shortcut's output, the last block's output and the pooled vector.
+std::string block_prefix(std::size_t stage, int block) { return "s" + std::to_string(stage) + "b" + std::to_string(block) + "."; }
+constexpr const char* kStemPoint = "stem_conv";
+constexpr const char* kPoolPoint = "pool";
+constexpr const char* kHeadPoint = "head";
 
 void relu(Mat& m) { m = m.cwiseMax(0.f); }
 
 struct Block {
   Conv c1, c2, sc;
   bool has_sc = false;
+  std::string sc_out;  // the shortcut output's calibration point
+};
+
+// ---- int8 ----
+
+// A quantised convolution with batch norm folded into its per-channel scales;
+// NHWC weights reordered to [out][ky][kx][in] (planar: as stored).
+kernels::ConvS8 load_conv(const TensorFile& f, const std::string& conv, const std::string& bn, int in, int out, int k, int stride,
+                          int pad, quant::Range input, bool planar) {
+  const quant::Weights q = quant::read_weights(f, conv + ".weight");
+  const BnFold b = bn_fold(f, bn, out);
+  kernels::ConvS8 cv;
+  cv.in = in;
+  cv.out = out;
+  cv.k = k;
+  cv.stride = stride;
+  cv.pad = pad;
+  cv.planar = planar;
+  cv.in_zero = input.zero;
+  const int kk = in * k * k;
+  std::vector<int8_t> w(q.q.size());
+  for (int o = 0; o < out; ++o)
+    for (int c = 0; c < in; ++c)
+      for (int t = 0; t < k * k; ++t) {
+        const std::size_t from = static_cast<std::size_t>(o) * kk + static_cast<std::size_t>(c) * k * k + t;
+        w[planar ? from : static_cast<std::size_t>(o) * kk + static_cast<std::size_t>(t) * in + c] = q.q[from];
+      }
+  cv.w = kernels::pack_s8(w.data(), out, kk);
+  for (int o = 0; o < out; ++o) {
+    cv.scale.push_back(input.scale * q.scale[static_cast<std::size_t>(o)] * b.s[static_cast<std::size_t>(o)]);
+    cv.bias.push_back(b.t[static_cast<std::size_t>(o)]);
+  }
+  return cv;
+}
+
+kernels::ConvEpilogue requantise(quant::Range out, bool relu) {
+  kernels::ConvEpilogue e;
+  e.relu = relu;
+  e.out_inv_scale = 1.f / out.scale;
+  e.out_zero = out.zero;
+  return e;
+}
+
+class Int8Net {
+ public:
+  Int8Net(const TensorFile& f, const MotionCnnConfig& c) : c_(c) {
+    stem_in_ = quant::read_range(f, kStemPoint);
+    std::vector<quant::Range> inputs;  // each block's input range; then the pool's
+    for (std::size_t i = 0; i < c.stages.size(); ++i)
+      for (int j = 0; j < c.stages[i].blocks; ++j) inputs.push_back(quant::read_range(f, block_prefix(i, j) + "c1"));
+    inputs.push_back(quant::read_range(f, kPoolPoint));
+    stem_ = load_conv(f, "stem_conv", "stem_bn", raster::kChannels, c.stem_channels, c.stem_kernel, c.stem_stride, 0, stem_in_, true);
+    int in = c.stem_channels, size = (raster::kSize - c.stem_kernel) / c.stem_stride + 1;
+    stem_size_ = size;
+    std::size_t n = 0;
+    for (std::size_t i = 0; i < c.stages.size(); ++i)
+      for (int j = 0; j < c.stages[i].blocks; ++j, ++n) {
+        const std::string p = block_prefix(i, j);
+        const int out = c.stages[i].channels, stride = j == 0 ? c.stages[i].stride : 1;
+        QBlock b;
+        b.in = inputs[n];
+        b.mid = quant::read_range(f, p + "c2");
+        b.out = inputs[n + 1];
+        b.c1 = load_conv(f, p + "c1", p + "b1", in, out, 3, stride, 1, b.in, false);
+        b.c2 = load_conv(f, p + "c2", p + "b2", out, out, 3, 1, 1, b.mid, false);
+        b.has_sc = stride != 1 || in != out;
+        if (b.has_sc) {
+          b.sc_range = quant::read_range(f, p + "sc.out");
+          b.sc = load_conv(f, p + "sc", p + "bs", in, out, 1, stride, 0, b.in, false);
+        }
+        size = (size + 2 - 3) / stride + 1;
+        b.size = size;
+        for (const quant::Range& r : {b.in, b.mid, b.out})
+          if (r.zero != 0) throw Error("int8 MotionCNN: a ReLU output's range must have zero point 0 (" + p + ")");
+        blocks_.push_back(std::move(b));
+        in = out;
+      }
+    head_ = quant::Dense(f, "head.weight", "head.bias", kHeadPoint, nullptr);
+  }
+
+  // One raster -> the head's outputs.
+  void forward(const float* raster, Vec& out) const {
+    struct Images {
+      kernels::ImageU8 mid, sc, out;
+    };
+    thread_local AlignedVector<uint8_t> planes;
+    thread_local kernels::ImageU8 stem_out;
+    thread_local std::vector<Images> images;
+    const auto& kt = kernels::kernels();
+    const std::size_t bytes = kernels::planar_bytes(raster::kChannels, raster::kSize, raster::kSize);
+    if (planes.size() != bytes) planes.assign(bytes, 0);
+    kt.quantize_u8(raster, planes.data(), raster::kFloats, 1.f / stem_in_.scale, stem_in_.zero);
+    ensure(stem_out, stem_size_, stem_size_, c_.stem_channels, 1);
+    kernels::conv_planar_u8s8(stem_, planes.data(), raster::kSize, raster::kSize, requantise(blocks_.front().in, true), stem_out);
+    images.resize(blocks_.size());
+    const kernels::ImageU8* x = &stem_out;
+    for (std::size_t i = 0; i < blocks_.size(); ++i) {
+      const QBlock& b = blocks_[i];
+      Images& im = images[i];
+      ensure(im.mid, b.size, b.size, b.c1.out, 1);
+      ensure(im.out, b.size, b.size, b.c1.out, 1);
+      kernels::conv_u8s8(b.c1, *x, requantise(b.mid, true), im.mid);
+      kernels::ConvEpilogue e = requantise(b.out, true);
+      if (b.has_sc) {
+        ensure(im.sc, b.size, b.size, b.c1.out, 0);
+        kernels::conv_u8s8(b.sc, *x, requantise(b.sc_range, false), im.sc);
+        e.residual = &im.sc;
+        e.res_scale = b.sc_range.scale;
+        e.res_zero = b.sc_range.zero;
+      } else {
+        e.residual = x;
+        e.res_scale = b.in.scale;
+        e.res_zero = b.in.zero;
+      }
+      kernels::conv_u8s8(b.c2, im.mid, e, im.out);
+      x = &im.out;
+    }
+    // Global average pool of the last block's u8 output, dequantised.
+    const quant::Range pr = blocks_.back().out;
+    Mat pooled = Mat::Zero(x->c, 1);
+    for (int y = 0; y < x->h; ++y)
+      for (int px = 0; px < x->w; ++px) {
+        const uint8_t* v = x->at(y, px);
+        for (int ch = 0; ch < x->c; ++ch) pooled(ch, 0) += static_cast<float>(v[ch]);
+      }
+    const float inv = 1.f / static_cast<float>(x->h * x->w);
+    for (int ch = 0; ch < x->c; ++ch) pooled(ch, 0) = pr.scale * (pooled(ch, 0) * inv - static_cast<float>(pr.zero));
+    out = head_(pooled);
+  }
+
+ private:
+  struct QBlock {
+    kernels::ConvS8 c1, c2, sc;
+    bool has_sc = false;
+    int size = 0;  // output side
+    quant::Range in, mid, out, sc_range;
+  };
+  // Images keep their zero border between forwards; only a new shape resets them.
+  static void ensure(kernels::ImageU8& im, int h, int w, int c, int pad) {
+    if (im.h != h || im.w != w || im.c != c || im.pad != pad || im.data.empty()) im.reset(h, w, c, pad, 0);
+  }
+  MotionCnnConfig c_;
+  kernels::ConvS8 stem_;
+  quant::Range stem_in_;
+  int stem_size_ = 0;
+  std::vector<QBlock> blocks_;
+  quant::Dense head_;
 };
 
 class EngineMotionCnn final : public Predictor {
  public:
   EngineMotionCnn(const TensorFile& f, const MotionCnnConfig& c, const std::string& where) : c_(c) {
     quant::check_weights(f, motioncnn_tensor_specs(c), where);
+    if (quant::is_int8(f)) {
+      try {
+        int8_ = std::make_unique<Int8Net>(f, c);
+      } catch (const Error& e) {
+        fail(where, e.what());
+      }
+      return;
+    }
     stem_ = folded(f, "stem_conv", "stem_bn", 25, c.stem_channels, c.stem_kernel, c.stem_stride, 0);
+    stem_.point = kStemPoint;
+    plan_.push_back({"stem_conv.weight", kStemPoint});
     int in = c.stem_channels;
     for (std::size_t i = 0; i < c.stages.size(); ++i)
       for (int j = 0; j < c.stages[i].blocks; ++j) {
-        const std::string p = "s" + std::to_string(i) + "b" + std::to_string(j) + ".";
+        const std::string p = block_prefix(i, j);
         const int out = c.stages[i].channels, stride = j == 0 ? c.stages[i].stride : 1;
         Block b;
         b.c1 = folded(f, p + "c1", p + "b1", in, out, 3, stride, 1);
+        b.c1.point = p + "c1";
         b.c2 = folded(f, p + "c2", p + "b2", out, out, 3, 1, 1);
+        b.c2.point = p + "c2";
+        plan_.push_back({p + "c1.weight", p + "c1"});
+        plan_.push_back({p + "c2.weight", p + "c2"});
         b.has_sc = stride != 1 || in != out;
-        if (b.has_sc) b.sc = folded(f, p + "sc", p + "bs", in, out, 1, stride, 0);
+        if (b.has_sc) {
+          b.sc = folded(f, p + "sc", p + "bs", in, out, 1, stride, 0);  // reads the block input: c1's point
+          b.sc_out = p + "sc.out";
+          plan_.push_back({p + "sc.weight", p + "c1"});
+          plan_.push_back({"", b.sc_out});
+        }
         blocks_.push_back(std::move(b));
         in = out;
       }
-    const int outputs = c.head_outputs();
-    head_w_ = Eigen::Map<const RowMajor>(data(f, "head.weight"), outputs, in);
-    head_b_ = Eigen::Map<const Vec>(data(f, "head.bias"), outputs);
+    plan_.push_back({"", kPoolPoint});
+    head_ = quant::Dense(f, "head.weight", "head.bias", kHeadPoint, &plan_);
   }
+  QuantPlan quant_plan() const override { return plan_; }
   std::string_view name() const override { return "motioncnn"; }
   uint32_t uses() const override { return learned_model_uses("motioncnn"); }
   int modes() const override { return c_.modes; }
 
   // One raster -> positions [modes][80][2] (metres, agent frame) and softmax probabilities.
   void forward(const float* raster, float* pos, float* prob) const {
+    Vec out;
+    if (int8_) int8_->forward(raster, out);
+    else forward_fp32(raster, out);
+    const int n = c_.modes * kFutureSteps * 2;
+    for (int i = 0; i < n; ++i) pos[i] = out(i) * c_.output_scale;
+    const Vec logits = out.tail(c_.modes);
+    const float mx = logits.maxCoeff();
+    const Vec e = (logits.array() - mx).exp();
+    for (int m = 0; m < c_.modes; ++m) prob[m] = e(m) / e.sum();
+  }
+
+  void forward_fp32(const float* raster, Vec& out) const {
     Act x;
     x.h = x.w = raster::kSize;
     x.a = Eigen::Map<const RowMajor>(raster, 25, static_cast<Eigen::Index>(raster::kPixels));
@@ -111,18 +316,19 @@ class EngineMotionCnn final : public Predictor {
       Act z = b.c1.apply(y);
       relu(z.a);
       z = b.c2.apply(z);
-      z.a += b.has_sc ? b.sc.apply(y).a : y.a;
+      if (b.has_sc) {
+        const Act s = b.sc.apply(y);
+        quant::observe(b.sc_out, s.a.data(), static_cast<std::size_t>(s.a.size()));
+        z.a += s.a;
+      } else {
+        z.a += y.a;
+      }
       relu(z.a);
       y = std::move(z);
     }
+    quant::observe(kPoolPoint, y.a.data(), static_cast<std::size_t>(y.a.size()));
     const Vec pooled = y.a.rowwise().mean();
-    const Vec out = head_w_ * pooled + head_b_;
-    const int n = c_.modes * kFutureSteps * 2;
-    for (int i = 0; i < n; ++i) pos[i] = out(i) * c_.output_scale;
-    const Vec logits = out.tail(c_.modes);
-    const float mx = logits.maxCoeff();
-    const Vec e = (logits.array() - mx).exp();
-    for (int m = 0; m < c_.modes; ++m) prob[m] = e(m) / e.sum();
+    out = head_(pooled);
   }
 
   void predict(const ModelInput& in, Prediction& out) const override {
@@ -144,10 +350,11 @@ class EngineMotionCnn final : public Predictor {
 
  private:
   MotionCnnConfig c_;
+  QuantPlan plan_;
   Conv stem_;
   std::vector<Block> blocks_;
-  Mat head_w_;
-  Vec head_b_;
+  quant::Dense head_;
+  std::unique_ptr<Int8Net> int8_;
 };
 
 void add_bn(std::map<std::string, TensorSpec>& m, const std::string& p, int64_t n) {

@@ -41,11 +41,11 @@ QuantPlan plan_of(const TensorFile& f, const std::string& where) {
 
 std::map<std::string, TensorSpec> quantized_specs(std::map<std::string, TensorSpec> specs, const QuantPlan& plan) {
   for (const auto& [weight, point] : plan) {
+    if (!point.empty()) specs[range_name(point)] = {"F32", {2}};
     auto it = specs.find(weight);
-    if (it == specs.end()) continue;  // check_tensors reports the plan's stray names as unexpected tensors
+    if (weight.empty() || it == specs.end()) continue;  // check_tensors reports a stray name's tensors as unexpected
     it->second.dtype = "I8";
     specs[scale_name(weight)] = {"F32", {shape_of(it->second).front()}};
-    specs[range_name(point)] = {"F32", {2}};
   }
   return specs;
 }
@@ -142,8 +142,8 @@ void quantize_rows(const float* x, int k, int rows, Range r, uint8_t* out, std::
   }
 }
 
-Dense::Dense(const TensorFile& f, const std::string& weight, const std::string& bias, std::string point, QuantPlan* plan)
-    : point_(std::move(point)) {
+Dense::Dense(const TensorFile& f, const std::string& weight, const std::string& bias, std::string point, QuantPlan* plan, int digits)
+    : point_(std::move(point)), digits_(digits) {
   const Tensor& t = f.tensors.at(weight);
   n_ = static_cast<int>(t.shape.front());
   k_ = static_cast<int>(t.numel() / t.shape.front());
@@ -160,6 +160,7 @@ Dense::Dense(const TensorFile& f, const std::string& weight, const std::string& 
       for (int t = 0; t < k_; ++t) w_(j, t) = q.scale[static_cast<std::size_t>(j)] * q.q[static_cast<std::size_t>(j) * k_ + t];
     scale_.resize(static_cast<std::size_t>(n_));
     for (int j = 0; j < n_; ++j) scale_[static_cast<std::size_t>(j)] = in_.scale * q.scale[static_cast<std::size_t>(j)];
+    for (float v : scale_) scale_lo_.push_back(v / 127.f);
     return;
   }
   w_ = layers::matrix(f, weight);
@@ -202,9 +203,28 @@ void Dense::apply(const Mat& x, Mat& y, bool relu, bool accumulate) const {
   o.kind = kernels::GemmOut::kF32;
   o.data = y.data();
   o.map = kernels::RowMap::dense(static_cast<std::size_t>(n_));
-  o.relu = relu;
   o.accumulate = accumulate;
-  gemm(quantized_input(x), o);
+  if (digits_ == 1) {
+    o.relu = relu;
+    gemm(quantized_input(x), o);
+    return;
+  }
+  // Two digits: the high one with the bias, then the low one accumulated (ReLU last).
+  thread_local AlignedVector<uint8_t> hi, lo;
+  const std::size_t stride = static_cast<std::size_t>(packed_.k_pad);
+  hi.assign(stride * static_cast<std::size_t>(rows), 0);
+  lo.assign(hi.size(), 0);
+  const auto& kt = kernels::kernels();
+  for (int i = 0; i < rows; ++i)
+    kt.quantize2_u8(x.data() + static_cast<std::size_t>(i) * k_, hi.data() + i * stride, lo.data() + i * stride,
+                    static_cast<std::size_t>(k_), in_.scale, in_.zero);
+  gemm(kernels::GemmA{hi.data(), stride, rows}, o);
+  o.scale = scale_lo_.data();
+  o.bias = nullptr;
+  o.a_zero = 64;
+  o.accumulate = true;
+  o.relu = relu;
+  kt.gemm_u8s8(kernels::GemmA{lo.data(), stride, rows}, packed_, o);
 }
 
 }  // namespace trajrobust::quant

@@ -88,7 +88,9 @@ class Dense {
   // `point` empty: the input is raw features, kept fp32 and never observed.
   // Otherwise an fp32 file adds {weight, point} to `plan` (if given) and
   // observes the input during calibration; an int8 file loads it as int8.
-  Dense(const TensorFile& f, const std::string& weight, const std::string& bias, std::string point, QuantPlan* plan);
+  // digits 2: the input is quantised as two u7 digits (14 bits, two GEMMs),
+  // for recurrences where 7 bits drift (the LSTMs' gate products).
+  Dense(const TensorFile& f, const std::string& weight, const std::string& bias, std::string point, QuantPlan* plan, int digits = 1);
   int outputs() const { return n_; }
   int inputs() const { return k_; }
   bool int8() const { return int8_; }
@@ -115,7 +117,8 @@ class Dense {
   Eigen::VectorXf b_;
   bool has_bias_ = false;
   kernels::PackedS8 packed_;  // int8
-  std::vector<float> scale_;  // in.scale * weight scale[j]
+  std::vector<float> scale_, scale_lo_;  // in.scale * weight scale[j]; / 127 for the low digit
+  int digits_ = 1;
   Range in_;
 };
 

@@ -95,9 +95,15 @@ std::unique_ptr<Predictor> make_predictor(std::string_view name, const ModelOpti
     fail(path, std::string("holds ") + (quant::is_int8(f) ? "int8" : "fp32") + " weights, but --precision is " +
                    std::string(precision_name(options.precision)));
   if (options.backend == Backend::kTorch) return make_torch_predictor(name, f, path, options);
-  if (name == "motioncnn") return make_engine_motioncnn(f, path, options);
-  if (name == "multipath" || name == "multipath_ens") return make_engine_multipath(f, std::string(name), path);
-  return make_engine_lstm(f, path);
+  return make_engine_predictor(name, f, path, options);
+}
+
+std::unique_ptr<Predictor> make_engine_predictor(std::string_view name, const TensorFile& f, const std::string& where,
+                                                 const ModelOptions& options) {
+  if (name == "motioncnn") return make_engine_motioncnn(f, where, options);
+  if (name == "multipath" || name == "multipath_ens") return make_engine_multipath(f, std::string(name), where);
+  if (name == "lstm") return make_engine_lstm(f, where);
+  throw Error("internal: no engine model '" + std::string(name) + "'");
 }
 
 }  // namespace trajrobust

@@ -1,0 +1,98 @@
+// Int8 convolutions as implicit GEMMs (conv_s8.h).
+#include "kernels/conv_s8.h"
+
+#include <algorithm>
+
+#include "trajrobust/error.h"
+
+namespace trajrobust::kernels {
+
+namespace {
+
+// Slack past an image: enough for a row tile of kGemmRowBlock rows at stride 2
+// plus the taps' reach below the last row.
+std::size_t slack_bytes(int padded_w, int c) { return (2 * static_cast<std::size_t>(kGemmRowBlock) + 3 * padded_w + 8) * c; }
+
+GemmOut epilogue(const ConvS8& conv, const ConvEpilogue& e, ImageU8& out, int y0) {
+  GemmOut o;
+  o.kind = GemmOut::kU8;
+  o.scale = conv.scale.data();
+  o.bias = conv.bias.data();
+  o.a_zero = conv.in_zero;
+  o.relu = e.relu;
+  o.out_inv_scale = e.out_inv_scale;
+  o.out_zero = e.out_zero;
+  o.data = out.at(y0, 0);
+  if (e.residual) {
+    o.residual = e.residual->at(y0, 0);
+    o.res_scale = e.res_scale;
+    o.res_zero = e.res_zero;
+  }
+  return o;
+}
+
+}  // namespace
+
+void ImageU8::reset(int height, int width, int channels, int padding, uint8_t border) {
+  h = height;
+  w = width;
+  c = channels;
+  pad = padding;
+  const std::size_t n = static_cast<std::size_t>(h + 2 * pad) * row_stride() + slack_bytes(padded_w(), c);
+  data.assign(n, border);
+}
+
+void conv_u8s8(const ConvS8& conv, const ImageU8& in, const ConvEpilogue& e, ImageU8& out) {
+  if (conv.planar || in.c != conv.in || out.c != conv.out || in.pad < conv.pad || conv.in % 4 != 0 || conv.k * conv.k > kMaxTaps)
+    throw Error("internal: convolution shapes do not fit");
+  if (e.residual && (e.residual->h != out.h || e.residual->w != out.w || e.residual->c != out.c))
+    throw Error("internal: residual shape differs from the output");
+  const auto& kt = kernels();
+  const int wp = in.padded_w(), shift = in.pad - conv.pad;
+  int32_t taps[kMaxTaps];
+  for (int ky = 0; ky < conv.k; ++ky)
+    for (int kx = 0; kx < conv.k; ++kx) taps[ky * conv.k + kx] = (ky * wp + kx) * in.c;
+  const int ntaps = conv.k * conv.k;
+  if (conv.stride == 1) {
+    // Every output row at once on the input's padded grid: row i is pixel
+    // (i / wp, i % wp); the last wp - out.w columns of each grid row are dropped.
+    GemmA a{in.data.data() + (static_cast<std::size_t>(shift) * wp + shift) * in.c, static_cast<std::size_t>(in.c), out.h * wp, taps,
+            ntaps};
+    GemmOut o = epilogue(conv, e, out, 0);
+    o.map = RowMap{wp, out.w, out.row_stride(), static_cast<std::size_t>(out.c)};
+    if (e.residual) o.res_map = RowMap{wp, out.w, e.residual->row_stride(), static_cast<std::size_t>(e.residual->c)};
+    kt.gemm_u8s8(a, conv.w, o);
+    return;
+  }
+  // One output row at a time: the row's pixels are `stride` input pixels apart.
+  for (int oy = 0; oy < out.h; ++oy) {
+    const uint8_t* base = in.data.data() + (static_cast<std::size_t>(oy * conv.stride + shift) * wp + shift) * in.c;
+    const GemmA a{base, static_cast<std::size_t>(conv.stride) * in.c, out.w, ntaps > 1 ? taps : nullptr, ntaps};
+    GemmOut o = epilogue(conv, e, out, oy);
+    o.map = RowMap::dense(static_cast<std::size_t>(out.c));
+    if (e.residual) o.res_map = RowMap::dense(static_cast<std::size_t>(e.residual->c));
+    kt.gemm_u8s8(a, conv.w, o);
+  }
+}
+
+std::size_t planar_bytes(int channels, int h, int w) {
+  return static_cast<std::size_t>(channels) * h * w + 4 * static_cast<std::size_t>(kGemmRowBlock) * 4 + static_cast<std::size_t>(w) * 4;
+}
+
+void conv_planar_u8s8(const ConvS8& conv, const uint8_t* planes, int h, int w, const ConvEpilogue& e, ImageU8& out) {
+  if (!conv.planar || conv.k % 4 != 0 || conv.pad != 0 || conv.in * conv.k > kMaxTaps || out.c != conv.out)
+    throw Error("internal: planar convolution shapes do not fit");
+  const auto& kt = kernels();
+  int32_t taps[kMaxTaps];
+  for (int c = 0; c < conv.in; ++c)
+    for (int ky = 0; ky < conv.k; ++ky) taps[c * conv.k + ky] = (c * h + ky) * w;
+  for (int oy = 0; oy < out.h; ++oy) {
+    const GemmA a{planes + static_cast<std::size_t>(oy) * conv.stride * w, static_cast<std::size_t>(conv.stride), out.w, taps,
+                  conv.in * conv.k};
+    GemmOut o = epilogue(conv, e, out, oy);
+    o.map = RowMap::dense(static_cast<std::size_t>(out.c));
+    kt.gemm_u8s8(a, conv.w, o);
+  }
+}
+
+}  // namespace trajrobust::kernels

@@ -1,0 +1,56 @@
+// Int8 convolutions on gemm_u8s8: NHWC u8 images with a zero-point border, and
+// convolutions as implicit GEMMs (no im2col): each kernel tap is an offset
+// into the padded input. Stride 1 runs over the whole padded grid at once
+// (the row map drops the border columns); other strides one output row at a
+// time. A planar (CHW) input, as the raster is, runs as taps over (channel,
+// kernel row) with the kernel's columns contiguous.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include "kernels/kernels.h"
+
+namespace trajrobust::kernels {
+
+// An NHWC u8 image with a border of `pad` pixels held at `border` (the zero
+// point), and slack past the end so row tiles may overrun (GemmA's contract).
+struct ImageU8 {
+  int h = 0, w = 0, c = 0, pad = 0;
+  AlignedVector<uint8_t> data;
+  // Allocates (or keeps) the buffer and sets every byte to `border`.
+  void reset(int height, int width, int channels, int padding, uint8_t border);
+  int padded_w() const { return w + 2 * pad; }
+  std::size_t row_stride() const { return static_cast<std::size_t>(padded_w()) * c; }
+  // Pixel (y, x) of the image proper; -pad <= y, x.
+  uint8_t* at(int y, int x) { return data.data() + (static_cast<std::size_t>(y + pad) * padded_w() + (x + pad)) * c; }
+  const uint8_t* at(int y, int x) const { return data.data() + (static_cast<std::size_t>(y + pad) * padded_w() + (x + pad)) * c; }
+};
+
+// A convolution's int8 weights and its per-channel epilogue constants.
+struct ConvS8 {
+  int in = 0, out = 0, k = 1, stride = 1, pad = 0;
+  bool planar = false;  // weights [out][in][ky][kx] for a planar input; else [out][ky][kx][in] (in % 4 == 0)
+  PackedS8 w;
+  std::vector<float> scale, bias;  // per output channel: input scale x weight scale (x batch-norm), folded bias
+  int32_t in_zero = 0;             // the input's zero point
+};
+
+// What the convolution writes: relu, an optional u8 residual image the same
+// size as the output, and the output's u8 range.
+struct ConvEpilogue {
+  bool relu = false;
+  const ImageU8* residual = nullptr;
+  float res_scale = 0.f;
+  int32_t res_zero = 0;
+  float out_inv_scale = 1.f;
+  int32_t out_zero = 0;
+};
+
+// in (NHWC, in.pad >= conv.pad) -> out (already reset to the output's size).
+void conv_u8s8(const ConvS8& conv, const ImageU8& in, const ConvEpilogue& e, ImageU8& out);
+// A planar input: `planes` [in][h][w] u8 with slack (planar_bytes); conv.k % 4 == 0, no padding.
+std::size_t planar_bytes(int channels, int h, int w);
+void conv_planar_u8s8(const ConvS8& conv, const uint8_t* planes, int h, int w, const ConvEpilogue& e, ImageU8& out);
+
+}  // namespace trajrobust::kernels

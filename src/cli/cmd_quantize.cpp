@@ -1,0 +1,48 @@
+#include <iostream>
+
+#include "src/cli/args.h"
+#include "src/cli/commands.h"
+#include "trajrobust/quantize.h"
+#include "trajrobust/shard.h"
+
+namespace trajrobust::cli {
+
+namespace {
+const CommandSpec kSpec{
+    "quantize",
+    "Post-training int8 quantisation of a learned model: run the fp32 engine on a calibration\n"
+    "subset of the training data (clean and perturbed), choose each activation's range, quantise\n"
+    "the weights per output channel and write an int8 safetensors file for --precision int8\n"
+    "(docs/quantization.md).",
+    "",
+    {{"model", "M", "lstm, motioncnn, multipath or multipath_ens", ""},
+     {"weights", "FILE", "the fp32 weights (.safetensors)", ""},
+     {"data", "PATH[,PATH]", "calibration shards: the training split (files or folders)", ""},
+     {"out", "FILE", "the int8 weights file to write", ""},
+     {"agents", "N", "calibration targets: the first N of the data", "512"},
+     {"perturbations", "P[,P]", "each calibration batch runs under every one",
+      "original,missing_road,late_detection,noisy_heading"},
+     {"seed", "S", "seed of the random perturbations", "0"}}};
+}  // namespace
+
+int cmd_quantize(int argc, char** argv) {
+  const auto args = Args::parse(kSpec, argc, argv);
+  if (!args) return 0;
+  QuantizeConfig cfg;
+  cfg.model = args->required("model");
+  cfg.weights = args->required("weights");
+  cfg.data = list_shards(split_commas(args->required("data")));
+  cfg.data_label = args->str("data");
+  cfg.out = args->required("out");
+  cfg.agents = static_cast<uint64_t>(args->integer("agents", 1, int64_t{1} << 40));
+  cfg.perturbations = args->has("perturbations") ? parse_perturbation_list(args->str("perturbations"), "--perturbations")
+                                                 : default_calibration_perturbations();
+  cfg.seed = args->seed("seed");
+  const QuantizeResult r = quantize_model(cfg);
+  std::cout << "quantized " << cfg.model << ": " << r.weights << " int8 weight matrices, " << r.points
+            << " activation ranges from " << r.agents << " agents x " << cfg.perturbations.size() << " perturbations, "
+            << r.seconds << " s; weights in " << cfg.out << "\n";
+  return 0;
+}
+
+}  // namespace trajrobust::cli
