@@ -13,33 +13,52 @@ namespace {
 // plus the taps' reach below the last row.
 std::size_t slack_bytes(int padded_w, int c) { return (2 * static_cast<std::size_t>(kGemmRowBlock) + 3 * padded_w + 8) * c; }
 
+// The same position in an image's low-digit plane.
+const uint8_t* lo_of(const ImageU8& im, const uint8_t* p) { return im.lo.data() + (p - im.data.data()); }
+
 GemmOut epilogue(const ConvS8& conv, const ConvEpilogue& e, ImageU8& out, int y0) {
   GemmOut o;
   o.kind = GemmOut::kU8;
   o.scale = conv.scale.data();
+  o.scale_lo = conv.scale_lo.data();
   o.bias = conv.bias.data();
   o.a_zero = conv.in_zero;
   o.relu = e.relu;
-  o.out_inv_scale = e.out_inv_scale;
+  o.out_scale = e.out_scale;
+  o.out_inv_scale = 1.f / e.out_scale;
+  o.out_inv_lo = static_cast<float>(kMaxActivation) / e.out_scale;
   o.out_zero = e.out_zero;
   o.data = out.at(y0, 0);
+  if (out.digits() == 2) o.data_lo = const_cast<uint8_t*>(lo_of(out, out.at(y0, 0)));
   if (e.residual) {
     o.residual = e.residual->at(y0, 0);
     o.res_scale = e.res_scale;
     o.res_zero = e.res_zero;
+    if (e.residual->digits() == 2) {
+      o.residual_lo = lo_of(*e.residual, o.residual);
+      o.res_scale_lo = e.res_scale / static_cast<float>(kMaxActivation);
+    }
   }
   return o;
 }
 
+GemmA operand(const ImageU8& in, const uint8_t* base, std::size_t row_stride, int m, const int32_t* taps, int ntaps) {
+  GemmA a{base, row_stride, m, taps, ntaps};
+  if (in.digits() == 2) a.lo = lo_of(in, base);
+  return a;
+}
+
 }  // namespace
 
-void ImageU8::reset(int height, int width, int channels, int padding, uint8_t border) {
+void ImageU8::reset(int height, int width, int channels, int padding, uint8_t border, int digits) {
   h = height;
   w = width;
   c = channels;
   pad = padding;
   const std::size_t n = static_cast<std::size_t>(h + 2 * pad) * row_stride() + slack_bytes(padded_w(), c);
   data.assign(n, border);
+  if (digits == 2) lo.assign(n, static_cast<uint8_t>(kLowZero));
+  else lo.clear();
 }
 
 void conv_u8s8(const ConvS8& conv, const ImageU8& in, const ConvEpilogue& e, ImageU8& out) {
@@ -56,8 +75,8 @@ void conv_u8s8(const ConvS8& conv, const ImageU8& in, const ConvEpilogue& e, Ima
   if (conv.stride == 1) {
     // Every output row at once on the input's padded grid: row i is pixel
     // (i / wp, i % wp); the last wp - out.w columns of each grid row are dropped.
-    GemmA a{in.data.data() + (static_cast<std::size_t>(shift) * wp + shift) * in.c, static_cast<std::size_t>(in.c), out.h * wp, taps,
-            ntaps};
+    const GemmA a = operand(in, in.data.data() + (static_cast<std::size_t>(shift) * wp + shift) * in.c, static_cast<std::size_t>(in.c),
+                            out.h * wp, taps, ntaps);
     GemmOut o = epilogue(conv, e, out, 0);
     o.map = RowMap{wp, out.w, out.row_stride(), static_cast<std::size_t>(out.c)};
     if (e.residual) o.res_map = RowMap{wp, out.w, e.residual->row_stride(), static_cast<std::size_t>(e.residual->c)};
@@ -67,7 +86,7 @@ void conv_u8s8(const ConvS8& conv, const ImageU8& in, const ConvEpilogue& e, Ima
   // One output row at a time: the row's pixels are `stride` input pixels apart.
   for (int oy = 0; oy < out.h; ++oy) {
     const uint8_t* base = in.data.data() + (static_cast<std::size_t>(oy * conv.stride + shift) * wp + shift) * in.c;
-    const GemmA a{base, static_cast<std::size_t>(conv.stride) * in.c, out.w, ntaps > 1 ? taps : nullptr, ntaps};
+    const GemmA a = operand(in, base, static_cast<std::size_t>(conv.stride) * in.c, out.w, ntaps > 1 ? taps : nullptr, ntaps);
     GemmOut o = epilogue(conv, e, out, oy);
     o.map = RowMap::dense(static_cast<std::size_t>(out.c));
     if (e.residual) o.res_map = RowMap::dense(static_cast<std::size_t>(e.residual->c));

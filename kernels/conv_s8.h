@@ -15,11 +15,13 @@ namespace trajrobust::kernels {
 
 // An NHWC u8 image with a border of `pad` pixels held at `border` (the zero
 // point), and slack past the end so row tiles may overrun (GemmA's contract).
+// A two-digit image has a second plane `lo` laid out the same (border kLowZero).
 struct ImageU8 {
   int h = 0, w = 0, c = 0, pad = 0;
-  AlignedVector<uint8_t> data;
-  // Allocates (or keeps) the buffer and sets every byte to `border`.
-  void reset(int height, int width, int channels, int padding, uint8_t border);
+  AlignedVector<uint8_t> data, lo;
+  // Allocates the buffer(s) and sets every byte to the border values.
+  void reset(int height, int width, int channels, int padding, uint8_t border, int digits = 1);
+  int digits() const { return lo.empty() ? 1 : 2; }
   int padded_w() const { return w + 2 * pad; }
   std::size_t row_stride() const { return static_cast<std::size_t>(padded_w()) * c; }
   // Pixel (y, x) of the image proper; -pad <= y, x.
@@ -33,17 +35,19 @@ struct ConvS8 {
   bool planar = false;  // weights [out][in][ky][kx] for a planar input; else [out][ky][kx][in] (in % 4 == 0)
   PackedS8 w;
   std::vector<float> scale, bias;  // per output channel: input scale x weight scale (x batch-norm), folded bias
+  std::vector<float> scale_lo;     // scale / 127: a two-digit input's low digit
   int32_t in_zero = 0;             // the input's zero point
 };
 
 // What the convolution writes: relu, an optional u8 residual image the same
-// size as the output, and the output's u8 range.
+// size as the output, and the output's range (scale, zero; its digits are
+// the output image's). Inputs and residuals of two digits are read as such.
 struct ConvEpilogue {
   bool relu = false;
   const ImageU8* residual = nullptr;
   float res_scale = 0.f;
   int32_t res_zero = 0;
-  float out_inv_scale = 1.f;
+  float out_scale = 1.f;
   int32_t out_zero = 0;
 };
 

@@ -34,25 +34,32 @@ inline std::size_t row_at(const RowMap& strides, const RowMap& shape, int i) {
 inline bool row_kept(const RowMap& shape, int i) { return shape.group == 0 || i % shape.group < shape.valid; }
 
 // The epilogue for one result (kernels.h: GemmOut), the definition the SIMD versions match bit for bit.
-inline void epilogue_one(const GemmOut& o, const PackedS8& w, int i, int j, int32_t c) {
+inline void epilogue_one(const GemmOut& o, const PackedS8& w, int i, int j, int32_t c, const int32_t* c_lo) {
   const std::size_t at = row_at(o.map, o.map, i) + static_cast<std::size_t>(j);
   if (o.kind == GemmOut::kS32) {
     static_cast<int32_t*>(o.data)[at] = c;
     return;
   }
-  float v = std::fma(o.scale[j], static_cast<float>(c - o.a_zero * w.col_sum[static_cast<std::size_t>(j)]), o.bias ? o.bias[j] : 0.f);
+  const int32_t cs = w.col_sum[static_cast<std::size_t>(j)];
+  float v = std::fma(o.scale[j], static_cast<float>(c - o.a_zero * cs), o.bias ? o.bias[j] : 0.f);
+  if (c_lo) v = std::fma(o.scale_lo[j], static_cast<float>(*c_lo - kLowZero * cs), v);
   if (o.accumulate && o.kind == GemmOut::kF32) v = v + static_cast<const float*>(o.data)[at];
   if (o.residual) {
-    const int32_t r = o.residual[row_at(o.res_map, o.map, i) + static_cast<std::size_t>(j)];
-    v = std::fma(o.res_scale, static_cast<float>(r - o.res_zero), v);
+    const std::size_t r_at = row_at(o.res_map, o.map, i) + static_cast<std::size_t>(j);
+    v = std::fma(o.res_scale, static_cast<float>(static_cast<int32_t>(o.residual[r_at]) - o.res_zero), v);
+    if (o.residual_lo) v = std::fma(o.res_scale_lo, static_cast<float>(static_cast<int32_t>(o.residual_lo[r_at]) - kLowZero), v);
   }
   if (o.relu) v = std::max(v, 0.f);
   if (o.kind == GemmOut::kF32) {
     static_cast<float*>(o.data)[at] = v;
     return;
   }
-  const int32_t q = convert_i32(v * o.out_inv_scale) + o.out_zero;
-  static_cast<uint8_t*>(o.data)[at] = static_cast<uint8_t>(std::clamp(q, 0, kMaxActivation));
+  const int32_t hi = std::clamp(convert_i32(v * o.out_inv_scale) + o.out_zero, 0, kMaxActivation);
+  static_cast<uint8_t*>(o.data)[at] = static_cast<uint8_t>(hi);
+  if (o.data_lo) {
+    const float r = std::fma(-o.out_scale, static_cast<float>(hi - o.out_zero), v);
+    o.data_lo[at] = static_cast<uint8_t>(std::clamp(convert_i32(r * o.out_inv_lo) + kLowZero, 0, kMaxActivation));
+  }
 }
 
 }  // namespace
@@ -79,15 +86,19 @@ PackedS8 pack_s8(const int8_t* w, int n, int k) {
 
 void gemm_u8s8_scalar(const GemmA& a, const PackedS8& w, const GemmOut& o) {
   const int k_tap = w.k / a.taps;
+  const auto dot = [&](const uint8_t* data, int i, int j) {
+    int32_t acc = 0;
+    for (int t = 0; t < a.taps; ++t) {
+      const uint8_t* row = data + static_cast<std::size_t>(i) * a.row_stride + (a.tap_offset ? a.tap_offset[t] : 0);
+      for (int q = 0; q < k_tap; ++q) acc += static_cast<int32_t>(row[q]) * packed_at(w, j, t * k_tap + q);
+    }
+    return acc;
+  };
   for (int i = 0; i < a.m; ++i) {
     if (!row_kept(o.map, i)) continue;
     for (int j = 0; j < w.n; ++j) {
-      int32_t acc = 0;
-      for (int t = 0; t < a.taps; ++t) {
-        const uint8_t* row = a.data + static_cast<std::size_t>(i) * a.row_stride + (a.tap_offset ? a.tap_offset[t] : 0);
-        for (int q = 0; q < k_tap; ++q) acc += static_cast<int32_t>(row[q]) * packed_at(w, j, t * k_tap + q);
-      }
-      epilogue_one(o, w, i, j, acc);
+      const int32_t lo = a.lo ? dot(a.lo, i, j) : 0;
+      epilogue_one(o, w, i, j, dot(a.data, i, j), a.lo ? &lo : nullptr);
     }
   }
 }
@@ -149,7 +160,7 @@ struct Ops {
   };
   using W = Acc;
   static constexpr int kMaxBlocks = 1;
-  static constexpr int rows_for(int) { return 4; }
+  static constexpr int rows_for(int) { return 4; }  // two digits: 2
   static Acc zero() { return {_mm256_setzero_si256(), _mm256_setzero_si256()}; }
   static W load_w(const int8_t* p) {
     return {_mm256_load_si256(reinterpret_cast<const __m256i*>(p)), _mm256_load_si256(reinterpret_cast<const __m256i*>(p + 32))};
@@ -163,65 +174,88 @@ struct Ops {
     return acc;
   }
 };
-// The epilogue on 16 channels through a lane buffer; the arithmetic in 8-lane halves.
-  struct Chan {
-    __m256i colsum_z[2];
-    __m256 scale[2], bias[2];
-  };
-  static Chan chan(const GemmOut& o, const PackedS8& w, int c0, int cols) {
-    alignas(32) int32_t cz[16] = {};
-    alignas(32) float sc[16] = {}, bi[16] = {};
-    for (int l = 0; l < cols; ++l) {
-      cz[l] = o.a_zero * w.col_sum[static_cast<std::size_t>(c0 + l)];
-      if (o.scale) sc[l] = o.scale[c0 + l];
-      if (o.bias) bi[l] = o.bias[c0 + l];
-    }
-    Chan ch;
-    for (int h = 0; h < 2; ++h) {
-      ch.colsum_z[h] = _mm256_load_si256(reinterpret_cast<const __m256i*>(cz + 8 * h));
-      ch.scale[h] = _mm256_load_ps(sc + 8 * h);
-      ch.bias[h] = _mm256_load_ps(bi + 8 * h);
-    }
-    return ch;
+// The epilogue on 16 channels through lane buffers; the arithmetic in 8-lane halves.
+struct Chan {
+  __m256i colsum_z[2], colsum_lo[2];
+  __m256 scale[2], scale_lo[2], bias[2];
+};
+static Chan chan(const GemmOut& o, const PackedS8& w, int c0, int cols) {
+  alignas(32) int32_t cz[16] = {}, cl[16] = {};
+  alignas(32) float sc[16] = {}, sl[16] = {}, bi[16] = {};
+  for (int l = 0; l < cols; ++l) {
+    cz[l] = o.a_zero * w.col_sum[static_cast<std::size_t>(c0 + l)];
+    cl[l] = kLowZero * w.col_sum[static_cast<std::size_t>(c0 + l)];
+    if (o.scale) sc[l] = o.scale[c0 + l];
+    if (o.scale_lo) sl[l] = o.scale_lo[c0 + l];
+    if (o.bias) bi[l] = o.bias[c0 + l];
   }
-  static void store(const Ops::Acc& acc, const GemmOut& o, const Chan& ch, int cols, void* out, const uint8_t* res) {
-    const __m256i parts[2] = {acc.lo, acc.hi};
-    if (o.kind == GemmOut::kS32) {
-      alignas(32) int32_t tmp[16];
-      _mm256_store_si256(reinterpret_cast<__m256i*>(tmp), acc.lo);
-      _mm256_store_si256(reinterpret_cast<__m256i*>(tmp + 8), acc.hi);
-      std::memcpy(out, tmp, static_cast<std::size_t>(cols) * 4);
-      return;
+  Chan ch;
+  for (int h = 0; h < 2; ++h) {
+    ch.colsum_z[h] = _mm256_load_si256(reinterpret_cast<const __m256i*>(cz + 8 * h));
+    ch.colsum_lo[h] = _mm256_load_si256(reinterpret_cast<const __m256i*>(cl + 8 * h));
+    ch.scale[h] = _mm256_load_ps(sc + 8 * h);
+    ch.scale_lo[h] = _mm256_load_ps(sl + 8 * h);
+    ch.bias[h] = _mm256_load_ps(bi + 8 * h);
+  }
+  return ch;
+}
+static void store(const Ops::Acc& acc, const Ops::Acc* lo, const GemmOut& o, const Chan& ch, int cols, void* out, const uint8_t* res,
+                  uint8_t* out_lo, const uint8_t* res_lo) {
+  const __m256i parts[2] = {acc.lo, acc.hi};
+  if (o.kind == GemmOut::kS32) {
+    alignas(32) int32_t tmp[16];
+    _mm256_store_si256(reinterpret_cast<__m256i*>(tmp), acc.lo);
+    _mm256_store_si256(reinterpret_cast<__m256i*>(tmp + 8), acc.hi);
+    std::memcpy(out, tmp, static_cast<std::size_t>(cols) * 4);
+    return;
+  }
+  alignas(32) float f[16];
+  alignas(32) int32_t q[16], ql[16];
+  alignas(16) uint8_t rb[16] = {}, rl[16] = {};
+  if (res) std::memcpy(rb, res, static_cast<std::size_t>(cols));
+  if (res_lo) std::memcpy(rl, res_lo, static_cast<std::size_t>(cols));
+  alignas(32) float prev[16] = {};
+  if (o.accumulate && o.kind == GemmOut::kF32) std::memcpy(prev, out, static_cast<std::size_t>(cols) * 4);
+  const __m256i none = _mm256_setzero_si256(), top = _mm256_set1_epi32(kMaxActivation), zero = _mm256_set1_epi32(o.out_zero);
+  for (int h = 0; h < 2; ++h) {
+    __m256 v = _mm256_fmadd_ps(ch.scale[h], _mm256_cvtepi32_ps(_mm256_sub_epi32(parts[h], ch.colsum_z[h])), ch.bias[h]);
+    if (lo) {
+      const __m256i lp = h == 0 ? lo->lo : lo->hi;
+      v = _mm256_fmadd_ps(ch.scale_lo[h], _mm256_cvtepi32_ps(_mm256_sub_epi32(lp, ch.colsum_lo[h])), v);
     }
-    alignas(32) float f[16];
-    alignas(32) int32_t q[16];
-    alignas(16) uint8_t rb[16] = {};
-    if (res) std::memcpy(rb, res, static_cast<std::size_t>(cols));
-    alignas(32) float prev[16] = {};
-    if (o.accumulate && o.kind == GemmOut::kF32) std::memcpy(prev, out, static_cast<std::size_t>(cols) * 4);
-    for (int h = 0; h < 2; ++h) {
-      __m256 v = _mm256_fmadd_ps(ch.scale[h], _mm256_cvtepi32_ps(_mm256_sub_epi32(parts[h], ch.colsum_z[h])), ch.bias[h]);
-      if (o.accumulate && o.kind == GemmOut::kF32) v = _mm256_add_ps(v, _mm256_load_ps(prev + 8 * h));
-      if (res) {
-        const __m256i r = _mm256_cvtepu8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(rb + 8 * h)));
-        v = _mm256_fmadd_ps(_mm256_set1_ps(o.res_scale), _mm256_cvtepi32_ps(_mm256_sub_epi32(r, _mm256_set1_epi32(o.res_zero))), v);
-      }
-      if (o.relu) v = _mm256_max_ps(v, _mm256_setzero_ps());
-      if (o.kind == GemmOut::kF32) {
-        _mm256_store_ps(f + 8 * h, v);
-      } else {
-        __m256i t = _mm256_add_epi32(_mm256_cvtps_epi32(_mm256_mul_ps(v, _mm256_set1_ps(o.out_inv_scale))), _mm256_set1_epi32(o.out_zero));
-        t = _mm256_min_epi32(_mm256_max_epi32(t, _mm256_setzero_si256()), _mm256_set1_epi32(kMaxActivation));
-        _mm256_store_si256(reinterpret_cast<__m256i*>(q + 8 * h), t);
+    if (o.accumulate && o.kind == GemmOut::kF32) v = _mm256_add_ps(v, _mm256_load_ps(prev + 8 * h));
+    if (res) {
+      const __m256i r = _mm256_cvtepu8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(rb + 8 * h)));
+      v = _mm256_fmadd_ps(_mm256_set1_ps(o.res_scale), _mm256_cvtepi32_ps(_mm256_sub_epi32(r, _mm256_set1_epi32(o.res_zero))), v);
+      if (res_lo) {
+        const __m256i r2 = _mm256_cvtepu8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(rl + 8 * h)));
+        v = _mm256_fmadd_ps(_mm256_set1_ps(o.res_scale_lo), _mm256_cvtepi32_ps(_mm256_sub_epi32(r2, _mm256_set1_epi32(kLowZero))), v);
       }
     }
+    if (o.relu) v = _mm256_max_ps(v, _mm256_setzero_ps());
     if (o.kind == GemmOut::kF32) {
-      std::memcpy(out, f, static_cast<std::size_t>(cols) * 4);
+      _mm256_store_ps(f + 8 * h, v);
     } else {
-      uint8_t* d = static_cast<uint8_t*>(out);
-      for (int l = 0; l < cols; ++l) d[l] = static_cast<uint8_t>(q[l]);
+      __m256i t = _mm256_add_epi32(_mm256_cvtps_epi32(_mm256_mul_ps(v, _mm256_set1_ps(o.out_inv_scale))), zero);
+      t = _mm256_min_epi32(_mm256_max_epi32(t, none), top);
+      _mm256_store_si256(reinterpret_cast<__m256i*>(q + 8 * h), t);
+      if (out_lo) {
+        const __m256 r = _mm256_fmadd_ps(_mm256_set1_ps(-o.out_scale), _mm256_cvtepi32_ps(_mm256_sub_epi32(t, zero)), v);
+        __m256i l = _mm256_add_epi32(_mm256_cvtps_epi32(_mm256_mul_ps(r, _mm256_set1_ps(o.out_inv_lo))), _mm256_set1_epi32(kLowZero));
+        l = _mm256_min_epi32(_mm256_max_epi32(l, none), top);
+        _mm256_store_si256(reinterpret_cast<__m256i*>(ql + 8 * h), l);
+      }
     }
   }
+  if (o.kind == GemmOut::kF32) {
+    std::memcpy(out, f, static_cast<std::size_t>(cols) * 4);
+  } else {
+    uint8_t* d = static_cast<uint8_t*>(out);
+    for (int l = 0; l < cols; ++l) d[l] = static_cast<uint8_t>(q[l]);
+    if (out_lo)
+      for (int l = 0; l < cols; ++l) out_lo[l] = static_cast<uint8_t>(ql[l]);
+  }
+}
 #include "kernels/gemm_s8.inc"
 }  // namespace trajrobust::kernels::gemm_avx2
 #pragma GCC pop_options

@@ -76,24 +76,34 @@ struct GemmA {
   int m = 0;
   const int32_t* tap_offset = nullptr;
   int taps = 1;
+  // Two-digit (14-bit) activations: the low digit, laid out exactly as `data`
+  // (a ~ scale (hi - a_zero) + scale / 127 (lo - kLowZero)); null: one digit.
+  const uint8_t* lo = nullptr;
 };
+inline constexpr int32_t kLowZero = 64;  // the low digit's zero point
 inline constexpr int kMaxTaps = 128;
 inline constexpr int kGemmRowBlock = 24;  // a multiple of every ISA's tile height (12, 8, 6, 4)
 inline int gemm_readable_rows(int m) { return (m + kGemmRowBlock - 1) / kGemmRowBlock * kGemmRowBlock; }
 
-// What gemm_u8s8 does with each exact int32 result c[i][j] (j < w.n):
-//   kS32: stores c;
+// What gemm_u8s8 does with each exact int32 result c[i][j] (j < w.n), and
+// c_lo[i][j] of the low digit when a.lo is set:
+//   kS32: stores c (one digit only);
 //   else  v = fma(scale[j], float(c - a_zero * col_sum[j]), bias[j]),
+//         fma(scale_lo[j], float(c_lo - kLowZero * col_sum[j]), v) if a.lo,
 //         v + out[i][j] if accumulate (kF32: adds to what the output holds),
 //         fma(res_scale, float(residual[i][j] - res_zero), v) if residual,
+//         fma(res_scale_lo, float(residual_lo[i][j] - kLowZero), v) if residual_lo,
 //         max(v, 0) if relu; kF32 stores v, kU8 stores
-//         clamp(nearbyint(v * out_inv_scale) + out_zero, 0, kMaxActivation).
+//         hi = clamp(nearbyint(v * out_inv_scale) + out_zero, 0, kMaxActivation)
+//         and, if data_lo, lo = clamp(nearbyint(fma(-out_scale, float(hi -
+//         out_zero), v) * out_inv_lo) + kLowZero, 0, kMaxActivation).
 // Every ISA computes these with the same roundings: identical bytes.
 struct GemmOut {
   enum Kind { kS32, kF32, kU8 } kind = kS32;
   void* data = nullptr;
   RowMap map;
-  const float* scale = nullptr;  // [n] (kF32, kU8)
+  const float* scale = nullptr;     // [n] (kF32, kU8)
+  const float* scale_lo = nullptr;  // [n] with a two-digit input
   const float* bias = nullptr;   // [n] or null
   int32_t a_zero = 0;
   bool accumulate = false;  // kF32 only
@@ -102,8 +112,12 @@ struct GemmOut {
   RowMap res_map;
   float res_scale = 0.f;
   int32_t res_zero = 0;
+  const uint8_t* residual_lo = nullptr;  // its low digit, laid out as residual
+  float res_scale_lo = 0.f;
   float out_inv_scale = 1.f;
   int32_t out_zero = 0;
+  uint8_t* data_lo = nullptr;  // kU8: the low digit, laid out as data
+  float out_scale = 1.f, out_inv_lo = 127.f;
 };
 
 struct KernelTable {

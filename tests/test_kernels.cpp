@@ -21,6 +21,9 @@ constexpr float kSumTolerance = 1e-5f;        // reassociated float sums
 constexpr float kGaussianTolerance = 2e-5f;   // polynomial log / cos against libm, in units of sigma
 constexpr float kCvTolerance = 1e-6f;
 constexpr float kCoverageTolerance = 1e-5f;   // box coverage: fma in the box-frame transform
+constexpr float kCellTolerance = 2e-6f;       // LSTM cell: polynomial exp vs libm, outputs in (-1, 1)
+constexpr float kSoftmaxTolerance = 1e-6f;    // probabilities
+constexpr float kAttentionTolerance = 1e-5f;  // reassociated dot products, |values| <= 2
 
 const std::vector<std::size_t> kSizes = {0, 1, 7, 8, 9, 15, 16, 17, 31, 80, 91, 257};
 
@@ -278,6 +281,13 @@ TEST_P(KernelsVsScalar, Int8GemmEpiloguesAreBitIdentical) {
     const std::size_t out_size = static_cast<std::size_t>(t.m / 10 + 1) * map.group_stride;
     std::vector<uint8_t> res(out_size);
     for (auto& v : res) v = static_cast<uint8_t>(rng() % 128);
+    // A low digit for the two-digit paths (same layout as the activations).
+    std::vector<uint8_t> a_lo(t.a.size()), res_lo(res.size());
+    for (auto& v : a_lo) v = static_cast<uint8_t>(rng() % 128);
+    for (auto& v : res_lo) v = static_cast<uint8_t>(rng() % 128);
+    std::vector<float> scale_lo(scale.size());
+    for (std::size_t j = 0; j < scale.size(); ++j) scale_lo[j] = scale[j] / 127.f;
+    for (int digits : {1, 2})
     for (GemmOut::Kind kind : {GemmOut::kF32, GemmOut::kU8}) {
       for (bool with_res : {false, true}) {
         GemmOut o;
@@ -288,15 +298,28 @@ TEST_P(KernelsVsScalar, Int8GemmEpiloguesAreBitIdentical) {
         o.a_zero = 37;
         o.relu = with_res;
         if (with_res) o.residual = res.data(), o.res_map = map, o.res_scale = 0.01f, o.res_zero = 5;
+        o.out_scale = 1.f / 40.f;
         o.out_inv_scale = 40.f;
+        o.out_inv_lo = 40.f * 127.f;
         o.out_zero = 20;
+        GemmA a = t.operand();
+        if (digits == 2) {
+          a.lo = a_lo.data();
+          o.scale_lo = scale_lo.data();
+          if (with_res) o.residual_lo = res_lo.data(), o.res_scale_lo = 0.01f / 127.f;
+        }
         const std::size_t bytes = out_size * (kind == GemmOut::kU8 ? 1 : 4);
         std::vector<char> ref_out(bytes, 0), out(bytes, 0);
+        std::vector<uint8_t> ref_lo(out_size, 0), got_lo(out_size, 0);
         o.data = ref_out.data();
-        ref().gemm_u8s8(t.operand(), t.p, o);
+        if (digits == 2 && kind == GemmOut::kU8) o.data_lo = ref_lo.data();
+        ref().gemm_u8s8(a, t.p, o);
         o.data = out.data();
-        simd().gemm_u8s8(t.operand(), t.p, o);
-        ASSERT_EQ(ref_out, out) << t.m << "x" << t.n << "x" << t.k << " kind " << kind << " residual " << with_res;
+        if (digits == 2 && kind == GemmOut::kU8) o.data_lo = got_lo.data();
+        simd().gemm_u8s8(a, t.p, o);
+        ASSERT_EQ(ref_out, out) << t.m << "x" << t.n << "x" << t.k << " kind " << kind << " residual " << with_res << " digits " << digits;
+        ASSERT_EQ(ref_lo, got_lo) << "low digits, " << t.m << "x" << t.n << "x" << t.k;
+        if (digits == 2) continue;  // the spot check below is the one-digit definition
         // Spot-check the reference against the definition.
         for (int i : {0, 9, 11, t.m - 1}) {
           if (i >= t.m || i % 10 >= 8) continue;
@@ -369,6 +392,98 @@ TEST_P(KernelsVsScalar, Int8GemmImplicitConvolutionMatchesDirect) {
             }
           ASSERT_EQ(ref_c[(static_cast<std::size_t>(y) * wd + x) * n + j], s) << y << "," << x << "," << j;
         }
+  }
+}
+
+// The activation quantisers are exact (same bytes on every ISA): ragged
+// lengths, NaN, infinities and values far outside the range.
+TEST_P(KernelsVsScalar, QuantisersAreExact) {
+  std::mt19937 rng(47);
+  std::uniform_real_distribution<float> u(-3.f, 5.f);
+  for (std::size_t n : {1u, 7u, 16u, 17u, 63u, 200u}) {
+    std::vector<float> x(n);
+    for (auto& v : x) v = u(rng);
+    x[0] = NAN;
+    if (n > 2) x[1] = INFINITY, x[2] = -1e30f;
+    std::vector<uint8_t> a(n), b(n), ah(n), al(n), bh(n), bl(n);
+    ref().quantize_u8(x.data(), a.data(), n, 127.f / 8.f, 48);
+    simd().quantize_u8(x.data(), b.data(), n, 127.f / 8.f, 48);
+    ASSERT_EQ(a, b) << n;
+    ASSERT_EQ(a[0], 0) << "NaN quantises to 0";
+    ref().quantize2_u8(x.data(), ah.data(), al.data(), n, 8.f / 127.f, 48);
+    simd().quantize2_u8(x.data(), bh.data(), bl.data(), n, 8.f / 127.f, 48);
+    ASSERT_EQ(ah, bh) << n;
+    ASSERT_EQ(al, bl) << n;
+    // Inside the range two digits reconstruct to within half a low step.
+    const float s = 8.f / 127.f;
+    for (std::size_t i = 3; i < n; ++i) {
+      const float back = s * (static_cast<float>(ah[i]) - 48.f) + s / 127.f * (static_cast<float>(al[i]) - 64.f);
+      ASSERT_NEAR(back, x[i], 0.5f * s / 127.f * 1.01f) << x[i];
+    }
+  }
+}
+
+TEST_P(KernelsVsScalar, LstmCellSoftmaxGatingAndAttention) {
+  std::mt19937 rng(53);
+  std::uniform_real_distribution<float> u(-1.f, 1.f);
+  // The LSTM cell on MultiPath++'s 64 and the LSTM's 128 hidden units, and a ragged 37.
+  for (int hidden : {37, 64, 128}) {
+    const int count = 3;
+    std::vector<float> g(static_cast<std::size_t>(count) * 4 * hidden), c0(static_cast<std::size_t>(count) * hidden);
+    for (auto& v : g) v = 6.f * u(rng);
+    for (auto& v : c0) v = 2.f * u(rng);
+    std::vector<float> ca = c0, cb = c0, ha(c0.size()), hb(c0.size());
+    ref().lstm_cell(g.data(), ca.data(), ha.data(), hidden, count);
+    simd().lstm_cell(g.data(), cb.data(), hb.data(), hidden, count);
+    for (std::size_t i = 0; i < ha.size(); ++i) {
+      ASSERT_NEAR(ca[i], cb[i], kCellTolerance * 4) << hidden;
+      ASSERT_NEAR(ha[i], hb[i], kCellTolerance) << hidden;
+    }
+  }
+  for (int n : {1, 6, 18, 33}) {
+    std::vector<float> a(static_cast<std::size_t>(n)), b;
+    for (auto& v : a) v = 20.f * u(rng);
+    b = a;
+    ref().softmax(a.data(), n);
+    simd().softmax(b.data(), n);
+    float sum = 0;
+    for (int i = 0; i < n; ++i) {
+      ASSERT_NEAR(a[i], b[i], kSoftmaxTolerance);
+      sum += b[i];
+    }
+    ASSERT_NEAR(sum, 1.f, 1e-5f);
+  }
+  // Gating over a set of 16 agents with padding (d = 64 and a ragged 20): exact.
+  for (int d : {20, 64}) {
+    const int n = 16;
+    std::vector<float> set(static_cast<std::size_t>(n) * d), gated(set.size()), gate(static_cast<std::size_t>(d)), ctx(gate.size());
+    for (auto* v : {&set, &gated, &gate, &ctx})
+      for (auto& x : *v) x = u(rng);
+    std::vector<uint8_t> valid(static_cast<std::size_t>(n));
+    for (int i = 0; i < n; ++i) valid[static_cast<std::size_t>(i)] = i % 3 != 2;
+    auto s1 = set, s2 = set, g1 = gated, g2 = gated, c1 = ctx, c2 = ctx;
+    ref().mcg_combine(s1.data(), g1.data(), gate.data(), d, n, valid.data(), c1.data());
+    simd().mcg_combine(s2.data(), g2.data(), gate.data(), d, n, valid.data(), c2.data());
+    ASSERT_EQ(s1, s2);
+    ASSERT_EQ(g1, g2);
+    ASSERT_EQ(c1, c2);
+    ASSERT_EQ(s1[2 * static_cast<std::size_t>(d)], 0.f) << "padding is zeroed";
+    // No valid element: the context is untouched.
+    std::vector<uint8_t> none(static_cast<std::size_t>(n), 0);
+    auto c3 = ctx;
+    simd().mcg_combine(s2.data(), g2.data(), gate.data(), d, n, none.data(), c3.data());
+    ASSERT_EQ(c3, ctx);
+  }
+  // One attention head as multipath_ens runs it: 6 queries over 18 keys of 16 values, strided rows.
+  {
+    const int nq = 6, nk = 18, dh = 16;
+    const std::size_t ld = 64;
+    std::vector<float> q(nq * ld), k(nk * ld), v(nk * ld), oa(nq * ld, 0.f), ob(nq * ld, 0.f);
+    for (auto* t : {&q, &k, &v})
+      for (auto& x : *t) x = 2.f * u(rng);
+    ref().attention_head(q.data(), ld, nq, k.data(), ld, v.data(), ld, nk, dh, 0.25f, oa.data(), ld);
+    simd().attention_head(q.data(), ld, nq, k.data(), ld, v.data(), ld, nk, dh, 0.25f, ob.data(), ld);
+    for (std::size_t i = 0; i < oa.size(); ++i) ASSERT_NEAR(oa[i], ob[i], kAttentionTolerance) << i;
   }
 }
 

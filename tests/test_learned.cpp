@@ -2,6 +2,7 @@
 // training reduces the loss, weights files are checked.
 #include <gtest/gtest.h>
 
+#include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
 
@@ -119,7 +120,7 @@ TEST_F(Learned, SweepRunsEveryModelOnBothBackends) {
   const std::string common = "sweep --data " + dir_->file("val") + " --weights " + w +
                              " --models cv,lstm,motioncnn,multipath,multipath_ens --no-plots --quiet "
                              "--perturbations original,missing_road,late_detection,noisy_heading --out ";
-  auto r = testing::run_cli(common + dir_->file("run_engine"));
+  auto r = testing::run_cli(common + dir_->file("run_engine") + " --precision fp32");
   ASSERT_EQ(r.exit_code, 0) << r.err;
   r = testing::run_cli(common + dir_->file("run_torch") + " --backend torch");
   ASSERT_EQ(r.exit_code, 0) << r.err;
@@ -149,13 +150,73 @@ TEST_F(Learned, SweepRunsEveryModelOnBothBackends) {
                        dir_->file("x") + " --quiet");
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_EQ(testing::count_lines(r.err), 1) << r.err;
+  EXPECT_NE(r.err.find("lstm.int8.safetensors: no int8 weights"), std::string::npos) << r.err;
+  r = testing::run_cli("sweep --data " + dir_->file("val") + " --weights " + dir_->file("val") + " --models lstm --precision fp32 --out " +
+                       dir_->file("x") + " --quiet");
+  EXPECT_EQ(r.exit_code, 1);
   EXPECT_NE(r.err.find("lstm.safetensors: cannot open"), std::string::npos) << r.err;
+}
+
+// int8: every model quantised (on the training split), swept by default at
+// int8, close to fp32 on the same weights, the same bytes on 1 and 2 threads.
+TEST_F(Learned, QuantisedModelsSweepCloseToFp32AndDeterministic) {
+  std::string w;
+  const char* models[] = {"lstm", "motioncnn", "multipath", "multipath_ens"};
+  for (const char* m : models) w = random_weights(m);
+  for (const char* m : models) {
+    const auto q = testing::run_cli(std::string("quantize --model ") + m + " --weights " + w + "/" + m + ".safetensors --data " +
+                                    dir_->file("train") + " --agents 64 --out " + w + "/" + m + ".int8.safetensors");
+    ASSERT_EQ(q.exit_code, 0) << m << ": " << q.err;
+  }
+  const std::string common = "sweep --data " + dir_->file("val") + " --weights " + w +
+                             " --models lstm,motioncnn,multipath,multipath_ens --no-plots --quiet "
+                             "--perturbations original,missing_road,late_detection,noisy_heading --out ";
+  for (const char* run : {"q_fp32", "q_int8_1", "q_int8_2"}) {
+    std::string extra = std::string(run) == "q_fp32" ? " --precision fp32" : (std::string(run) == "q_int8_1" ? " --threads 1" : " --threads 2");
+    const auto r = testing::run_cli(common + dir_->file(run) + extra);
+    ASSERT_EQ(r.exit_code, 0) << run << ": " << r.err;
+  }
+  const auto read = [](const std::string& p) {
+    std::ifstream f(p, std::ios::binary);
+    return std::string((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+  };
+  EXPECT_EQ(read(dir_->file("q_int8_1") + "/per_trajectory.csv"), read(dir_->file("q_int8_2") + "/per_trajectory.csv"));
+  EXPECT_EQ(read(dir_->file("q_int8_1") + "/summary.json"), read(dir_->file("q_int8_2") + "/summary.json"));
+  const auto a = nlohmann::json::parse(read(dir_->file("q_fp32") + "/summary.json"));
+  const auto b = nlohmann::json::parse(read(dir_->file("q_int8_1") + "/summary.json"));
+  EXPECT_EQ(b["config"]["precision"], "int8");
+  ASSERT_EQ(a["results"].size(), b["results"].size());
+  // Random, untrained weights and 20 calibration scenes: looser than the 1% the shipped models meet.
+  constexpr double kInt8VsFp32Relative = 0.03;
+  for (std::size_t i = 0; i < a["results"].size(); ++i) {
+    const double x = a["results"][i]["min_ade"].get<double>(), y = b["results"][i]["min_ade"].get<double>();
+    EXPECT_NEAR(y, x, kInt8VsFp32Relative * x) << a["results"][i]["model"] << " " << a["results"][i]["perturbation"];
+  }
+  // Nonsense combinations are one-line errors naming the flag.
+  for (const std::string bad : {" --precision fp16", " --precision int8 --backend torch"}) {
+    const auto r = testing::run_cli(common + dir_->file("q_bad") + bad);
+    EXPECT_EQ(r.exit_code, bad.find("fp16") != std::string::npos ? 2 : 1) << bad;
+    EXPECT_EQ(testing::count_lines(r.err), 1) << r.err;
+    EXPECT_NE(r.err.find("--precision"), std::string::npos) << r.err;
+  }
+  // Quantising is deterministic; an int8 file or another model's weights are refused.
+  const auto again = testing::run_cli("quantize --model lstm --weights " + w + "/lstm.safetensors --data " + dir_->file("train") +
+                                      " --agents 64 --out " + dir_->file("lstm_again.int8.safetensors"));
+  ASSERT_EQ(again.exit_code, 0) << again.err;
+  EXPECT_EQ(read(w + "/lstm.int8.safetensors"), read(dir_->file("lstm_again.int8.safetensors")));
+  for (const std::string bad : {"--model lstm --weights " + w + "/lstm.int8.safetensors", "--model motioncnn --weights " + w + "/lstm.safetensors"}) {
+    const auto r = testing::run_cli("quantize " + bad + " --data " + dir_->file("train") + " --out " + dir_->file("bad.safetensors"));
+    EXPECT_EQ(r.exit_code, 1) << bad;
+    EXPECT_EQ(testing::count_lines(r.err), 1) << r.err;
+    EXPECT_NE(r.err.find(".safetensors"), std::string::npos) << r.err;
+    EXPECT_FALSE(std::filesystem::exists(dir_->file("bad.safetensors")));
+  }
 }
 
 TEST_F(Learned, RasterFlagSwitchesMotionCnnsRasteriser) {
   const std::string w = random_weights("motioncnn");
   const std::string common = "sweep --data " + dir_->file("val") + " --weights " + w +
-                             " --models motioncnn --no-plots --quiet --perturbations original,noisy_heading --out ";
+                             " --models motioncnn --precision fp32 --no-plots --quiet --perturbations original,noisy_heading --out ";
   std::map<std::string, nlohmann::json> runs;
   for (const char* r : {"embree", "embree-rays", "opencv", "opencv-aa"}) {
     const auto res = testing::run_cli(common + dir_->file(std::string("raster_") + r) + " --raster " + r);

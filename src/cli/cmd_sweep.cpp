@@ -137,9 +137,13 @@ int cmd_sweep(int argc, char** argv) {
   run["trajectories"] = reducer.size();
   run["trajectories_per_second"] = seconds > 0 ? static_cast<double>(reducer.size()) / seconds : 0.0;
   write_file_atomic((dir / "run.json").string(), run.dump(2) + "\n");
-  if (!args->has("no-plots")) make_plots(out);
+  // The plots show the change under a perturbation: with only the original data there is none to show.
+  bool perturbed = false;
+  for (const auto& p : cfg.perturbations) perturbed = perturbed || p.kind != PerturbationKind::kOriginal;
+  const bool plots = !args->has("no-plots") && perturbed;
+  if (plots) make_plots(out);
   std::cout << outputs.table_md << "\nwrote " << out << "/{summary.json,per_trajectory.csv,histograms.csv,table.md,run.json"
-            << (args->has("no-plots") ? "" : ",density_delta.png") << "} (" << reducer.size() << " trajectories, " << seconds
+            << (plots ? ",density_delta.png" : "") << "} (" << reducer.size() << " trajectories, " << seconds
             << " s)\n";
   return 0;
 }

@@ -45,24 +45,24 @@ struct Mlp {
   Mlp(const TensorFile& f, const std::string& p, QuantPlan* plan) : l1(f, p + ".l1", plan), l2(f, p + ".l2", plan) {}
   Mat operator()(const Mat& x) const {
     if (!(l1.d.int8() && l2.d.int8())) return l2(l1(x, true));
-    thread_local AlignedVector<uint8_t> hidden;
+    thread_local AlignedVector<uint8_t> hidden, hidden_lo;
     const int rows = static_cast<int>(x.cols());
     const std::size_t stride = static_cast<std::size_t>((l2.d.inputs() + 3) / 4 * 4);
     hidden.assign(stride * static_cast<std::size_t>(rows), 0);
+    hidden_lo.assign(hidden.size(), 0);
     kernels::GemmOut h;
-    h.kind = kernels::GemmOut::kU8;
-    h.data = hidden.data();
+    l2.d.requantise_into(h, hidden.data(), hidden_lo.data());
     h.map = kernels::RowMap::dense(stride);
     h.relu = true;
-    h.out_inv_scale = 1.f / l2.d.input_range().scale;
-    h.out_zero = l2.d.input_range().zero;
     l1.d.gemm(l1.d.quantized_input(x), h);
+    kernels::GemmA a2{hidden.data(), stride, rows};
+    if (l2.d.digits() == 2) a2.lo = hidden_lo.data();
     Mat y(l2.d.outputs(), rows);
     kernels::GemmOut o;
     o.kind = kernels::GemmOut::kF32;
     o.data = y.data();
     o.map = kernels::RowMap::dense(static_cast<std::size_t>(l2.d.outputs()));
-    l2.d.gemm(kernels::GemmA{hidden.data(), stride, rows}, o);
+    l2.d.gemm(a2, o);
     return y;
   }
 };
@@ -73,15 +73,13 @@ struct LstmLayer {
   int hidden() const { return hh.inputs(); }
 };
 
-// `raw_input`: layer 0's input is raw features (kept fp32). The int8 gate
-// products take two-digit (14-bit) inputs: with one 7-bit digit the
-// recurrence drifts (LSTM minADE +2.5%, docs/quantization.md).
+// `raw_input`: layer 0's input is raw features (kept fp32).
 inline std::vector<LstmLayer> load_lstm(const TensorFile& f, const std::string& prefix, int layers, QuantPlan* plan,
                                         bool raw_input = true) {
   std::vector<LstmLayer> out;
   for (int l = 0; l < layers; ++l) {
     const std::string s = std::to_string(l), ih = prefix + ".weight_ih_l" + s, hh = prefix + ".weight_hh_l" + s;
-    out.push_back({quant::Dense(f, ih, "", l == 0 && raw_input ? std::string() : ih, plan, 2), quant::Dense(f, hh, "", hh, plan, 2),
+    out.push_back({quant::Dense(f, ih, "", l == 0 && raw_input ? std::string() : ih, plan), quant::Dense(f, hh, "", hh, plan),
                    vector(f, prefix + ".bias_ih_l" + s) + vector(f, prefix + ".bias_hh_l" + s)});
   }
   return out;

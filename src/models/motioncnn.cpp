@@ -129,6 +129,7 @@ kernels::ConvS8 load_conv(const TensorFile& f, const std::string& conv, const st
   cv.w = kernels::pack_s8(w.data(), out, kk);
   for (int o = 0; o < out; ++o) {
     cv.scale.push_back(input.scale * q.scale[static_cast<std::size_t>(o)] * b.s[static_cast<std::size_t>(o)]);
+    cv.scale_lo.push_back(cv.scale.back() / static_cast<float>(kernels::kMaxActivation));
     cv.bias.push_back(b.t[static_cast<std::size_t>(o)]);
   }
   return cv;
@@ -137,7 +138,7 @@ kernels::ConvS8 load_conv(const TensorFile& f, const std::string& conv, const st
 kernels::ConvEpilogue requantise(quant::Range out, bool relu) {
   kernels::ConvEpilogue e;
   e.relu = relu;
-  e.out_inv_scale = 1.f / out.scale;
+  e.out_scale = out.scale;
   e.out_zero = out.zero;
   return e;
 }
@@ -191,7 +192,7 @@ class Int8Net {
     const std::size_t bytes = kernels::planar_bytes(raster::kChannels, raster::kSize, raster::kSize);
     if (planes.size() != bytes) planes.assign(bytes, 0);
     kt.quantize_u8(raster, planes.data(), raster::kFloats, 1.f / stem_in_.scale, stem_in_.zero);
-    ensure(stem_out, stem_size_, stem_size_, c_.stem_channels, 1);
+    ensure(stem_out, stem_size_, stem_size_, c_.stem_channels, 1);  // the raster itself: one digit (coverage in 1/127 steps)
     kernels::conv_planar_u8s8(stem_, planes.data(), raster::kSize, raster::kSize, requantise(blocks_.front().in, true), stem_out);
     images.resize(blocks_.size());
     const kernels::ImageU8* x = &stem_out;
@@ -216,16 +217,19 @@ class Int8Net {
       kernels::conv_u8s8(b.c2, im.mid, e, im.out);
       x = &im.out;
     }
-    // Global average pool of the last block's u8 output, dequantised.
+    // Global average pool of the last block's output, dequantised.
     const quant::Range pr = blocks_.back().out;
+    const bool two = x->digits() == 2;
     Mat pooled = Mat::Zero(x->c, 1);
     for (int y = 0; y < x->h; ++y)
       for (int px = 0; px < x->w; ++px) {
         const uint8_t* v = x->at(y, px);
-        for (int ch = 0; ch < x->c; ++ch) pooled(ch, 0) += static_cast<float>(v[ch]);
+        const uint8_t* l = two ? x->lo.data() + (v - x->data.data()) : nullptr;
+        for (int ch = 0; ch < x->c; ++ch)
+          pooled(ch, 0) += pr.scale * static_cast<float>(v[ch] - pr.zero) +
+                           (two ? pr.scale / static_cast<float>(kernels::kMaxActivation) * static_cast<float>(l[ch] - kernels::kLowZero) : 0.f);
       }
-    const float inv = 1.f / static_cast<float>(x->h * x->w);
-    for (int ch = 0; ch < x->c; ++ch) pooled(ch, 0) = pr.scale * (pooled(ch, 0) * inv - static_cast<float>(pr.zero));
+    pooled /= static_cast<float>(x->h * x->w);
     out = head_(pooled);
   }
 
@@ -238,7 +242,8 @@ class Int8Net {
   };
   // Images keep their zero border between forwards; only a new shape resets them.
   static void ensure(kernels::ImageU8& im, int h, int w, int c, int pad) {
-    if (im.h != h || im.w != w || im.c != c || im.pad != pad || im.data.empty()) im.reset(h, w, c, pad, 0);
+    constexpr int d = quant::kActivationDigits;
+    if (im.h != h || im.w != w || im.c != c || im.pad != pad || im.data.empty() || im.digits() != d) im.reset(h, w, c, pad, 0, d);
   }
   MotionCnnConfig c_;
   kernels::ConvS8 stem_;

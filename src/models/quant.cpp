@@ -112,7 +112,15 @@ float quantization_error(const std::vector<float>& v, Range r) {
 
 }  // namespace
 
-Range choose_range(std::vector<float> v) {
+Range choose_range(std::vector<float> v, float observed_min, float observed_max, int digits) {
+  if (digits == 2) {
+    const float lo = std::min(observed_min, 0.f) * kHeadroom, hi = std::max(observed_max, 0.f) * kHeadroom;
+    if (!(std::isfinite(lo) && std::isfinite(hi) && hi > lo)) return Range{};
+    Range r;
+    r.scale = (hi - lo) / static_cast<float>(kernels::kMaxActivation);
+    r.zero = static_cast<int32_t>(std::clamp(std::nearbyint(-lo / r.scale), 0.f, static_cast<float>(kernels::kMaxActivation)));
+    return r;
+  }
   v.erase(std::remove_if(v.begin(), v.end(), [](float x) { return !std::isfinite(x); }), v.end());
   if (v.empty()) return Range{};
   std::sort(v.begin(), v.end());
@@ -168,16 +176,37 @@ Dense::Dense(const TensorFile& f, const std::string& weight, const std::string& 
 }
 
 kernels::GemmA Dense::quantized_input(const Mat& x) const {
-  thread_local AlignedVector<uint8_t> buffer;
+  thread_local AlignedVector<uint8_t> hi, lo;
   const std::size_t stride = static_cast<std::size_t>(packed_.k_pad);
   const int rows = static_cast<int>(x.cols());
-  buffer.resize(stride * static_cast<std::size_t>(rows));
-  quantize_rows(x.data(), k_, rows, in_, buffer.data(), stride);
-  return kernels::GemmA{buffer.data(), stride, rows};
+  hi.assign(stride * static_cast<std::size_t>(rows), 0);
+  if (digits_ == 1) {
+    quantize_rows(x.data(), k_, rows, in_, hi.data(), stride);
+    return kernels::GemmA{hi.data(), stride, rows};
+  }
+  lo.assign(hi.size(), 0);
+  const auto& kt = kernels::kernels();
+  for (int i = 0; i < rows; ++i)
+    kt.quantize2_u8(x.data() + static_cast<std::size_t>(i) * k_, hi.data() + i * stride, lo.data() + i * stride,
+                    static_cast<std::size_t>(k_), in_.scale, in_.zero);
+  kernels::GemmA a{hi.data(), stride, rows};
+  a.lo = lo.data();
+  return a;
+}
+
+void Dense::requantise_into(kernels::GemmOut& o, uint8_t* hi, uint8_t* lo) const {
+  o.kind = kernels::GemmOut::kU8;
+  o.data = hi;
+  o.out_scale = in_.scale;
+  o.out_inv_scale = 1.f / in_.scale;
+  o.out_zero = in_.zero;
+  o.data_lo = digits_ == 2 ? lo : nullptr;
+  o.out_inv_lo = static_cast<float>(kernels::kMaxActivation) / in_.scale;
 }
 
 void Dense::gemm(const kernels::GemmA& a, kernels::GemmOut out) const {
   out.scale = scale_.data();
+  out.scale_lo = scale_lo_.data();
   out.bias = has_bias_ ? b_.data() : nullptr;
   out.a_zero = in_.zero;
   kernels::kernels().gemm_u8s8(a, packed_, out);
@@ -204,27 +233,8 @@ void Dense::apply(const Mat& x, Mat& y, bool relu, bool accumulate) const {
   o.data = y.data();
   o.map = kernels::RowMap::dense(static_cast<std::size_t>(n_));
   o.accumulate = accumulate;
-  if (digits_ == 1) {
-    o.relu = relu;
-    gemm(quantized_input(x), o);
-    return;
-  }
-  // Two digits: the high one with the bias, then the low one accumulated (ReLU last).
-  thread_local AlignedVector<uint8_t> hi, lo;
-  const std::size_t stride = static_cast<std::size_t>(packed_.k_pad);
-  hi.assign(stride * static_cast<std::size_t>(rows), 0);
-  lo.assign(hi.size(), 0);
-  const auto& kt = kernels::kernels();
-  for (int i = 0; i < rows; ++i)
-    kt.quantize2_u8(x.data() + static_cast<std::size_t>(i) * k_, hi.data() + i * stride, lo.data() + i * stride,
-                    static_cast<std::size_t>(k_), in_.scale, in_.zero);
-  gemm(kernels::GemmA{hi.data(), stride, rows}, o);
-  o.scale = scale_lo_.data();
-  o.bias = nullptr;
-  o.a_zero = 64;
-  o.accumulate = true;
   o.relu = relu;
-  kt.gemm_u8s8(kernels::GemmA{lo.data(), stride, rows}, packed_, o);
+  gemm(quantized_input(x), o);
 }
 
 }  // namespace trajrobust::quant

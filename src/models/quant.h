@@ -21,11 +21,14 @@ using Mat = Eigen::MatrixXf;
 inline constexpr const char* kMetaPrecision = "precision";        // "int8" in quantised files
 inline constexpr const char* kMetaQuantization = "quantization";  // JSON: plan, method, calibration data
 
-// An activation's u8 code: x ~ scale * (q - zero), q in [0, kernels::kMaxActivation].
+// An activation's code: x ~ scale (hi - zero) + scale / 127 (lo - kLowZero),
+// two u7 digits (14 bits); with one digit, x ~ scale (hi - zero). One digit
+// loses 2-90% minADE on these models (docs/quantization.md); two keep it within 1%.
 struct Range {
   float scale = 1.f;
   int32_t zero = 0;
 };
+inline constexpr int kActivationDigits = 2;
 
 // Tensor names in a quantised file: the int8 weight keeps its name (dtype I8)
 // and gains per-output-channel scales; each activation point gets its range.
@@ -72,9 +75,12 @@ struct Weights {
 Weights quantize_weights(const float* w, int n, int k);
 Weights read_weights(const TensorFile& f, const std::string& weight);  // an I8 tensor [n, ...] and its scales
 
-// The calibration method: the range with the least quantisation error on a
-// sample of a point's activations, among clipping candidates.
-Range choose_range(std::vector<float> sample);
+// The calibration method (docs/quantization.md). Two digits: the whole
+// observed range [min, max] (including 0) widened kHeadroom times, since at
+// 14 bits clipping costs far more than resolution. One digit: the range of
+// least squared quantisation error on the sample, among tail clips.
+inline constexpr float kHeadroom = 2.f;
+Range choose_range(std::vector<float> sample, float observed_min, float observed_max, int digits = kActivationDigits);
 
 // Quantises a float matrix (Eigen column-major [k, cols]: column = row of the
 // GEMM) into u8 rows of `stride` bytes (stride >= k, padding zero).
@@ -88,9 +94,8 @@ class Dense {
   // `point` empty: the input is raw features, kept fp32 and never observed.
   // Otherwise an fp32 file adds {weight, point} to `plan` (if given) and
   // observes the input during calibration; an int8 file loads it as int8.
-  // digits 2: the input is quantised as two u7 digits (14 bits, two GEMMs),
-  // for recurrences where 7 bits drift (the LSTMs' gate products).
-  Dense(const TensorFile& f, const std::string& weight, const std::string& bias, std::string point, QuantPlan* plan, int digits = 1);
+  Dense(const TensorFile& f, const std::string& weight, const std::string& bias, std::string point, QuantPlan* plan,
+        int digits = kActivationDigits);
   int outputs() const { return n_; }
   int inputs() const { return k_; }
   bool int8() const { return int8_; }
@@ -104,10 +109,13 @@ class Dense {
     apply(x, y, relu);
     return y;
   }
+  int digits() const { return digits_; }
   // int8 only: from u8 rows (GemmA), into `out` (the caller sets kind and map).
   void gemm(const kernels::GemmA& a, kernels::GemmOut out) const;
-  // int8 only: quantises x with this layer's input range into a thread-local buffer.
+  // int8 only: quantises x with this layer's input range (and digits) into thread-local buffers.
   kernels::GemmA quantized_input(const Mat& x) const;
+  // The output side of a GemmOut that requantises into this layer's input code.
+  void requantise_into(kernels::GemmOut& o, uint8_t* hi, uint8_t* lo) const;
 
  private:
   int n_ = 0, k_ = 0;

@@ -3,6 +3,7 @@
 #include "trajrobust/quantize.h"
 
 #include <chrono>
+#include <cmath>
 #include <cstring>
 #include <nlohmann/json.hpp>
 #include <random>
@@ -30,6 +31,8 @@ class Calibrator final : public quant::Observer {
     Point& p = it->second;
     if (fresh) p.rng.seed(std::hash<std::string>{}(point) ^ 0x9E3779B97F4A7C15ull);
     if (n == 0) return;
+    for (std::size_t i = 0; i < n; ++i)
+      if (std::isfinite(x[i])) p.min = std::min(p.min, x[i]), p.max = std::max(p.max, x[i]);
     const std::size_t step = (n + kPerCall - 1) / kPerCall;
     for (std::size_t i = p.rng() % step; i < n; i += step) {
       ++p.offered;
@@ -44,6 +47,7 @@ class Calibrator final : public quant::Observer {
   struct Point {
     std::vector<float> sample;
     uint64_t offered = 0;
+    float min = INFINITY, max = -INFINITY;  // over every value seen
     std::mt19937_64 rng;
   };
   std::map<std::string, Point> points_;
@@ -107,7 +111,7 @@ QuantizeResult quantize_model(const QuantizeConfig& cfg) {
       const auto it = cal.points_.find(point);
       if (it == cal.points_.end() || it->second.sample.empty())
         throw Error("calibration never reached activation point '" + point + "' of " + cfg.model);
-      const quant::Range range = quant::choose_range(it->second.sample);
+      const quant::Range range = quant::choose_range(it->second.sample, it->second.min, it->second.max);
       out.tensors[quant::range_name(point)] = Tensor::f32({2}, {range.scale, static_cast<float>(range.zero)});
       ranges[point] = {range.scale, range.zero};
       ++r.points;

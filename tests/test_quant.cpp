@@ -1,0 +1,231 @@
+// Int8 inference: the implicit-GEMM convolutions against a direct
+// convolution, the Dense layer and the fused MLP against fp32, the two-digit
+// quantiser, range choice, and whole models against their fp32 versions.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstring>
+#include <random>
+
+#include "kernels/conv_s8.h"
+#include "src/models/eigen_layers.h"
+#include "src/models/quant.h"
+
+namespace trajrobust {
+namespace {
+
+using kernels::ConvEpilogue;
+using kernels::ConvS8;
+using kernels::ImageU8;
+
+// The requantised output may differ from a double-precision reference by one
+// code where the float epilogue rounds a value that sits on a half step.
+constexpr int kRequantTolerance = 1;
+
+struct RandomConv {
+  ConvS8 conv;
+  std::vector<int8_t> w;  // [out][ky][kx][in] (planar: [out][in][ky][kx])
+};
+
+RandomConv random_conv(std::mt19937& rng, int in, int out, int k, int stride, int pad, bool planar, int32_t in_zero) {
+  RandomConv r;
+  r.conv.in = in;
+  r.conv.out = out;
+  r.conv.k = k;
+  r.conv.stride = stride;
+  r.conv.pad = pad;
+  r.conv.planar = planar;
+  r.conv.in_zero = in_zero;
+  r.w.resize(static_cast<std::size_t>(out) * in * k * k);
+  for (auto& v : r.w) v = static_cast<int8_t>(static_cast<int>(rng() % 255) - 127);
+  r.conv.w = kernels::pack_s8(r.w.data(), out, in * k * k);
+  std::uniform_real_distribution<float> u(-1.f, 1.f);
+  for (int o = 0; o < out; ++o) {
+    r.conv.scale.push_back(2e-4f * (1.5f + u(rng)));
+    r.conv.bias.push_back(u(rng));
+  }
+  return r;
+}
+
+int requant(double v, const ConvEpilogue& e) {
+  if (e.relu) v = std::max(v, 0.0);
+  return std::clamp(static_cast<int>(std::nearbyint(v / e.out_scale)) + e.out_zero, 0, kernels::kMaxActivation);
+}
+
+TEST(Int8Conv, ImplicitGemmMatchesDirectConvolution) {
+  std::mt19937 rng(41);
+  struct Case {
+    int h, w, in, out, k, stride, pad;
+    bool residual;
+  };
+  // MotionCNN's shapes (3x3 stride 1 and 2, 1x1 stride 2) at small sizes, ragged widths.
+  for (const Case& c : {Case{9, 9, 16, 16, 3, 1, 1, true}, Case{14, 13, 16, 32, 3, 2, 1, false}, Case{14, 14, 16, 32, 1, 2, 0, false},
+                        Case{7, 7, 64, 96, 3, 2, 1, false}, Case{5, 11, 32, 32, 3, 1, 1, true}, Case{3, 3, 96, 96, 3, 1, 1, true}}) {
+    const int32_t zero = 3;
+    RandomConv rc = random_conv(rng, c.in, c.out, c.k, c.stride, c.pad, false, zero);
+    ImageU8 x;
+    x.reset(c.h, c.w, c.in, 1, static_cast<uint8_t>(zero));
+    for (int y = 0; y < c.h; ++y)
+      for (int px = 0; px < c.w; ++px)
+        for (int q = 0; q < c.in; ++q) x.at(y, px)[q] = static_cast<uint8_t>(rng() % 128);
+    const int oh = (c.h + 2 * c.pad - c.k) / c.stride + 1, ow = (c.w + 2 * c.pad - c.k) / c.stride + 1;
+    ImageU8 res;
+    ConvEpilogue e;
+    e.relu = c.residual;
+    e.out_scale = 1.f / 9.f;
+    e.out_zero = c.residual ? 0 : 60;
+    if (c.residual) {
+      res.reset(oh, ow, c.out, 1, 0);
+      for (int y = 0; y < oh; ++y)
+        for (int px = 0; px < ow; ++px)
+          for (int q = 0; q < c.out; ++q) res.at(y, px)[q] = static_cast<uint8_t>(rng() % 128);
+      e.residual = &res;
+      e.res_scale = 0.05f;
+      e.res_zero = 7;
+    }
+    ImageU8 out;
+    out.reset(oh, ow, c.out, 1, 0);
+    kernels::conv_u8s8(rc.conv, x, e, out);
+    int worst = 0;
+    for (int oy = 0; oy < oh; ++oy)
+      for (int ox = 0; ox < ow; ++ox)
+        for (int o = 0; o < c.out; ++o) {
+          int64_t acc = 0;
+          for (int ky = 0; ky < c.k; ++ky)
+            for (int kx = 0; kx < c.k; ++kx) {
+              const int iy = oy * c.stride - c.pad + ky, ix = ox * c.stride - c.pad + kx;
+              for (int q = 0; q < c.in; ++q) {
+                // Outside the image the border holds the zero point: it contributes nothing.
+                const int a = (iy < 0 || iy >= c.h || ix < 0 || ix >= c.w) ? zero : x.at(iy, ix)[q];
+                acc += static_cast<int64_t>(a - zero) * rc.w[((static_cast<std::size_t>(o) * c.k + ky) * c.k + kx) * c.in + q];
+              }
+            }
+          double v = static_cast<double>(rc.conv.scale[o]) * static_cast<double>(acc) + rc.conv.bias[o];
+          if (c.residual) v += e.res_scale * (res.at(oy, ox)[o] - e.res_zero);
+          const int want = requant(v, e), got = out.at(oy, ox)[o];
+          worst = std::max(worst, std::abs(want - got));
+        }
+    EXPECT_LE(worst, kRequantTolerance) << c.h << "x" << c.w << " " << c.in << "->" << c.out << " k" << c.k << " s" << c.stride;
+    // The output's border stays at zero for the next convolution.
+    EXPECT_EQ(out.at(-1, -1)[0], 0);
+    EXPECT_EQ(out.at(oh, ow - 1)[c.out - 1], 0);
+  }
+}
+
+TEST(Int8Conv, PlanarPatchifyMatchesDirect) {
+  std::mt19937 rng(43);
+  const int C = 5, H = 24, W = 20, K = 4, out_c = 16;
+  RandomConv rc = random_conv(rng, C, out_c, K, K, 0, true, 0);
+  std::vector<uint8_t> planes(kernels::planar_bytes(C, H, W), 0);
+  for (std::size_t i = 0; i < static_cast<std::size_t>(C) * H * W; ++i) planes[i] = static_cast<uint8_t>(rng() % 128);
+  ImageU8 out;
+  const int oh = H / K, ow = W / K;
+  out.reset(oh, ow, out_c, 1, 0);
+  ConvEpilogue e;
+  e.relu = true;
+  e.out_scale = 0.2f;
+  kernels::conv_planar_u8s8(rc.conv, planes.data(), H, W, e, out);
+  int worst = 0;
+  for (int oy = 0; oy < oh; ++oy)
+    for (int ox = 0; ox < ow; ++ox)
+      for (int o = 0; o < out_c; ++o) {
+        int64_t acc = 0;
+        for (int c = 0; c < C; ++c)
+          for (int ky = 0; ky < K; ++ky)
+            for (int kx = 0; kx < K; ++kx)
+              acc += planes[(static_cast<std::size_t>(c) * H + oy * K + ky) * W + ox * K + kx] *
+                     rc.w[((static_cast<std::size_t>(o) * C + c) * K + ky) * K + kx];
+        const double v = static_cast<double>(rc.conv.scale[o]) * static_cast<double>(acc) + rc.conv.bias[o];
+        worst = std::max(worst, std::abs(requant(v, e) - out.at(oy, ox)[o]));
+      }
+  EXPECT_LE(worst, kRequantTolerance);
+}
+
+// The range choice: ReLU outputs keep zero point 0; two digits cover the whole
+// observed range with headroom; one digit may clip a long tail.
+TEST(Int8Ranges, TwoDigitsCoverEverythingOneDigitClipsTails) {
+  std::mt19937 rng(59);
+  std::exponential_distribution<float> e(1.f);
+  std::vector<float> relu(20000), signed_v(20000);
+  float lo = 0, hi = 0, shi = 0;
+  for (auto& v : relu) v = e(rng);
+  relu[7] = 200.f;  // one far outlier
+  for (float v : relu) hi = std::max(hi, v);
+  for (auto& v : signed_v) v = e(rng) - 2.f, lo = std::min(lo, v), shi = std::max(shi, v);
+  const quant::Range r2 = quant::choose_range(relu, 0.f, hi, 2);
+  EXPECT_EQ(r2.zero, 0);
+  EXPECT_NEAR(r2.scale * kernels::kMaxActivation, quant::kHeadroom * hi, 1e-4f * hi);
+  const quant::Range s2 = quant::choose_range(signed_v, lo, shi, 2);
+  EXPECT_GT(s2.zero, 0);
+  EXPECT_LE(-s2.scale * static_cast<float>(s2.zero), lo);
+  EXPECT_GE(s2.scale * static_cast<float>(kernels::kMaxActivation - s2.zero), shi * 0.99f);
+  const quant::Range r1 = quant::choose_range(relu, 0.f, hi, 1);
+  EXPECT_EQ(r1.zero, 0);
+  EXPECT_LT(r1.scale * kernels::kMaxActivation, hi) << "one digit trades the far tail for resolution";
+  // Nothing finite observed: a harmless unit range, not NaN.
+  const quant::Range none = quant::choose_range({NAN, INFINITY}, INFINITY, -INFINITY, 2);
+  EXPECT_TRUE(std::isfinite(none.scale) && none.scale > 0.f);
+}
+
+// Dense in int8 (per-channel weights, two-digit inputs) against fp32 on the
+// same weights, and the fused MLP (hidden layer kept u8) against Linear-ReLU-Linear.
+TEST(Int8Layers, DenseAndFusedMlpTrackFp32) {
+  std::mt19937 rng(61);
+  std::normal_distribution<float> g(0.f, 1.f);
+  const int in = 64, hidden = 64, out = 401, cols = 23;
+  auto f32 = [&](std::vector<int64_t> shape, float sigma) {
+    std::vector<float> v(static_cast<std::size_t>(shape[0] * (shape.size() > 1 ? shape[1] : 1)));
+    for (auto& x : v) x = sigma * g(rng);
+    return Tensor::f32(shape, v);
+  };
+  TensorFile fp;
+  fp.tensors["m.l1.weight"] = f32({hidden, in}, 0.2f);
+  fp.tensors["m.l1.bias"] = f32({hidden}, 0.1f);
+  fp.tensors["m.l2.weight"] = f32({out, hidden}, 0.2f);
+  fp.tensors["m.l2.bias"] = f32({out}, 0.1f);
+  layers::Mat x(in, cols);
+  for (int i = 0; i < x.size(); ++i) x.data()[i] = 1.5f * g(rng);
+  QuantPlan plan;
+  const layers::Mlp ref(fp, "m", &plan);
+  ASSERT_EQ(plan.size(), 2u);
+  const layers::Mat want = ref(x);
+  const layers::Mat hidden_ref = ref.l1(x, true);
+  // Quantise as `trajrobust quantize` does: per-channel weights, ranges from the observed values.
+  TensorFile q = fp;
+  const auto put_range = [&](const std::string& point, const layers::Mat& v) {
+    const quant::Range r = quant::choose_range({}, v.minCoeff(), v.maxCoeff(), 2);
+    q.tensors[quant::range_name(point)] = Tensor::f32({2}, {r.scale, static_cast<float>(r.zero)});
+  };
+  put_range("m.l1", x);
+  put_range("m.l2", hidden_ref);
+  for (const char* w : {"m.l1.weight", "m.l2.weight"}) {
+    Tensor& t = q.tensors.at(w);
+    const int n = static_cast<int>(t.shape[0]), k = static_cast<int>(t.shape[1]);
+    const quant::Weights qw = quant::quantize_weights(t.f32_data(), n, k);
+    q.tensors[quant::scale_name(w)] = Tensor::f32({n}, qw.scale);
+    Tensor i8;
+    i8.dtype = "I8";
+    i8.shape = t.shape;
+    i8.data.resize(qw.q.size());
+    std::memcpy(i8.data.data(), qw.q.data(), qw.q.size());
+    t = i8;
+  }
+  const layers::Mlp int8(q, "m", nullptr);
+  ASSERT_TRUE(int8.l1.d.int8() && int8.l2.d.int8());
+  const layers::Mat got = int8(x), got_unfused = int8.l2(int8.l1(x, true));
+  // 8-bit per-channel weights dominate the error: about 1/254 of each row's largest weight per product.
+  constexpr float kDenseRelative = 0.02f;
+  const float scale = want.cwiseAbs().mean();
+  EXPECT_LT((got - want).cwiseAbs().mean(), kDenseRelative * scale);
+  EXPECT_LT((got_unfused - want).cwiseAbs().mean(), kDenseRelative * scale);
+  // Same results on every ISA: the int8 path is exact up to its float epilogue, which all ISAs round alike.
+  for (kernels::Isa isa : kernels::supported_isas()) {
+    kernels::set_active_isa(isa);
+    const layers::Mat other = int8(x);
+    EXPECT_EQ((other - got).cwiseAbs().maxCoeff(), 0.f) << kernels::isa_name(isa);
+  }
+  kernels::set_active_isa(kernels::supported_isas().back());
+}
+
+}  // namespace
+}  // namespace trajrobust
