@@ -1,12 +1,22 @@
-// The int8 GEMM on the models' real layer shapes, per ISA: GMAC/s and the
-// the machine's int8 peak, measured here (independent register-resident
-// vpdpbusd chains; each vpdpbusd is 64 MACs, and Zen 5 can issue two per
-// cycle per core).
+// The int8 kernels on the models' real layer shapes, per ISA, with the
+// machine's int8 peak and oneDNN side by side, all on one thread:
+//   BM_Int8Gemm/<isa>/<shape>     gemm_u8s8 on MotionCNN's layers as GEMMs;
+//   BM_Int8Conv/<impl>/<shape>    MotionCNN's convolutions: ours with one
+//                                 digit (u8 x s8, as oneDNN) and two digits
+//                                 (what the models run), oneDNN's int8
+//                                 convolution (NHWC u8, weights prepacked to
+//                                 its chosen layout, per-channel scales, ReLU);
+//   BM_Int8Peak/<macs>            24 register-resident vpdpbusd chains doing
+//                                 the same MACs: time(peak) / time(kernel) is
+//                                 the fraction of the machine's peak.
 #include <benchmark/benchmark.h>
+#include <omp.h>
 
+#include <oneapi/dnnl/dnnl.hpp>
 #include <random>
 
 #include "bench/bench_main.h"
+#include "kernels/conv_s8.h"
 #include "kernels/kernels.h"
 
 namespace trajrobust {
@@ -14,7 +24,7 @@ namespace {
 
 using kernels::Isa;
 
-// MotionCNN's layers as GEMMs (im2col): rows = output pixels, n = channels, k = inputs.
+// MotionCNN's layers as GEMMs: rows = output pixels, n = channels, k = inputs.
 struct Shape {
   const char* name;
   int m, n, k;
@@ -26,7 +36,30 @@ const Shape kShapes[] = {
     {"s2_conv3x3_14x14_64_576", 14 * 14, 64, 576},
     {"s3_conv3x3_7x7_96_864", 7 * 7, 96, 864},
     {"mlp_64x64_64", 64, 64, 64},
+    {"lstm_gates_64x512_128", 64, 512, 128},
 };
+
+// MotionCNN's convolutions (the default architecture in models/architectures.json).
+struct ConvShape {
+  const char* name;
+  int h, w, in, out, k, stride, pad;
+  double macs() const {
+    const int oh = (h + 2 * pad - k) / stride + 1, ow = (w + 2 * pad - k) / stride + 1;
+    return static_cast<double>(oh) * ow * out * in * k * k;
+  }
+};
+const ConvShape kConvs[] = {
+    {"s0b0.c1_56x56_16-16_k3s1", 56, 56, 16, 16, 3, 1, 1}, {"s1b0.c1_56x56_16-32_k3s2", 56, 56, 16, 32, 3, 2, 1},
+    {"s1b0.c2_28x28_32-32_k3s1", 28, 28, 32, 32, 3, 1, 1}, {"s1b0.sc_56x56_16-32_k1s2", 56, 56, 16, 32, 1, 2, 0},
+    {"s2b0.c1_28x28_32-64_k3s2", 28, 28, 32, 64, 3, 2, 1}, {"s2b0.c2_14x14_64-64_k3s1", 14, 14, 64, 64, 3, 1, 1},
+    {"s3b0.c1_14x14_64-96_k3s2", 14, 14, 64, 96, 3, 2, 1}, {"s3b0.c2_7x7_96-96_k3s1", 7, 7, 96, 96, 3, 1, 1},
+};
+
+std::vector<int8_t> random_weights(std::mt19937& rng, std::size_t n) {
+  std::vector<int8_t> w(n);
+  for (auto& v : w) v = static_cast<int8_t>(static_cast<int>(rng() % 255) - 127);
+  return w;
+}
 
 void BM_Int8Gemm(benchmark::State& state, Isa isa, Shape s) {
   if (!kernels::isa_supported(isa)) {
@@ -36,9 +69,8 @@ void BM_Int8Gemm(benchmark::State& state, Isa isa, Shape s) {
   const auto& k = kernels::kernels_for(isa);
   std::mt19937 rng(1);
   std::vector<uint8_t> a(static_cast<std::size_t>(s.m) * s.k);
-  std::vector<int8_t> w(static_cast<std::size_t>(s.n) * s.k);
   for (auto& v : a) v = static_cast<uint8_t>(rng() % 128);
-  for (auto& v : w) v = static_cast<int8_t>(static_cast<int>(rng() % 256) - 128);
+  const auto w = random_weights(rng, static_cast<std::size_t>(s.n) * s.k);
   const auto p = kernels::pack_s8(w.data(), s.n, s.k);
   std::vector<int32_t> c(static_cast<std::size_t>(s.m) * s.n);
   kernels::GemmOut o;
@@ -53,28 +85,113 @@ void BM_Int8Gemm(benchmark::State& state, Isa isa, Shape s) {
   state.counters["GMAC/s"] = benchmark::Counter(macs / 1e9, benchmark::Counter::kIsRate);
 }
 
-// The peak: kernels::int8_peak_probe's independent vpdpbusd chains.
-void BM_Int8Peak(benchmark::State& state) {
+// The peak doing `macs` MACs per iteration.
+void BM_Int8Peak(benchmark::State& state, double macs) {
   if (!kernels::isa_supported(Isa::kAvx512Vnni)) {
     state.SkipWithError("no AVX-512 VNNI here");
     return;
   }
-  uint64_t macs = 0;
+  const uint64_t rounds = std::max<uint64_t>(1, static_cast<uint64_t>(macs / (24.0 * 64.0)));
+  uint64_t done = 0;
   int32_t sink = 0;
-  for (auto _ : state) macs += kernels::int8_peak_probe(1000, &sink);
+  for (auto _ : state) done += kernels::int8_peak_probe(rounds, &sink);
   benchmark::DoNotOptimize(sink);
-  state.counters["GMAC/s"] = benchmark::Counter(static_cast<double>(macs) / 1e9, benchmark::Counter::kIsRate);
+  state.counters["GMAC/s"] = benchmark::Counter(static_cast<double>(done) / 1e9, benchmark::Counter::kIsRate);
 }
 
+void BM_Int8ConvOurs(benchmark::State& state, ConvShape s, int digits) {
+  std::mt19937 rng(2);
+  kernels::ConvS8 conv;
+  conv.in = s.in;
+  conv.out = s.out;
+  conv.k = s.k;
+  conv.stride = s.stride;
+  conv.pad = s.pad;
+  const auto w = random_weights(rng, static_cast<std::size_t>(s.out) * s.in * s.k * s.k);
+  conv.w = kernels::pack_s8(w.data(), s.out, s.in * s.k * s.k);
+  conv.scale.assign(static_cast<std::size_t>(s.out), 1e-3f);
+  conv.scale_lo.assign(static_cast<std::size_t>(s.out), 1e-3f / 127.f);
+  conv.bias.assign(static_cast<std::size_t>(s.out), 0.1f);
+  kernels::ImageU8 x, y;
+  x.reset(s.h, s.w, s.in, 1, 0, digits);
+  for (auto& v : x.data) v = static_cast<uint8_t>(rng() % 128);
+  const int oh = (s.h + 2 * s.pad - s.k) / s.stride + 1, ow = (s.w + 2 * s.pad - s.k) / s.stride + 1;
+  y.reset(oh, ow, s.out, 1, 0, digits);
+  kernels::ConvEpilogue e;
+  e.relu = true;
+  e.out_scale = 0.05f;
+  for (auto _ : state) {
+    kernels::conv_u8s8(conv, x, e, y);
+    benchmark::DoNotOptimize(y.data.data());
+  }
+  state.counters["GMAC/s"] = benchmark::Counter(s.macs() * static_cast<double>(state.iterations()) / 1e9, benchmark::Counter::kIsRate);
+}
+
+// oneDNN's int8 convolution, one thread (its OpenMP runtime limited to 1), weights reordered once.
+void BM_Int8ConvOneDnn(benchmark::State& state, ConvShape s) {
+  using namespace dnnl;
+  omp_set_num_threads(1);
+  engine eng(engine::kind::cpu, 0);
+  stream st(eng);
+  const int oh = (s.h + 2 * s.pad - s.k) / s.stride + 1, ow = (s.w + 2 * s.pad - s.k) / s.stride + 1;
+  const memory::dims src_dims = {1, s.in, s.h, s.w}, wei_dims = {s.out, s.in, s.k, s.k}, dst_dims = {1, s.out, oh, ow},
+                     bias_dims = {s.out};
+  const memory::desc src_md(src_dims, memory::data_type::u8, memory::format_tag::nhwc);
+  const memory::desc wei_any(wei_dims, memory::data_type::s8, memory::format_tag::any);
+  const memory::desc dst_md(dst_dims, memory::data_type::u8, memory::format_tag::nhwc);
+  const memory::desc bias_md(bias_dims, memory::data_type::f32, memory::format_tag::x);
+  const convolution_forward::desc d(prop_kind::forward_inference, algorithm::convolution_direct, src_md, wei_any, bias_md, dst_md,
+                                    {s.stride, s.stride}, {s.pad, s.pad}, {s.pad, s.pad});
+  primitive_attr attr;
+  attr.set_output_scales(1 << 1, std::vector<float>(static_cast<std::size_t>(s.out), 1e-3f / 0.05f));
+  post_ops po;
+  po.append_eltwise(1.f, algorithm::eltwise_relu, 0.f, 0.f);
+  attr.set_post_ops(po);
+  const convolution_forward::primitive_desc pd(d, attr, eng);
+  std::mt19937 rng(2);
+  auto w = random_weights(rng, static_cast<std::size_t>(s.out) * s.in * s.k * s.k);
+  memory user_w({wei_dims, memory::data_type::s8, memory::format_tag::oihw}, eng, w.data());
+  memory wei(pd.weights_desc(), eng);
+  reorder(user_w, wei).execute(st, user_w, wei);
+  std::vector<uint8_t> src(static_cast<std::size_t>(s.h) * s.w * s.in), dst(static_cast<std::size_t>(oh) * ow * s.out);
+  for (auto& v : src) v = static_cast<uint8_t>(rng() % 128);
+  std::vector<float> bias(static_cast<std::size_t>(s.out), 0.1f);
+  memory src_m(src_md, eng, src.data()), dst_m(dst_md, eng, dst.data()), bias_m(bias_md, eng, bias.data());
+  convolution_forward conv(pd);
+  for (auto _ : state) {
+    conv.execute(st, {{DNNL_ARG_SRC, src_m}, {DNNL_ARG_WEIGHTS, wei}, {DNNL_ARG_BIAS, bias_m}, {DNNL_ARG_DST, dst_m}});
+    st.wait();
+    benchmark::DoNotOptimize(dst.data());
+  }
+  state.counters["GMAC/s"] = benchmark::Counter(s.macs() * static_cast<double>(state.iterations()) / 1e9, benchmark::Counter::kIsRate);
+  state.SetLabel(pd.impl_info_str());
+}
+
+std::string peak_name(double macs) { return "BM_Int8Peak/" + std::to_string(static_cast<long long>(macs)); }
+
 const bool kRegistered = [] {
-  benchmark::RegisterBenchmark("BM_Int8Peak", BM_Int8Peak)->Unit(benchmark::kMicrosecond);
-  for (const Shape& s : kShapes)
+  for (const Shape& s : kShapes) {
+    const double macs = static_cast<double>(s.m) * s.n * s.k;
+    benchmark::RegisterBenchmark(peak_name(macs).c_str(), BM_Int8Peak, macs)->Unit(benchmark::kMicrosecond);
     for (Isa isa : {Isa::kScalar, Isa::kAvx2, Isa::kAvx512, Isa::kAvx512Vnni}) {
       const std::string name = std::string("BM_Int8Gemm/") + std::string(kernels::isa_name(isa)) + "/" + s.name;
       benchmark::RegisterBenchmark(name.c_str(), BM_Int8Gemm, isa, s)->Unit(benchmark::kMicrosecond);
-      if (isa == Isa::kAvx512Vnni)
-        bench::add_ratio(std::string("int8 GEMM ") + s.name + ": vnni vs scalar", name, std::string("BM_Int8Gemm/scalar/") + s.name);
+      if (isa == Isa::kAvx512Vnni) {
+        bench::add_ratio(std::string("int8 GEMM ") + s.name + ": fraction of peak", peak_name(macs), name);
+        bench::add_ratio(std::string("int8 GEMM ") + s.name + ": vnni vs avx2", name, std::string("BM_Int8Gemm/avx2/") + s.name);
+      }
     }
+  }
+  for (const ConvShape& s : kConvs) {
+    const std::string one = std::string("BM_Int8Conv/ours_1digit/") + s.name, two = std::string("BM_Int8Conv/ours_2digit/") + s.name,
+                      dnn = std::string("BM_Int8Conv/onednn/") + s.name;
+    benchmark::RegisterBenchmark(peak_name(s.macs()).c_str(), BM_Int8Peak, s.macs())->Unit(benchmark::kMicrosecond);
+    benchmark::RegisterBenchmark(one.c_str(), BM_Int8ConvOurs, s, 1)->Unit(benchmark::kMicrosecond);
+    benchmark::RegisterBenchmark(two.c_str(), BM_Int8ConvOurs, s, 2)->Unit(benchmark::kMicrosecond);
+    benchmark::RegisterBenchmark(dnn.c_str(), BM_Int8ConvOneDnn, s)->Unit(benchmark::kMicrosecond);
+    bench::add_ratio(std::string("int8 conv ") + s.name + ": ours vs oneDNN", one, dnn);
+    bench::add_ratio(std::string("int8 conv ") + s.name + ": fraction of peak", peak_name(s.macs()), one);
+  }
   return true;
 }();
 

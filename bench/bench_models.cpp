@@ -1,5 +1,7 @@
-// Learned-model inference: agents/s on the engine (fp32) against libtorch on
-// the same weights, over the same batches, on 2 threads (TBB over batches).
+// Learned-model inference, agents/s over the same batches (TBB over
+// batches): the engine in int8 (the default) and fp32 against libtorch (fp32)
+// on the same weights, on 2 threads; int8 on 1 thread too, for the scaling.
+//   BM_Model/<engine_int8|engine_fp32|torch>/<model>/<threads>
 #include <benchmark/benchmark.h>
 #include <tbb/global_control.h>
 #include <tbb/parallel_for.h>
@@ -19,14 +21,15 @@ namespace {
 constexpr int kBatch = bench::kGeneratedBatch;
 using bench::generated_batches;
 
-void BM_Model(benchmark::State& state, std::string model, Backend backend) {
-  const std::string weights = default_weights_dir() + "/" + model + ".safetensors";
+void BM_Model(benchmark::State& state, std::string model, Backend backend, Precision precision, int n_threads) {
+  ModelOptions options{default_weights_dir(), backend, precision, {}};
+  const std::string weights = weights_path(model, options);
   if (!std::filesystem::exists(weights)) {
     state.SkipWithError(("no weights at " + weights + " (make -f Makefile.ci train)").c_str());
     return;
   }
-  tbb::global_control threads(tbb::global_control::max_allowed_parallelism, 2);
-  const auto p = make_predictor(model, {default_weights_dir(), backend});
+  tbb::global_control threads(tbb::global_control::max_allowed_parallelism, static_cast<std::size_t>(n_threads));
+  const auto p = make_predictor(model, options);
   const auto original = parse_perturbation("original");
   const auto& bs = generated_batches();
   uint64_t agents = 0;
@@ -45,10 +48,19 @@ void BM_Model(benchmark::State& state, std::string model, Backend backend) {
 
 const bool kRegistered = [] {
   for (const char* m : {"lstm", "motioncnn", "multipath", "multipath_ens"}) {
-    const std::string eng = std::string("BM_Model/engine/") + m, ref = std::string("BM_Model/torch/") + m;
-    benchmark::RegisterBenchmark(eng.c_str(), BM_Model, std::string(m), Backend::kEngine)->Unit(benchmark::kMillisecond)->UseRealTime();
-    benchmark::RegisterBenchmark(ref.c_str(), BM_Model, std::string(m), Backend::kTorch)->Unit(benchmark::kMillisecond)->UseRealTime();
-    bench::add_ratio(std::string("engine fp32 vs libtorch, ") + m + " (2 threads)", eng + "/real_time", ref + "/real_time");
+    const std::string i8 = std::string("BM_Model/engine_int8/") + m, f32 = std::string("BM_Model/engine_fp32/") + m,
+                      ref = std::string("BM_Model/torch/") + m;
+    const auto add = [&](const std::string& name, Backend b, Precision p, int threads) {
+      benchmark::RegisterBenchmark(name.c_str(), BM_Model, std::string(m), b, p, threads)->Unit(benchmark::kMillisecond)->UseRealTime();
+    };
+    add(i8 + "/1", Backend::kEngine, Precision::kInt8, 1);
+    add(i8 + "/2", Backend::kEngine, Precision::kInt8, 2);
+    add(f32 + "/2", Backend::kEngine, Precision::kFp32, 2);
+    add(ref + "/2", Backend::kTorch, Precision::kFp32, 2);
+    bench::add_ratio(std::string("engine int8 vs libtorch fp32, ") + m + " (2 threads)", i8 + "/2/real_time", ref + "/2/real_time");
+    bench::add_ratio(std::string("engine int8 vs engine fp32, ") + m + " (2 threads)", i8 + "/2/real_time", f32 + "/2/real_time");
+    bench::add_ratio(std::string("engine fp32 vs libtorch fp32, ") + m + " (2 threads)", f32 + "/2/real_time", ref + "/2/real_time");
+    bench::add_ratio(std::string("engine int8 scaling 1 -> 2 threads, ") + m, i8 + "/2/real_time", i8 + "/1/real_time");
   }
   return true;
 }();

@@ -192,7 +192,7 @@ void BM_RasterModelScenes(benchmark::State& state) {
 const bool kRegistered = [] {
   benchmark::RegisterBenchmark("BM_RasterModelScenes", BM_RasterModelScenes)->Unit(benchmark::kMillisecond)->UseRealTime();
   // ratio = raster time / MotionCNN engine time on the same targets (both ms, 2 threads).
-  bench::add_ratio("share of MotionCNN's engine time spent rasterising (embree, 2 threads)", "BM_Model/engine/motioncnn/real_time",
+  bench::add_ratio("share of MotionCNN's engine time spent rasterising (embree, 2 threads)", "BM_Model/engine_int8/motioncnn/2/real_time",
                    "BM_RasterModelScenes/real_time");
   for (int segs : {1000, 5000, 20000}) {
     const std::string s = std::to_string(segs);

@@ -2,6 +2,7 @@
 #include "kernels/conv_s8.h"
 
 #include <algorithm>
+#include <cstring>
 
 #include "trajrobust/error.h"
 
@@ -83,15 +84,31 @@ void conv_u8s8(const ConvS8& conv, const ImageU8& in, const ConvEpilogue& e, Ima
     kt.gemm_u8s8(a, conv.w, o);
     return;
   }
-  // One output row at a time: the row's pixels are `stride` input pixels apart.
-  for (int oy = 0; oy < out.h; ++oy) {
-    const uint8_t* base = in.data.data() + (static_cast<std::size_t>(oy * conv.stride + shift) * wp + shift) * in.c;
-    const GemmA a = operand(in, base, static_cast<std::size_t>(conv.stride) * in.c, out.w, ntaps > 1 ? taps : nullptr, ntaps);
-    GemmOut o = epilogue(conv, e, out, oy);
-    o.map = RowMap::dense(static_cast<std::size_t>(out.c));
-    if (e.residual) o.res_map = RowMap::dense(static_cast<std::size_t>(e.residual->c));
-    kt.gemm_u8s8(a, conv.w, o);
-  }
+  // Other strides: the taps gathered into dense rows (im2col, in.c bytes per
+  // tap and digit), then one GEMM over every output pixel, so row tiles run
+  // full instead of breaking at each short output row.
+  const std::size_t kb = static_cast<std::size_t>(ntaps) * in.c;
+  const int m = out.h * out.w;
+  thread_local AlignedVector<uint8_t> cols, cols_lo;
+  cols.resize(kb * static_cast<std::size_t>(m));
+  const bool two = in.digits() == 2;
+  if (two) cols_lo.resize(cols.size());
+  for (int oy = 0; oy < out.h; ++oy)
+    for (int ox = 0; ox < out.w; ++ox) {
+      const std::size_t src = (static_cast<std::size_t>(oy * conv.stride + shift) * wp + ox * conv.stride + shift) * in.c;
+      uint8_t* dst = cols.data() + (static_cast<std::size_t>(oy) * out.w + ox) * kb;
+      for (int t = 0; t < ntaps; ++t) std::memcpy(dst + static_cast<std::size_t>(t) * in.c, in.data.data() + src + taps[t], in.c);
+      if (two) {
+        uint8_t* dl = cols_lo.data() + (dst - cols.data());
+        for (int t = 0; t < ntaps; ++t) std::memcpy(dl + static_cast<std::size_t>(t) * in.c, in.lo.data() + src + taps[t], in.c);
+      }
+    }
+  GemmA a{cols.data(), kb, m};
+  if (two) a.lo = cols_lo.data();
+  GemmOut o = epilogue(conv, e, out, 0);
+  o.map = RowMap{out.w, out.w, out.row_stride(), static_cast<std::size_t>(out.c)};
+  if (e.residual) o.res_map = RowMap{out.w, out.w, e.residual->row_stride(), static_cast<std::size_t>(e.residual->c)};
+  kt.gemm_u8s8(a, conv.w, o);
 }
 
 std::size_t planar_bytes(int channels, int h, int w) {
