@@ -177,7 +177,7 @@ const bool kRegistered = [] {
       const std::string name = std::string("BM_Int8Gemm/") + std::string(kernels::isa_name(isa)) + "/" + s.name;
       benchmark::RegisterBenchmark(name.c_str(), BM_Int8Gemm, isa, s)->Unit(benchmark::kMicrosecond);
       if (isa == Isa::kAvx512Vnni) {
-        bench::add_ratio(std::string("int8 GEMM ") + s.name + ": fraction of peak", peak_name(macs), name);
+        bench::add_ratio(std::string("int8 GEMM ") + s.name + ": fraction of peak", name, peak_name(macs));
         bench::add_ratio(std::string("int8 GEMM ") + s.name + ": vnni vs avx2", name, std::string("BM_Int8Gemm/avx2/") + s.name);
       }
     }
@@ -190,7 +190,7 @@ const bool kRegistered = [] {
     benchmark::RegisterBenchmark(two.c_str(), BM_Int8ConvOurs, s, 2)->Unit(benchmark::kMicrosecond);
     benchmark::RegisterBenchmark(dnn.c_str(), BM_Int8ConvOneDnn, s)->Unit(benchmark::kMicrosecond);
     bench::add_ratio(std::string("int8 conv ") + s.name + ": ours vs oneDNN", one, dnn);
-    bench::add_ratio(std::string("int8 conv ") + s.name + ": fraction of peak", peak_name(s.macs()), one);
+    bench::add_ratio(std::string("int8 conv ") + s.name + ": fraction of peak", one, peak_name(s.macs()));
   }
   return true;
 }();

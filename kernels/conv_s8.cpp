@@ -43,6 +43,16 @@ GemmOut epilogue(const ConvS8& conv, const ConvEpilogue& e, ImageU8& out, int y0
   return o;
 }
 
+// One im2col row: `c` bytes from each tap (fixed 16-byte moves when c allows).
+void gather(uint8_t* dst, const uint8_t* src, const int32_t* taps, int ntaps, int c) {
+  if (c % 16 == 0) {
+    for (int t = 0; t < ntaps; ++t)
+      for (int q = 0; q < c; q += 16) std::memcpy(dst + static_cast<std::size_t>(t) * c + q, src + taps[t] + q, 16);
+    return;
+  }
+  for (int t = 0; t < ntaps; ++t) std::memcpy(dst + static_cast<std::size_t>(t) * c, src + taps[t], static_cast<std::size_t>(c));
+}
+
 GemmA operand(const ImageU8& in, const uint8_t* base, std::size_t row_stride, int m, const int32_t* taps, int ntaps) {
   GemmA a{base, row_stride, m, taps, ntaps};
   if (in.digits() == 2) a.lo = lo_of(in, base);
@@ -97,11 +107,8 @@ void conv_u8s8(const ConvS8& conv, const ImageU8& in, const ConvEpilogue& e, Ima
     for (int ox = 0; ox < out.w; ++ox) {
       const std::size_t src = (static_cast<std::size_t>(oy * conv.stride + shift) * wp + ox * conv.stride + shift) * in.c;
       uint8_t* dst = cols.data() + (static_cast<std::size_t>(oy) * out.w + ox) * kb;
-      for (int t = 0; t < ntaps; ++t) std::memcpy(dst + static_cast<std::size_t>(t) * in.c, in.data.data() + src + taps[t], in.c);
-      if (two) {
-        uint8_t* dl = cols_lo.data() + (dst - cols.data());
-        for (int t = 0; t < ntaps; ++t) std::memcpy(dl + static_cast<std::size_t>(t) * in.c, in.lo.data() + src + taps[t], in.c);
-      }
+      gather(dst, in.data.data() + src, taps, ntaps, in.c);
+      if (two) gather(cols_lo.data() + (dst - cols.data()), in.lo.data() + src, taps, ntaps, in.c);
     }
   GemmA a{cols.data(), kb, m};
   if (two) a.lo = cols_lo.data();

@@ -57,6 +57,22 @@ inline void tile(const uint8_t* base, std::ptrdiff_t lo_delta, std::size_t rs, c
   const std::size_t elem = u8 ? 1 : 4;
   const std::ptrdiff_t out_lo = o.data_lo ? o.data_lo - static_cast<uint8_t*>(o.data) : 0;
   const std::ptrdiff_t res_lo = o.residual_lo ? o.residual_lo - o.residual : 0;
+  // The rows' output and residual offsets, from one division per tile (row_at's, incrementally).
+  std::size_t out_at[MR], res_at[MR];
+  bool kept[MR];
+  {
+    const int g = o.map.group;
+    int gi = g ? i0 / g : 0, gr = g ? i0 % g : i0;
+    for (int r = 0; r < MR; ++r) {
+      kept[r] = r < rows && (g == 0 || gr < o.map.valid);
+      out_at[r] = g ? static_cast<std::size_t>(gi) * o.map.group_stride + static_cast<std::size_t>(gr) * o.map.ld
+                    : static_cast<std::size_t>(gr) * o.map.ld;
+      res_at[r] = g ? static_cast<std::size_t>(gi) * o.res_map.group_stride + static_cast<std::size_t>(gr) * o.res_map.ld
+                    : static_cast<std::size_t>(gr) * o.res_map.ld;
+      if (g && ++gr == g) gr = 0, ++gi;
+      else if (!g) ++gr;
+    }
+  }
 #pragma GCC unroll 4
   for (int j = 0; j < NR; ++j) {
     const int c0 = (nb0 + j) * 16, cols = std::min(16, w.n - c0);
@@ -64,11 +80,9 @@ inline void tile(const uint8_t* base, std::ptrdiff_t lo_delta, std::size_t rs, c
     const auto ch = chan(o, w, c0, cols);
 #pragma GCC unroll 24
     for (int r = 0; r < MR; ++r) {
-      const int i = i0 + r;
-      if (r >= rows) break;
-      if (!row_kept(o.map, i)) continue;
-      char* out = static_cast<char*>(o.data) + (row_at(o.map, o.map, i) + static_cast<std::size_t>(c0)) * elem;
-      const uint8_t* res = (f32 || u8) && o.residual ? o.residual + row_at(o.res_map, o.map, i) + static_cast<std::size_t>(c0) : nullptr;
+      if (!kept[r]) continue;
+      char* out = static_cast<char*>(o.data) + (out_at[r] + static_cast<std::size_t>(c0)) * elem;
+      const uint8_t* res = (f32 || u8) && o.residual ? o.residual + res_at[r] + static_cast<std::size_t>(c0) : nullptr;
       store(acc[0][r][j], D == 2 ? &acc[D - 1][r][j] : nullptr, o, ch, cols, out, res,
             u8 && o.data_lo ? reinterpret_cast<uint8_t*>(out) + out_lo : nullptr, res && o.residual_lo ? res + res_lo : nullptr);
     }
