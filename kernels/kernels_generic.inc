@@ -238,8 +238,8 @@ inline F exp_poly(F x) {
   const I e = (I::convert(n) + I::set1(127)).shl(23);
   return p * e.as_float();
 }
-inline F sigmoid(F x) { return F::set1(1.f) / (F::set1(1.f) + exp_poly(F::set1(0.f) - x)); }
-inline F tanh_poly(F x) { return F::set1(1.f) - F::set1(2.f) / (exp_poly(x + x) + F::set1(1.f)); }
+inline F sigmoid(F x) { return reciprocal(F::set1(1.f) + exp_poly(F::set1(0.f) - x)); }
+inline F tanh_poly(F x) { return fnma(F::set1(2.f), reciprocal(exp_poly(x + x) + F::set1(1.f)), F::set1(1.f)); }
 
 void lstm_cell(const float* gates, float* c, float* h, int hidden, int count) {
   for (int s = 0; s < count; ++s) {

@@ -54,6 +54,11 @@ inline VF abs(VF a) { return _mm256_andnot_ps(_mm256_set1_ps(-0.0f), a.v); }
 inline VF round_nearest(VF a) { return _mm256_round_ps(a.v, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC); }
 inline VF select_lt(VF a, VF b, VF x, VF y) { return _mm256_blendv_ps(y.v, x.v, _mm256_cmp_ps(a.v, b.v, _CMP_LT_OQ)); }
 inline VF operator/(VF a, VF b) { return _mm256_div_ps(a.v, b.v); }
+// 1 / a: the 12-bit estimate and one Newton step (~22 bits); a division costs 5x more here.
+inline VF reciprocal(VF a) {
+  const __m256 r = _mm256_rcp_ps(a.v);
+  return _mm256_mul_ps(r, _mm256_fnmadd_ps(a.v, r, _mm256_set1_ps(2.f)));
+}
 inline float max_of(VF a) {
   __m128 m = _mm_max_ps(_mm256_castps256_ps128(a.v), _mm256_extractf128_ps(a.v, 1));
   m = _mm_max_ps(m, _mm_movehl_ps(m, m));

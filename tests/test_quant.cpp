@@ -112,6 +112,60 @@ TEST(Int8Conv, ImplicitGemmMatchesDirectConvolution) {
   }
 }
 
+// Two digits through a convolution (what the models run): a stride-1 and a
+// stride-2 convolution and a two-digit residual, against the same arithmetic
+// in double on the reconstructed values.
+TEST(Int8Conv, TwoDigitImagesThroughStride1And2) {
+  std::mt19937 rng(67);
+  for (int stride : {1, 2}) {
+    const int h = 10, w = 9, in = 16, out_c = 32;
+    RandomConv rc = random_conv(rng, in, out_c, 3, stride, 1, false, 0);
+    for (float s : rc.conv.scale) rc.conv.scale_lo.push_back(s / 127.f);
+    ImageU8 x;
+    x.reset(h, w, in, 1, 0, 2);
+    for (int y = 0; y < h; ++y)
+      for (int px = 0; px < w; ++px)
+        for (int q = 0; q < in; ++q) {
+          x.at(y, px)[q] = static_cast<uint8_t>(rng() % 128);
+          x.lo[static_cast<std::size_t>(x.at(y, px) + q - x.data.data())] = static_cast<uint8_t>(rng() % 128);
+        }
+    const int oh = (h + 2 - 3) / stride + 1, ow = (w + 2 - 3) / stride + 1;
+    ImageU8 res, out;
+    res.reset(oh, ow, out_c, 1, 0, 2);
+    for (std::size_t i = 0; i < res.data.size(); ++i) res.data[i] = static_cast<uint8_t>(rng() % 128), res.lo[i] = static_cast<uint8_t>(rng() % 128);
+    out.reset(oh, ow, out_c, 1, 0, 2);
+    ConvEpilogue e;
+    e.relu = true;
+    e.residual = &res;
+    e.res_scale = 0.02f;
+    e.out_scale = 4.f;  // wide enough that nothing saturates
+    kernels::conv_u8s8(rc.conv, x, e, out);
+    const auto value = [](const ImageU8& im, int y, int px, int q, float s, int z) {
+      const std::size_t at = static_cast<std::size_t>(im.at(y, px) + q - im.data.data());
+      return s * (im.data[at] - z) + s / 127.f * (im.lo[at] - 64);
+    };
+    double worst = 0;
+    for (int oy = 0; oy < oh; ++oy)
+      for (int ox = 0; ox < ow; ++ox)
+        for (int o = 0; o < out_c; ++o) {
+          double acc = 0;  // in units of the input scale (1: the digits' own scale)
+          for (int ky = 0; ky < 3; ++ky)
+            for (int kx = 0; kx < 3; ++kx) {
+              const int iy = oy * stride - 1 + ky, ix = ox * stride - 1 + kx;
+              if (iy < 0 || iy >= h || ix < 0 || ix >= w) continue;
+              for (int q = 0; q < in; ++q)
+                acc += value(x, iy, ix, q, 1.f, 0) * rc.w[((static_cast<std::size_t>(o) * 3 + ky) * 3 + kx) * in + q];
+            }
+          double v = rc.conv.scale[o] * acc + rc.conv.bias[o] + value(res, oy, ox, o, e.res_scale, 0);
+          v = std::max(v, 0.0);
+          worst = std::max(worst, std::abs(v - value(out, oy, ox, o, e.out_scale, 0)));
+        }
+    // Two digits: within a low step (scale / 127) of the exact value, plus float rounding.
+    EXPECT_LT(worst, 1.01 * 4.0 / 127 / 2) << "stride " << stride;
+    EXPECT_EQ(out.lo[0], kernels::kLowZero) << "the low digit's border holds its zero point";
+  }
+}
+
 TEST(Int8Conv, PlanarPatchifyMatchesDirect) {
   std::mt19937 rng(43);
   const int C = 5, H = 24, W = 20, K = 4, out_c = 16;

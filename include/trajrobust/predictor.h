@@ -31,8 +31,10 @@ struct Prediction {
 
 // Which weight matrices an int8 version quantises, and the activation point
 // whose calibrated range quantises each one's input (docs/quantization.md).
+// Weights of one non-empty `group` share their per-output-channel scales, so
+// the engine can concatenate them into one GEMM (an LSTM layer's [W_ih | W_hh]).
 struct QuantPoint {
-  std::string weight, point;
+  std::string weight, point, group;
 };
 using QuantPlan = std::vector<QuantPoint>;
 

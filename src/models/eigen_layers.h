@@ -68,39 +68,66 @@ struct Mlp {
 };
 
 struct LstmLayer {
-  quant::Dense ih, hh;  // [4H, in], [4H, H]
+  quant::Dense ih, hh;  // [4H, in], [4H, H]: fp32 (int8 files: ih only, for a raw input)
   Vec bias;             // b_ih + b_hh
-  int hidden() const { return hh.inputs(); }
+  quant::Dense gates;   // int8: [W_ih | W_hh] over [x; h] (W_hh over h for a raw input), bias fused
+  bool int8 = false, raw = false;
+  int hidden = 0;
 };
 
-// `raw_input`: layer 0's input is raw features (kept fp32).
+// `raw_input`: layer 0's input is raw features (kept fp32). Every hidden state
+// of a stack shares one calibration point (`<prefix>.h`: o tanh(c) lies in
+// (-1, 1) at every layer), and each layer's two matrices one scale group, so
+// the int8 layer is a single GEMM over [x; h].
 inline std::vector<LstmLayer> load_lstm(const TensorFile& f, const std::string& prefix, int layers, QuantPlan* plan,
                                         bool raw_input = true) {
   std::vector<LstmLayer> out;
+  const std::string point = prefix + ".h";
   for (int l = 0; l < layers; ++l) {
     const std::string s = std::to_string(l), ih = prefix + ".weight_ih_l" + s, hh = prefix + ".weight_hh_l" + s;
-    out.push_back({quant::Dense(f, ih, "", l == 0 && raw_input ? std::string() : ih, plan), quant::Dense(f, hh, "", hh, plan),
-                   vector(f, prefix + ".bias_ih_l" + s) + vector(f, prefix + ".bias_hh_l" + s)});
+    const std::string group = prefix + ".l" + s;
+    LstmLayer L;
+    L.raw = l == 0 && raw_input;
+    L.bias = vector(f, prefix + ".bias_ih_l" + s) + vector(f, prefix + ".bias_hh_l" + s);
+    L.int8 = f.tensors.at(hh).dtype == "I8";
+    L.hidden = static_cast<int>(f.tensors.at(hh).shape.at(1));
+    if (L.int8) {
+      if (L.raw) L.ih = quant::Dense(f, ih, "", "", nullptr);
+      L.gates = L.raw ? quant::Dense::joint(f, {hh}, L.bias, point) : quant::Dense::joint(f, {ih, hh}, L.bias, point);
+    } else {
+      L.ih = quant::Dense(f, ih, "", L.raw ? std::string() : point, plan, quant::kActivationDigits, group);
+      L.hh = quant::Dense(f, hh, "", point, plan, quant::kActivationDigits, group);
+    }
+    out.push_back(std::move(L));
   }
   return out;
 }
 
 // One step of a stacked LSTM over a batch (columns); PyTorch's gate order i, f, g, o.
-// fp32: Eigen's own exp; int8: the lstm_cell kernel.
+// fp32: Eigen's own exp; int8: one GEMM per layer and the lstm_cell kernel.
 inline void lstm_step(const std::vector<LstmLayer>& layers, const Mat& input, std::vector<Mat>& h, std::vector<Mat>& c) {
   const Mat* x = &input;
-  thread_local Mat g, h_new;
+  thread_local Mat g, h_new, xh;
   for (std::size_t l = 0; l < layers.size(); ++l) {
     const auto& L = layers[l];
-    const Eigen::Index H = L.hidden();
-    L.hh.apply(h[l], g);
-    L.ih.apply(*x, g, false, true);
-    g.colwise() += L.bias;
-    if (L.hh.int8()) {
+    const Eigen::Index H = L.hidden;
+    if (L.int8) {
+      if (L.raw) {
+        L.ih.apply(*x, g);  // fp32, raw features
+        L.gates.apply(h[l], g, false, true);
+      } else {
+        xh.resize(x->rows() + H, x->cols());
+        xh.topRows(x->rows()) = *x;
+        xh.bottomRows(H) = h[l];
+        L.gates.apply(xh, g);
+      }
       h_new.resize(H, g.cols());
       kernels::kernels().lstm_cell(g.data(), c[l].data(), h_new.data(), static_cast<int>(H), static_cast<int>(g.cols()));
       h[l].swap(h_new);
     } else {
+      L.hh.apply(h[l], g);
+      L.ih.apply(*x, g, false, true);
+      g.colwise() += L.bias;
       const Mat i = sigmoid(g.middleRows(0, H)), f = sigmoid(g.middleRows(H, H)), o = sigmoid(g.middleRows(3 * H, H));
       const Mat gg = g.middleRows(2 * H, H).array().tanh();
       c[l] = (f.array() * c[l].array() + i.array() * gg.array()).matrix();

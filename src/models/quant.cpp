@@ -32,7 +32,8 @@ QuantPlan plan_of(const TensorFile& f, const std::string& where) {
   QuantPlan plan;
   try {
     const auto j = nlohmann::json::parse(it->second);
-    for (const auto& e : j.at("plan")) plan.push_back({e.at(0).get<std::string>(), e.at(1).get<std::string>()});
+    for (const auto& e : j.at("plan"))
+      plan.push_back({e.at(0).get<std::string>(), e.at(1).get<std::string>(), e.size() > 2 ? e.at(2).get<std::string>() : std::string()});
   } catch (const std::exception& e) {
     fail(where, std::string("metadata 'quantization' is not a valid plan: ") + e.what());
   }
@@ -40,7 +41,7 @@ QuantPlan plan_of(const TensorFile& f, const std::string& where) {
 }
 
 std::map<std::string, TensorSpec> quantized_specs(std::map<std::string, TensorSpec> specs, const QuantPlan& plan) {
-  for (const auto& [weight, point] : plan) {
+  for (const auto& [weight, point, group] : plan) {
     if (!point.empty()) specs[range_name(point)] = {"F32", {2}};
     auto it = specs.find(weight);
     if (weight.empty() || it == specs.end()) continue;  // check_tensors reports a stray name's tensors as unexpected
@@ -61,18 +62,27 @@ Range read_range(const TensorFile& f, const std::string& point) {
   return Range{r[0], static_cast<int32_t>(r[1])};
 }
 
-Weights quantize_weights(const float* w, int n, int k) {
+std::vector<float> channel_scales(const float* w, int n, int k) {
+  std::vector<float> s(static_cast<std::size_t>(n));
+  for (int j = 0; j < n; ++j) {
+    float m = 0.f;
+    for (int t = 0; t < k; ++t) m = std::max(m, std::fabs(w[static_cast<std::size_t>(j) * k + t]));
+    s[static_cast<std::size_t>(j)] = m > 0.f ? m / 127.f : 1.f;
+  }
+  return s;
+}
+
+Weights quantize_weights(const float* w, int n, int k) { return quantize_weights(w, n, k, channel_scales(w, n, k)); }
+
+Weights quantize_weights(const float* w, int n, int k, const std::vector<float>& scales) {
   Weights q;
   q.n = n;
   q.k = k;
   q.q.resize(static_cast<std::size_t>(n) * k);
-  q.scale.resize(static_cast<std::size_t>(n));
+  q.scale = scales;
   for (int j = 0; j < n; ++j) {
     const float* row = w + static_cast<std::size_t>(j) * k;
-    float m = 0.f;
-    for (int t = 0; t < k; ++t) m = std::max(m, std::fabs(row[t]));
-    const float s = m > 0.f ? m / 127.f : 1.f;
-    q.scale[static_cast<std::size_t>(j)] = s;
+    const float s = scales[static_cast<std::size_t>(j)];
     for (int t = 0; t < k; ++t)
       q.q[static_cast<std::size_t>(j) * k + t] = static_cast<int8_t>(std::clamp(std::nearbyint(row[t] / s), -127.f, 127.f));
   }
@@ -150,7 +160,8 @@ void quantize_rows(const float* x, int k, int rows, Range r, uint8_t* out, std::
   }
 }
 
-Dense::Dense(const TensorFile& f, const std::string& weight, const std::string& bias, std::string point, QuantPlan* plan, int digits)
+Dense::Dense(const TensorFile& f, const std::string& weight, const std::string& bias, std::string point, QuantPlan* plan, int digits,
+             const std::string& group)
     : point_(std::move(point)), digits_(digits) {
   const Tensor& t = f.tensors.at(weight);
   n_ = static_cast<int>(t.shape.front());
@@ -172,7 +183,40 @@ Dense::Dense(const TensorFile& f, const std::string& weight, const std::string& 
     return;
   }
   w_ = layers::matrix(f, weight);
-  if (plan && !point_.empty()) plan->push_back({weight, point_});
+  if (plan && !point_.empty()) plan->push_back({weight, point_, group});
+}
+
+Dense Dense::joint(const TensorFile& f, const std::vector<std::string>& weights, const Eigen::VectorXf& bias, const std::string& point) {
+  Dense d;
+  d.point_ = point;
+  d.int8_ = true;
+  d.in_ = read_range(f, point);
+  std::vector<Weights> parts;
+  for (const auto& w : weights) parts.push_back(read_weights(f, w));
+  d.n_ = parts.front().n;
+  for (const auto& p : parts) {
+    if (p.n != d.n_ || p.scale != parts.front().scale)
+      throw Error("int8 weights '" + weights.front() + "' and '" + weights[&p - parts.data()] + "' do not share per-channel scales");
+    d.k_ += p.k;
+  }
+  std::vector<int8_t> q(static_cast<std::size_t>(d.n_) * d.k_);
+  d.w_.resize(d.n_, d.k_);
+  for (int j = 0; j < d.n_; ++j) {
+    int at = 0;
+    for (const auto& p : parts)
+      for (int t = 0; t < p.k; ++t, ++at) {
+        q[static_cast<std::size_t>(j) * d.k_ + at] = p.q[static_cast<std::size_t>(j) * p.k + t];
+        d.w_(j, at) = p.scale[static_cast<std::size_t>(j)] * p.q[static_cast<std::size_t>(j) * p.k + t];
+      }
+  }
+  d.packed_ = kernels::pack_s8(q.data(), d.n_, d.k_);
+  for (int j = 0; j < d.n_; ++j) {
+    d.scale_.push_back(d.in_.scale * parts.front().scale[static_cast<std::size_t>(j)]);
+    d.scale_lo_.push_back(d.scale_.back() / 127.f);
+  }
+  d.has_bias_ = true;
+  d.b_ = bias;
+  return d;
 }
 
 kernels::GemmA Dense::quantized_input(const Mat& x) const {

@@ -73,6 +73,8 @@ struct Weights {
   std::vector<float> scale;
 };
 Weights quantize_weights(const float* w, int n, int k);
+Weights quantize_weights(const float* w, int n, int k, const std::vector<float>& scales);
+std::vector<float> channel_scales(const float* w, int n, int k);  // max |w[j][.]| / 127
 Weights read_weights(const TensorFile& f, const std::string& weight);  // an I8 tensor [n, ...] and its scales
 
 // The calibration method (docs/quantization.md). Two digits: the whole
@@ -95,7 +97,10 @@ class Dense {
   // Otherwise an fp32 file adds {weight, point} to `plan` (if given) and
   // observes the input during calibration; an int8 file loads it as int8.
   Dense(const TensorFile& f, const std::string& weight, const std::string& bias, std::string point, QuantPlan* plan,
-        int digits = kActivationDigits);
+        int digits = kActivationDigits, const std::string& group = "");
+  // int8 only: int8 weights of one scale group side by side ([W_a | W_b], inputs
+  // concatenated in the same order), one input range, an fp32 bias.
+  static Dense joint(const TensorFile& f, const std::vector<std::string>& weights, const Eigen::VectorXf& bias, const std::string& point);
   int outputs() const { return n_; }
   int inputs() const { return k_; }
   bool int8() const { return int8_; }
@@ -126,7 +131,7 @@ class Dense {
   bool has_bias_ = false;
   kernels::PackedS8 packed_;  // int8
   std::vector<float> scale_, scale_lo_;  // in.scale * weight scale[j]; / 127 for the low digit
-  int digits_ = 1;
+  int digits_ = kActivationDigits;
   Range in_;
 };
 

@@ -105,8 +105,21 @@ QuantizeResult quantize_model(const QuantizeConfig& cfg) {
   TensorFile out = f;
   QuantizeResult r;
   nlohmann::json plan_json = nlohmann::json::array(), ranges = nlohmann::json::object();
-  for (const auto& [weight, point] : plan) {
-    plan_json.push_back({weight, point});
+  // Scale groups: every member quantised with the largest per-channel scale of the group.
+  std::map<std::string, std::vector<float>> group_scales;
+  for (const auto& [weight, point, group] : plan) {
+    if (group.empty() || weight.empty()) continue;
+    const Tensor& t = f.tensors.at(weight);
+    const int n = static_cast<int>(t.shape.front()), k = static_cast<int>(t.numel() / t.shape.front());
+    const std::vector<float> s = quant::channel_scales(t.f32_data(), n, k);
+    auto [it, fresh] = group_scales.try_emplace(group, s);
+    if (!fresh) {
+      if (it->second.size() != s.size()) throw Error("internal: scale group '" + group + "' mixes channel counts");
+      for (std::size_t j = 0; j < s.size(); ++j) it->second[j] = std::max(it->second[j], s[j]);
+    }
+  }
+  for (const auto& [weight, point, group] : plan) {
+    plan_json.push_back(group.empty() ? nlohmann::json{weight, point} : nlohmann::json{weight, point, group});
     if (!point.empty() && !out.tensors.count(quant::range_name(point))) {
       const auto it = cal.points_.find(point);
       if (it == cal.points_.end() || it->second.sample.empty())
@@ -119,7 +132,8 @@ QuantizeResult quantize_model(const QuantizeConfig& cfg) {
     if (weight.empty()) continue;
     Tensor& t = out.tensors.at(weight);
     const int n = static_cast<int>(t.shape.front()), k = static_cast<int>(t.numel() / t.shape.front());
-    const quant::Weights q = quant::quantize_weights(t.f32_data(), n, k);
+    const quant::Weights q = group.empty() ? quant::quantize_weights(t.f32_data(), n, k)
+                                           : quant::quantize_weights(t.f32_data(), n, k, group_scales.at(group));
     out.tensors[quant::scale_name(weight)] = Tensor::f32({n}, q.scale);
     t = i8_tensor(t.shape, q.q);
     ++r.weights;
