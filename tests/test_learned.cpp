@@ -199,6 +199,20 @@ TEST_F(Learned, QuantisedModelsSweepCloseToFp32AndDeterministic) {
     EXPECT_EQ(testing::count_lines(r.err), 1) << r.err;
     EXPECT_NE(r.err.find("--precision"), std::string::npos) << r.err;
   }
+  // A damaged int8 file (a NaN activation scale) is a one-line error naming it.
+  {
+    TensorFile bad = read_safetensors(w + "/lstm.int8.safetensors");
+    for (auto& [name, t] : bad.tensors)
+      if (name.size() > 12 && name.compare(name.size() - 12, 12, ".input_range") == 0) reinterpret_cast<float*>(t.data.data())[0] = NAN;
+    const std::string dir = dir_->file("bad_int8");
+    std::filesystem::create_directories(dir);
+    write_safetensors(dir + "/lstm.int8.safetensors", bad);
+    const auto r = testing::run_cli("sweep --data " + dir_->file("val") + " --weights " + dir + " --models lstm --quiet --out " + dir_->file("q_bad2"));
+    EXPECT_EQ(r.exit_code, 1);
+    EXPECT_EQ(testing::count_lines(r.err), 1) << r.err;
+    EXPECT_NE(r.err.find("lstm.int8.safetensors"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("input_range"), std::string::npos) << r.err;
+  }
   // Quantising is deterministic; an int8 file or another model's weights are refused.
   const auto again = testing::run_cli("quantize --model lstm --weights " + w + "/lstm.safetensors --data " + dir_->file("train") +
                                       " --agents 64 --out " + dir_->file("lstm_again.int8.safetensors"));

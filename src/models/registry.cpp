@@ -100,9 +100,16 @@ std::unique_ptr<Predictor> make_predictor(std::string_view name, const ModelOpti
 
 std::unique_ptr<Predictor> make_engine_predictor(std::string_view name, const TensorFile& f, const std::string& where,
                                                  const ModelOptions& options) {
-  if (name == "motioncnn") return make_engine_motioncnn(f, where, options);
-  if (name == "multipath" || name == "multipath_ens") return make_engine_multipath(f, std::string(name), where);
-  if (name == "lstm") return make_engine_lstm(f, where);
+  try {
+    if (name == "motioncnn") return make_engine_motioncnn(f, where, options);
+    if (name == "multipath" || name == "multipath_ens") return make_engine_multipath(f, std::string(name), where);
+    if (name == "lstm") return make_engine_lstm(f, where);
+  } catch (const Error& e) {
+    // Loading errors (a bad scale or range in an int8 file, say) name the file.
+    const std::string m = e.what();
+    if (m.rfind(where, 0) == 0) throw;
+    fail(where, m);
+  }
   throw Error("internal: no engine model '" + std::string(name) + "'");
 }
 
