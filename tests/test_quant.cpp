@@ -7,7 +7,13 @@
 #include <cstring>
 #include <random>
 
+#include "datasets/synthetic/generator.h"
 #include "kernels/conv_s8.h"
+#include "tests/test_util.h"
+#include "trajrobust/batch.h"
+#include "trajrobust/dataset_writer.h"
+#include "trajrobust/model_input.h"
+#include "trajrobust/predictor.h"
 #include "src/models/eigen_layers.h"
 #include "src/models/quant.h"
 
@@ -279,6 +285,42 @@ TEST(Int8Layers, DenseAndFusedMlpTrackFp32) {
     EXPECT_EQ((other - got).cwiseAbs().maxCoeff(), 0.f) << kernels::isa_name(isa);
   }
   kernels::set_active_isa(kernels::supported_isas().back());
+}
+
+// The shipped int8 weights load (their plan matches the code) and predict
+// what the shipped fp32 weights predict, on generated scenes.
+TEST(Int8Shipped, EveryModelTracksItsFp32Weights) {
+  testing::TempDir dir;
+  DatasetWriteOptions opt;
+  opt.scenes_per_shard = 4;
+  write_dataset(dir.file("d"), 4, [](uint64_t i) { return synth::generate_scene(77, i); }, opt);
+  BatchReader reader(list_shards({dir.file("d")}), 16);
+  AgentBatch batch(16);
+  ASSERT_TRUE(reader.next(batch));
+  ModelInput in(16);
+  build_model_input(batch, parse_perturbation("original"), 0, in);
+  // Mean position difference relative to the mean distance travelled, most likely mode.
+  constexpr double kShippedInt8Relative = 0.02;
+  for (const char* m : {"lstm", "motioncnn", "multipath", "multipath_ens"}) {
+    ModelOptions o;
+    const auto fp32 = make_predictor(m, o);
+    o.precision = Precision::kInt8;
+    const auto int8 = make_predictor(m, o);
+    Prediction a(batch.capacity(), fp32->modes()), b(batch.capacity(), int8->modes());
+    fp32->predict(in, a);
+    int8->predict(in, b);
+    double diff = 0, size = 0;
+    for (int s = 0; s < batch.size(); ++s) {
+      if (!in.observed(s)) continue;
+      for (int k = 0; k < kFutureSteps; ++k) {
+        const std::size_t at = a.at(s, 0) + static_cast<std::size_t>(k);
+        diff += std::hypot(a.x[at] - b.x[at], a.y[at] - b.y[at]);
+        size += std::hypot(a.x[at], a.y[at]);
+      }
+    }
+    ASSERT_GT(size, 0.0) << m;
+    EXPECT_LT(diff / size, kShippedInt8Relative) << m;
+  }
 }
 
 }  // namespace
