@@ -37,6 +37,8 @@ const Shape kShapes[] = {
     {"s3_conv3x3_7x7_96_864", 7 * 7, 96, 864},
     {"mlp_64x64_64", 64, 64, 64},
     {"lstm_gates_64x512_128", 64, 512, 128},
+    {"s1b0.c1_im2col_784x32_144", 28 * 28, 32, 144},  // the stride-2 convolutions as the GEMM after im2col
+    {"s2b0.c1_im2col_196x64_288", 14 * 14, 64, 288},
 };
 
 // MotionCNN's convolutions (the default architecture in models/architectures.json).
