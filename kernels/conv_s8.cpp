@@ -12,7 +12,7 @@ namespace {
 
 // Slack past an image: enough for a row tile of kGemmRowBlock rows at stride 2
 // plus the taps' reach below the last row.
-std::size_t slack_bytes(int padded_w, int c) { return (2 * static_cast<std::size_t>(kGemmRowBlock) + 3 * padded_w + 8) * c; }
+std::size_t slack_bytes(int padded_w, int c) { return (2 * static_cast<std::size_t>(kGemmRowBlock) + 12 * static_cast<std::size_t>(padded_w) + 8) * c; }
 
 // The same position in an image's low-digit plane.
 const uint8_t* lo_of(const ImageU8& im, const uint8_t* p) { return im.lo.data() + (p - im.data.data()); }
@@ -41,16 +41,6 @@ GemmOut epilogue(const ConvS8& conv, const ConvEpilogue& e, ImageU8& out, int y0
     }
   }
   return o;
-}
-
-// One im2col row: `c` bytes from each tap (fixed 16-byte moves when c allows).
-void gather(uint8_t* dst, const uint8_t* src, const int32_t* taps, int ntaps, int c) {
-  if (c % 16 == 0) {
-    for (int t = 0; t < ntaps; ++t)
-      for (int q = 0; q < c; q += 16) std::memcpy(dst + static_cast<std::size_t>(t) * c + q, src + taps[t] + q, 16);
-    return;
-  }
-  for (int t = 0; t < ntaps; ++t) std::memcpy(dst + static_cast<std::size_t>(t) * c, src + taps[t], static_cast<std::size_t>(c));
 }
 
 GemmA operand(const ImageU8& in, const uint8_t* base, std::size_t row_stride, int m, const int32_t* taps, int ntaps) {
@@ -94,27 +84,18 @@ void conv_u8s8(const ConvS8& conv, const ImageU8& in, const ConvEpilogue& e, Ima
     kt.gemm_u8s8(a, conv.w, o);
     return;
   }
-  // Other strides: the taps gathered into dense rows (im2col, in.c bytes per
-  // tap and digit), then one GEMM over every output pixel, so row tiles run
-  // full instead of breaking at each short output row.
-  const std::size_t kb = static_cast<std::size_t>(ntaps) * in.c;
-  const int m = out.h * out.w;
-  thread_local AlignedVector<uint8_t> cols, cols_lo;
-  cols.resize(kb * static_cast<std::size_t>(m));
-  const bool two = in.digits() == 2;
-  if (two) cols_lo.resize(cols.size());
-  for (int oy = 0; oy < out.h; ++oy)
-    for (int ox = 0; ox < out.w; ++ox) {
-      const std::size_t src = (static_cast<std::size_t>(oy * conv.stride + shift) * wp + ox * conv.stride + shift) * in.c;
-      uint8_t* dst = cols.data() + (static_cast<std::size_t>(oy) * out.w + ox) * kb;
-      gather(dst, in.data.data() + src, taps, ntaps, in.c);
-      if (two) gather(cols_lo.data() + (dst - cols.data()), in.lo.data() + src, taps, ntaps, in.c);
-    }
-  GemmA a{cols.data(), kb, m};
-  if (two) a.lo = cols_lo.data();
+  // Other strides: every output pixel at once too, rows in groups of one
+  // output row (its width rounded up to a multiple of 3, the extra columns
+  // computed and dropped) whose pixels are `stride` input pixels apart, and
+  // `stride` input rows between groups: no im2col.
+  const int group = (out.w + 2) / 3 * 3;
+  GemmA a = operand(in, in.data.data() + (static_cast<std::size_t>(shift) * wp + shift) * in.c, static_cast<std::size_t>(conv.stride) * in.c,
+                    out.h * group, ntaps > 1 ? taps : nullptr, ntaps);
+  a.group = group;
+  a.group_stride = static_cast<std::size_t>(conv.stride) * in.row_stride();
   GemmOut o = epilogue(conv, e, out, 0);
-  o.map = RowMap{out.w, out.w, out.row_stride(), static_cast<std::size_t>(out.c)};
-  if (e.residual) o.res_map = RowMap{out.w, out.w, e.residual->row_stride(), static_cast<std::size_t>(e.residual->c)};
+  o.map = RowMap{group, out.w, out.row_stride(), static_cast<std::size_t>(out.c)};
+  if (e.residual) o.res_map = RowMap{group, out.w, e.residual->row_stride(), static_cast<std::size_t>(e.residual->c)};
   kt.gemm_u8s8(a, conv.w, o);
 }
 

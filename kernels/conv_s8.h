@@ -1,8 +1,8 @@
 // Int8 convolutions on gemm_u8s8: NHWC u8 images with a zero-point border, and
 // convolutions as implicit GEMMs (no im2col): each kernel tap is an offset
 // into the padded input. Stride 1 runs over the whole padded grid at once
-// (the row map drops the border columns); other strides gather their taps
-// into dense rows first (im2col), which is cheaper than short row tiles. A planar (CHW) input, as the raster is, runs as taps over (channel,
+// (the row map drops the border columns); other strides as one GEMM too,
+// whose rows come in groups of one output row (GemmA::group). A planar (CHW) input, as the raster is, runs as taps over (channel,
 // kernel row) with the kernel's columns contiguous.
 #pragma once
 

@@ -88,8 +88,10 @@ void gemm_u8s8_scalar(const GemmA& a, const PackedS8& w, const GemmOut& o) {
   const int k_tap = w.k / a.taps;
   const auto dot = [&](const uint8_t* data, int i, int j) {
     int32_t acc = 0;
+    const std::size_t at = a.group ? static_cast<std::size_t>(i / a.group) * a.group_stride + static_cast<std::size_t>(i % a.group) * a.row_stride
+                                   : static_cast<std::size_t>(i) * a.row_stride;
     for (int t = 0; t < a.taps; ++t) {
-      const uint8_t* row = data + static_cast<std::size_t>(i) * a.row_stride + (a.tap_offset ? a.tap_offset[t] : 0);
+      const uint8_t* row = data + at + (a.tap_offset ? a.tap_offset[t] : 0);
       for (int q = 0; q < k_tap; ++q) acc += static_cast<int32_t>(row[q]) * packed_at(w, j, t * k_tap + q);
     }
     return acc;
@@ -113,7 +115,10 @@ struct Ops {
   using Acc = __m512i;
   using W = __m512i;
   static constexpr int kMaxBlocks = 4;
-  static constexpr int rows_for(int blocks) { return blocks == 1 ? 24 : (blocks == 2 ? 12 : (blocks == 3 ? 8 : 6)); }
+  // Tile rows by blocks and digits; multiples of 3 (row bases go three rows apart).
+  static constexpr int rows_for(int blocks, int digits) {
+    return digits == 1 ? (blocks == 1 ? 24 : blocks == 2 ? 12 : blocks == 3 ? 9 : 6) : (blocks == 1 ? 12 : blocks == 2 ? 6 : 3);
+  }
   static Acc zero() { return _mm512_setzero_si512(); }
   static W load_w(const int8_t* p) { return _mm512_load_si512(p); }
   static Acc dot(Acc acc, const uint8_t* a4, W w) {
@@ -135,7 +140,7 @@ struct Ops {
   using Acc = __m512i;
   using W = __m512i;
   static constexpr int kMaxBlocks = 4;
-  static constexpr int rows_for(int blocks) { return blocks <= 1 ? 12 : (blocks == 2 ? 12 : (blocks == 3 ? 8 : 6)); }
+  static constexpr int rows_for(int blocks, int digits) { return digits == 1 ? (blocks <= 2 ? 12 : 6) : (blocks <= 2 ? 6 : 3); }
   static Acc zero() { return _mm512_setzero_si512(); }
   static W load_w(const int8_t* p) { return _mm512_load_si512(p); }
   static Acc dot(Acc acc, const uint8_t* a4, W w) {
@@ -160,7 +165,7 @@ struct Ops {
   };
   using W = Acc;
   static constexpr int kMaxBlocks = 1;
-  static constexpr int rows_for(int) { return 4; }  // two digits: 2
+  static constexpr int rows_for(int, int) { return 3; }
   static Acc zero() { return {_mm256_setzero_si256(), _mm256_setzero_si256()}; }
   static W load_w(const int8_t* p) {
     return {_mm256_load_si256(reinterpret_cast<const __m256i*>(p)), _mm256_load_si256(reinterpret_cast<const __m256i*>(p + 32))};

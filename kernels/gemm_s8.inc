@@ -20,10 +20,29 @@ struct Prep {
   std::size_t w_stride = 0;  // bytes between 16-channel blocks
 };
 
-// `base`: row i0's first byte; `lo_delta`: where the low digit is relative to it (D == 2).
+// The rows a tile reads: row i at data + (i / group) * group_stride + (i % group) * rs.
+struct Rows {
+  const uint8_t* data;
+  std::size_t rs;
+  int group;
+  std::size_t group_stride;
+  std::ptrdiff_t lo_delta;  // where the low digit is relative to `data` (D == 2)
+  const uint8_t* at(int i) const {
+    return group ? data + static_cast<std::size_t>(i / group) * group_stride + static_cast<std::size_t>(i % group) * rs
+                 : data + static_cast<std::size_t>(i) * rs;
+  }
+};
+
+// Output rows i0 .. i0 + rows, read from source rows src0 .. (src0 == i0 but for the tail copy).
 template <int D, int MR, int NR>
-inline void tile(const uint8_t* base, std::ptrdiff_t lo_delta, std::size_t rs, const PackedS8& w, const GemmOut& o, const Prep& p,
-                 int i0, int rows, int nb0) {
+inline void tile(const Rows& src, int src0, const PackedS8& w, const GemmOut& o, const Prep& p, int i0, int rows, int nb0) {
+  static_assert(MR % 3 == 0, "row bases go three rows apart");
+  const std::size_t rs = src.rs;
+  const std::ptrdiff_t lo_delta = src.lo_delta;
+  constexpr int kBases = MR / 3;
+  const uint8_t* row_base[kBases];
+#pragma GCC unroll 8
+  for (int b = 0; b < kBases; ++b) row_base[b] = src.at(src0 + 3 * b);
   typename Ops::Acc acc[D][MR][NR];
 #pragma GCC unroll 2
   for (int d = 0; d < D; ++d)
@@ -33,10 +52,9 @@ inline void tile(const uint8_t* base, std::ptrdiff_t lo_delta, std::size_t rs, c
       for (int j = 0; j < NR; ++j) acc[d][r][j] = Ops::zero();
   const int8_t* wb = w.data.data() + static_cast<std::size_t>(nb0) * p.w_stride;
   for (int t = 0; t < p.taps; ++t) {
-    constexpr int kBases = (MR + 2) / 3;
     const uint8_t* q[kBases];
 #pragma GCC unroll 8
-    for (int b = 0; b < kBases; ++b) q[b] = base + p.off[t] + static_cast<std::size_t>(3 * b) * rs;
+    for (int b = 0; b < kBases; ++b) q[b] = row_base[b] + p.off[t];
     for (int kq = 0; kq < p.kq_tap; ++kq, wb += kBlockBytes) {
       typename Ops::W b[NR];
 #pragma GCC unroll 4
@@ -92,26 +110,27 @@ inline void tile(const uint8_t* base, std::ptrdiff_t lo_delta, std::size_t rs, c
 // All row tiles of one channel group of NR blocks.
 template <int D, int NR>
 void group(const GemmA& a, const PackedS8& w, const GemmOut& o, const Prep& p, int nb0) {
-  constexpr int MR = Ops::rows_for(NR) / D;
-  const std::size_t rs = a.row_stride;
-  const std::ptrdiff_t lo_delta = D == 2 ? a.lo - a.data : 0;
+  constexpr int MR = Ops::rows_for(NR, D);
+  const Rows src{a.data, a.row_stride, a.group, a.group_stride, D == 2 ? a.lo - a.data : 0};
   int i0 = 0;
-  for (; i0 + MR <= a.m; i0 += MR) tile<D, MR, NR>(a.data + static_cast<std::size_t>(i0) * rs, lo_delta, rs, w, o, p, i0, MR, nb0);
+  for (; i0 + MR <= a.m; i0 += MR) tile<D, MR, NR>(src, i0, w, o, p, i0, MR, nb0);
   if (i0 == a.m) return;
   const int rows = a.m - i0;
   if (a.taps > 1) {  // the caller keeps gemm_readable_rows(m) rows readable
-    tile<D, MR, NR>(a.data + static_cast<std::size_t>(i0) * rs, lo_delta, rs, w, o, p, i0, rows, nb0);
+    tile<D, MR, NR>(src, i0, w, o, p, i0, rows, nb0);
     return;
   }
-  // The last rows through a zeroed copy (low digits after the high ones), so nothing past row m is read.
+  // The last rows through a zeroed copy (low digits after the high ones), so
+  // nothing past row m is read.
   const std::size_t kb = static_cast<std::size_t>(w.k_pad);
   thread_local AlignedVector<uint8_t> scratch;
   scratch.assign(kb * MR * D, 0);
   for (int r = 0; r < rows; ++r) {
-    std::memcpy(scratch.data() + r * kb, a.data + static_cast<std::size_t>(i0 + r) * rs, kb);
-    if (D == 2) std::memcpy(scratch.data() + (MR + r) * kb, a.lo + static_cast<std::size_t>(i0 + r) * rs, kb);
+    std::memcpy(scratch.data() + r * kb, src.at(i0 + r), kb);
+    if (D == 2) std::memcpy(scratch.data() + (MR + r) * kb, src.at(i0 + r) + src.lo_delta, kb);
   }
-  tile<D, MR, NR>(scratch.data(), static_cast<std::ptrdiff_t>(MR * kb), kb, w, o, p, i0, rows, nb0);
+  const Rows copy{scratch.data(), kb, 0, 0, static_cast<std::ptrdiff_t>(MR * kb)};
+  tile<D, MR, NR>(copy, 0, w, o, p, i0, rows, nb0);
 }
 
 template <int D>

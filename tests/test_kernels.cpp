@@ -379,6 +379,34 @@ TEST_P(KernelsVsScalar, Int8GemmImplicitConvolutionMatchesDirect) {
     o.data = got.data();
     simd().gemm_u8s8(a, p, o);
     ASSERT_EQ(ref_c, got);
+    // Stride 2 over the same image: rows in groups of one output row (width
+    // rounded up to a multiple of 3), two input rows between groups.
+    {
+      const int oh = (h - 1) / 2 + 1, ow = (wd - 1) / 2 + 1, group = (ow + 2) / 3 * 3;
+      GemmA g{img.data(), static_cast<std::size_t>(2 * c), oh * group, taps, 9};
+      g.group = group;
+      g.group_stride = static_cast<std::size_t>(2 * wp * c);
+      GemmOut og;
+      og.kind = GemmOut::kS32;
+      og.map = RowMap{group, ow, static_cast<std::size_t>(ow) * n, static_cast<std::size_t>(n)};
+      std::vector<int32_t> r2(static_cast<std::size_t>(oh) * ow * n), g2(r2.size());
+      og.data = r2.data();
+      ref().gemm_u8s8(g, p, og);
+      og.data = g2.data();
+      simd().gemm_u8s8(g, p, og);
+      ASSERT_EQ(r2, g2) << "stride 2, " << h << "x" << wd;
+      // Output (1, 1) reads input rows 1..3, columns 1..3.
+      if (oh > 2 && ow > 2) {
+        int32_t s2 = 0;
+        for (int ky = 0; ky < 3; ++ky)
+          for (int kx = 0; kx < 3; ++kx)
+            for (int q = 0; q < c; ++q)
+              if (1 + ky < h && 1 + kx < wd)  // outside: the zero border
+                s2 += plain[(static_cast<std::size_t>(1 + ky) * wd + 1 + kx) * c + q] * w[(static_cast<std::size_t>(ky) * 3 + kx) * c + q];
+        ASSERT_EQ(r2[(static_cast<std::size_t>(1) * ow + 1) * n], ref_c[(static_cast<std::size_t>(2) * wd + 2) * n]) << "stride-1 output (2, 2) has the same window";
+        ASSERT_EQ(r2[(static_cast<std::size_t>(1) * ow + 1) * n], s2);
+      }
+    }
     for (int y = 0; y < h; ++y)
       for (int x = 0; x < wd; ++x)
         for (int j = 0; j < n; j += 7) {
