@@ -35,8 +35,9 @@ struct Rows {
 
 // Output rows i0 .. i0 + rows, read from source rows src0 .. (src0 == i0 but for the tail copy).
 template <int D, int MR, int NR>
-inline void tile(const Rows& src, int src0, const PackedS8& w, const GemmOut& o, const Prep& p, int i0, int rows, int nb0) {
+inline void tile(const Rows& src, int src0, const PackedS8& w, const GemmOut& out_spec, const Prep& p, int i0, int rows, int nb0) {
   static_assert(MR % 3 == 0, "row bases go three rows apart");
+  const GemmOut o = out_spec;  // a local copy: the stores below cannot alias it
   const std::size_t rs = src.rs;
   const std::ptrdiff_t lo_delta = src.lo_delta;
   constexpr int kBases = MR / 3;
@@ -75,20 +76,27 @@ inline void tile(const Rows& src, int src0, const PackedS8& w, const GemmOut& o,
   const std::size_t elem = u8 ? 1 : 4;
   const std::ptrdiff_t out_lo = o.data_lo ? o.data_lo - static_cast<uint8_t*>(o.data) : 0;
   const std::ptrdiff_t res_lo = o.residual_lo ? o.residual_lo - o.residual : 0;
-  // The rows' output and residual offsets, from one division per tile (row_at's, incrementally).
+  // The rows' output and residual offsets (row_at's), from one division per tile and additions.
   std::size_t out_at[MR], res_at[MR];
   bool kept[MR];
   {
-    const int g = o.map.group;
+    const int g = o.map.group, valid = o.map.valid;
+    const std::size_t ld = o.map.ld, gs = o.map.group_stride, rld = o.res_map.ld, rgs = o.res_map.group_stride;
     int gi = g ? i0 / g : 0, gr = g ? i0 % g : i0;
+    std::size_t oa = g ? gi * gs + gr * ld : gr * ld, ra = g ? gi * rgs + gr * rld : gr * rld;
     for (int r = 0; r < MR; ++r) {
-      kept[r] = r < rows && (g == 0 || gr < o.map.valid);
-      out_at[r] = g ? static_cast<std::size_t>(gi) * o.map.group_stride + static_cast<std::size_t>(gr) * o.map.ld
-                    : static_cast<std::size_t>(gr) * o.map.ld;
-      res_at[r] = g ? static_cast<std::size_t>(gi) * o.res_map.group_stride + static_cast<std::size_t>(gr) * o.res_map.ld
-                    : static_cast<std::size_t>(gr) * o.res_map.ld;
-      if (g && ++gr == g) gr = 0, ++gi;
-      else if (!g) ++gr;
+      kept[r] = r < rows && (g == 0 || gr < valid);
+      out_at[r] = oa;
+      res_at[r] = ra;
+      if (g && ++gr == g) {
+        gr = 0;
+        ++gi;
+        oa = gi * gs;
+        ra = gi * rgs;
+      } else {
+        oa += ld;
+        ra += rld;
+      }
     }
   }
 #pragma GCC unroll 4
