@@ -111,21 +111,13 @@ void gemm_u8s8_scalar(const GemmA& a, const PackedS8& w, const GemmOut& o) {
 #pragma GCC push_options
 #pragma GCC target("avx512f,avx512bw,avx512dq,avx512vl,avx512vnni,avx2,fma")
 namespace trajrobust::kernels::gemm_vnni {
-struct Ops {
-  using Acc = __m512i;
-  using W = __m512i;
-  static constexpr int kMaxBlocks = 4;
+#include "kernels/gemm_s8_avx512_ops.inc"
+struct Ops : Avx512Ops {
   // Tile rows by blocks and digits; multiples of 3 (row bases go three rows apart).
   static constexpr int rows_for(int blocks, int digits) {
     return digits == 1 ? (blocks == 1 ? 24 : blocks == 2 ? 12 : blocks == 3 ? 9 : 6) : (blocks == 1 ? 12 : blocks == 2 ? 6 : 3);
   }
-  static Acc zero() { return _mm512_setzero_si512(); }
-  static W load_w(const int8_t* p) { return _mm512_load_si512(p); }
-  static Acc dot(Acc acc, const uint8_t* a4, W w) {
-    int32_t v;
-    std::memcpy(&v, a4, 4);
-    return _mm512_dpbusd_epi32(acc, _mm512_set1_epi32(v), w);
-  }
+  static Acc dot(Acc acc, const uint8_t* a4, W w) { return _mm512_dpbusd_epi32(acc, broadcast4(a4), w); }
 };
 #include "kernels/gemm_s8_avx512_epilogue.inc"
 #include "kernels/gemm_s8.inc"
@@ -136,17 +128,11 @@ struct Ops {
 #pragma GCC push_options
 #pragma GCC target("avx512f,avx512bw,avx512dq,avx512vl,avx2,fma")
 namespace trajrobust::kernels::gemm_avx512 {
-struct Ops {
-  using Acc = __m512i;
-  using W = __m512i;
-  static constexpr int kMaxBlocks = 4;
+#include "kernels/gemm_s8_avx512_ops.inc"
+struct Ops : Avx512Ops {
   static constexpr int rows_for(int blocks, int digits) { return digits == 1 ? (blocks <= 2 ? 12 : 6) : (blocks <= 2 ? 6 : 3); }
-  static Acc zero() { return _mm512_setzero_si512(); }
-  static W load_w(const int8_t* p) { return _mm512_load_si512(p); }
   static Acc dot(Acc acc, const uint8_t* a4, W w) {
-    int32_t v;
-    std::memcpy(&v, a4, 4);
-    const __m512i t = _mm512_maddubs_epi16(_mm512_set1_epi32(v), w);
+    const __m512i t = _mm512_maddubs_epi16(broadcast4(a4), w);
     return _mm512_add_epi32(acc, _mm512_madd_epi16(t, _mm512_set1_epi16(1)));
   }
 };
