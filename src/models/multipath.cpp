@@ -70,7 +70,7 @@ class EngineMultipath final : public Predictor {
       const Mat queries = layers::matrix(f, "queries").transpose();
       const Vec b = layers::vector(f, "attention.in_proj_bias");
       const int D = c.hidden;
-      q_ = in_proj_.weights_fp32().topRows(D) * queries;
+      q_ = quant::weights_fp32(f, "attention.in_proj_weight").topRows(D) * queries;
       q_.colwise() += b.head(D);
       out_proj_ = Linear(f, "attention.out_proj", plan);
     }

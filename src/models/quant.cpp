@@ -89,6 +89,15 @@ Weights quantize_weights(const float* w, int n, int k, const std::vector<float>&
   return q;
 }
 
+Mat weights_fp32(const TensorFile& f, const std::string& weight) {
+  if (f.tensors.at(weight).dtype != "I8") return layers::matrix(f, weight);
+  const Weights q = read_weights(f, weight);
+  Mat w(q.n, q.k);
+  for (int j = 0; j < q.n; ++j)
+    for (int t = 0; t < q.k; ++t) w(j, t) = q.scale[static_cast<std::size_t>(j)] * q.q[static_cast<std::size_t>(j) * q.k + t];
+  return w;
+}
+
 Weights read_weights(const TensorFile& f, const std::string& weight) {
   const Tensor& t = f.tensors.at(weight);
   if (t.dtype != "I8") throw Error("internal: '" + weight + "' is not I8");
@@ -174,9 +183,6 @@ Dense::Dense(const TensorFile& f, const std::string& weight, const std::string& 
     const Weights q = read_weights(f, weight);
     in_ = read_range(f, point_);
     packed_ = kernels::pack_s8(q.q.data(), n_, k_);
-    w_.resize(n_, k_);
-    for (int j = 0; j < n_; ++j)
-      for (int t = 0; t < k_; ++t) w_(j, t) = q.scale[static_cast<std::size_t>(j)] * q.q[static_cast<std::size_t>(j) * k_ + t];
     scale_.resize(static_cast<std::size_t>(n_));
     for (int j = 0; j < n_; ++j) scale_[static_cast<std::size_t>(j)] = in_.scale * q.scale[static_cast<std::size_t>(j)];
     for (float v : scale_) scale_lo_.push_back(v / 127.f);
@@ -200,14 +206,10 @@ Dense Dense::joint(const TensorFile& f, const std::vector<std::string>& weights,
     d.k_ += p.k;
   }
   std::vector<int8_t> q(static_cast<std::size_t>(d.n_) * d.k_);
-  d.w_.resize(d.n_, d.k_);
   for (int j = 0; j < d.n_; ++j) {
     int at = 0;
     for (const auto& p : parts)
-      for (int t = 0; t < p.k; ++t, ++at) {
-        q[static_cast<std::size_t>(j) * d.k_ + at] = p.q[static_cast<std::size_t>(j) * p.k + t];
-        d.w_(j, at) = p.scale[static_cast<std::size_t>(j)] * p.q[static_cast<std::size_t>(j) * p.k + t];
-      }
+      for (int t = 0; t < p.k; ++t, ++at) q[static_cast<std::size_t>(j) * d.k_ + at] = p.q[static_cast<std::size_t>(j) * p.k + t];
   }
   d.packed_ = kernels::pack_s8(q.data(), d.n_, d.k_);
   for (int j = 0; j < d.n_; ++j) {

@@ -76,6 +76,8 @@ Weights quantize_weights(const float* w, int n, int k);
 Weights quantize_weights(const float* w, int n, int k, const std::vector<float>& scales);
 std::vector<float> channel_scales(const float* w, int n, int k);  // max |w[j][.]| / 127
 Weights read_weights(const TensorFile& f, const std::string& weight);  // an I8 tensor [n, ...] and its scales
+// A weight matrix [n, k] in fp32 whatever its dtype (I8: dequantised).
+Mat weights_fp32(const TensorFile& f, const std::string& weight);
 
 // The calibration method (docs/quantization.md). Two digits: the whole
 // observed range [min, max] (including 0) widened kHeadroom times, since at
@@ -105,8 +107,6 @@ class Dense {
   int inputs() const { return k_; }
   bool int8() const { return int8_; }
   Range input_range() const { return in_; }
-  // The weights in fp32 (dequantised for int8), [n, k].
-  const Mat& weights_fp32() const { return w_; }
   // y = W x + b (relu: max(., 0)); accumulate: y += W x + b.
   void apply(const Mat& x, Mat& y, bool relu = false, bool accumulate = false) const;
   Mat operator()(const Mat& x, bool relu = false) const {
@@ -126,7 +126,7 @@ class Dense {
   int n_ = 0, k_ = 0;
   bool int8_ = false;
   std::string point_;
-  Mat w_;  // fp32 (int8: dequantised)
+  Mat w_;  // fp32 only
   Eigen::VectorXf b_;
   bool has_bias_ = false;
   kernels::PackedS8 packed_;  // int8

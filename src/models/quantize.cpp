@@ -22,8 +22,9 @@ namespace {
 constexpr std::size_t kReservoir = 1 << 16;  // samples kept per point
 constexpr std::size_t kPerCall = 4096;       // at most this many values taken from one observation
 
-// Keeps a uniform sample of every point's values: each observation offers an
-// evenly spaced subset, and a reservoir keeps kReservoir of all offered.
+// Keeps every point's observed minimum and maximum (what the two-digit method
+// uses) and, for the one-digit method only, a uniform sample: each
+// observation offers an evenly spaced subset, a reservoir keeps kReservoir.
 class Calibrator final : public quant::Observer {
  public:
   void see(const std::string& point, const float* x, std::size_t n) override {
@@ -33,6 +34,8 @@ class Calibrator final : public quant::Observer {
     if (n == 0) return;
     for (std::size_t i = 0; i < n; ++i)
       if (std::isfinite(x[i])) p.min = std::min(p.min, x[i]), p.max = std::max(p.max, x[i]);
+    ++p.calls;
+    if constexpr (quant::kActivationDigits == 2) return;
     const std::size_t step = (n + kPerCall - 1) / kPerCall;
     for (std::size_t i = p.rng() % step; i < n; i += step) {
       ++p.offered;
@@ -46,7 +49,7 @@ class Calibrator final : public quant::Observer {
   }
   struct Point {
     std::vector<float> sample;
-    uint64_t offered = 0;
+    uint64_t offered = 0, calls = 0;
     float min = INFINITY, max = -INFINITY;  // over every value seen
     std::mt19937_64 rng;
   };
@@ -122,7 +125,7 @@ QuantizeResult quantize_model(const QuantizeConfig& cfg) {
     plan_json.push_back(group.empty() ? nlohmann::json{weight, point} : nlohmann::json{weight, point, group});
     if (!point.empty() && !out.tensors.count(quant::range_name(point))) {
       const auto it = cal.points_.find(point);
-      if (it == cal.points_.end() || it->second.sample.empty())
+      if (it == cal.points_.end() || it->second.calls == 0)
         throw Error("calibration never reached activation point '" + point + "' of " + cfg.model);
       const quant::Range range = quant::choose_range(it->second.sample, it->second.min, it->second.max);
       out.tensors[quant::range_name(point)] = Tensor::f32({2}, {range.scale, static_cast<float>(range.zero)});
@@ -141,8 +144,9 @@ QuantizeResult quantize_model(const QuantizeConfig& cfg) {
   out.metadata[quant::kMetaPrecision] = "int8";
   out.metadata[quant::kMetaQuantization] =
       nlohmann::json{{"plan", plan_json},
-                     {"method", "per-output-channel symmetric s8 weights (max |w| / 127); per-tensor u7 activations, "
-                                "range of least squared error among tail clips of a reservoir sample"},
+                     {"method", "per-output-channel symmetric s8 weights (max |w| / 127; a scale group shares the largest); "
+                                "per-tensor activations as two u7 digits (14 bits), range [min, max] of every calibration "
+                                "value (with 0) widened 2x"},
                      {"calibration",
                       {{"fp32_weights", cfg.weights},
                        {"data", cfg.data_label},
