@@ -44,6 +44,7 @@ file(GLOB TRAJROBUST_SOURCES CONFIGURE_DEPENDS
   ${CMAKE_SOURCE_DIR}/src/metrics/*.cpp
   ${CMAKE_SOURCE_DIR}/src/reducer/*.cpp
   ${CMAKE_SOURCE_DIR}/src/sweep/*.cpp
+  ${CMAKE_SOURCE_DIR}/src/study/*.cpp
   ${CMAKE_SOURCE_DIR}/src/train/*.cpp
   ${CMAKE_SOURCE_DIR}/datasets/synthetic/*.cpp
   ${CMAKE_SOURCE_DIR}/datasets/womd/*.cpp

@@ -97,6 +97,13 @@ class RoadScene {
 // The RoadScene of a target's scene from this thread's small cache (built on a
 // miss): a batch's targets and every perturbation of them share one build.
 const RoadScene& road_scene(const AgentBatch& batch, int slot);
+// How many scenes each thread's road-index cache keeps (default 12: a sweep
+// reads scenes in order). Training draws scenes at random and sets it to its
+// scene count, so every index is built once per run instead of once per sample.
+void set_road_scene_cache(std::size_t scenes);
+inline constexpr std::size_t kDefaultRoadSceneCache = 12;
+// Training's bound (a generated scene's index is a few hundred kB).
+inline constexpr std::size_t kMaxTrainingRoadScenes = 8192;
 // Scene-local feature keep mask for the target's perturbation (map_dropout);
 // false when the whole map is removed (missing_road).
 bool map_keep_mask(const ModelInput& in, int slot, const RoadScene& road, std::vector<uint8_t>& keep);

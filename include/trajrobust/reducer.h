@@ -29,6 +29,25 @@ struct ReducerColumn {
   uint32_t bits = 0;  // a model's InputBits used, or a perturbation's InputBits touched
 };
 
+// The distribution of per-trajectory changes (docs/metrics.md), the one
+// definition the sweep and the study use: numpy-style linear percentiles, the
+// share improved (a change below -kNoChangeTolerance), and a histogram of bins
+// [lo + i w, lo + (i+1) w) with under- and overflow counts.
+// A per-trajectory change smaller than this (0.1 mm) is float rounding, not an
+// improvement: the frame transform and its inverse round differently.
+inline constexpr double kNoChangeTolerance = 1e-4;
+struct DeltaStats {
+  std::size_t count = 0, improved = 0, underflow = 0, overflow = 0;
+  double median = 0, p25 = 0, p75 = 0, share_improved = 0;  // NaN without values
+  std::vector<uint64_t> counts;                              // histogram_bins(options) bins
+};
+// Throws Error for a bin width that is not positive or wider than the range.
+void check_histogram(const ReducerOptions& options);
+int histogram_bins(const ReducerOptions& options);
+DeltaStats delta_stats(const std::vector<double>& deltas, const ReducerOptions& options);
+// numpy's default ("linear") percentile of sorted values; NaN when empty.
+double percentile(const std::vector<double>& sorted, double q);
+
 // The rendered outputs of a run (docs/outputs.md), as file contents.
 struct RunOutputs {
   std::string summary_json, per_trajectory_csv, histograms_csv, table_md;
@@ -57,7 +76,6 @@ class Reducer {
     return metrics_[(traj * models_.size() + model) * perts_.size() + pert];
   }
   std::vector<std::size_t> canonical_order() const;
-  std::size_t bin_index(double delta) const;
 
   std::vector<ReducerColumn> models_, perts_;
   ReducerOptions options_;

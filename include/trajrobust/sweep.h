@@ -15,6 +15,7 @@ namespace trajrobust {
 
 struct SweepConfig {
   std::vector<std::string> shards;
+  std::vector<std::string> data_labels;  // what the user named (folders or files), for summary.json
   std::vector<std::string> models;
   ModelOptions model_options;  // weights folder, engine or torch backend
   std::vector<Perturbation> perturbations;  // "original" is added first if missing
@@ -29,6 +30,13 @@ struct SweepConfig {
 // Runs on the threads TBB may use (tbb::global_control limits them). The result
 // does not depend on the number of threads.
 Reducer run_sweep(const SweepConfig& config);
+
+// The configuration that determines a sweep's results (summary.json's "config").
+std::string describe_sweep(const SweepConfig& config, const Reducer& reducer);
+// Writes summary.json, per_trajectory.csv, histograms.csv, table.md and run.json
+// (threads, ISA, timing) into the folder `out`, each through a temp file and a
+// rename; returns the rendered outputs.
+RunOutputs write_sweep_outputs(const SweepConfig& config, const Reducer& reducer, double seconds, const std::string& out);
 
 // Fully verifies every shard (checksums and values) and counts its tracks to predict.
 uint64_t verify_and_count_targets(const std::vector<std::string>& shards);

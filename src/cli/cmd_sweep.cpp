@@ -74,6 +74,7 @@ int cmd_sweep(int argc, char** argv) {
   cfg.batch_size = static_cast<int>(args->integer("batch", 1, 1 << 16));
   if ((cfg.batch_size & (cfg.batch_size - 1)) != 0) throw UsageError("--batch: " + args->str("batch") + " is not a power of two");
   const std::string compat = args->str("metric-compat");
+
   if (compat == "standard") cfg.compat = MetricCompat::kStandard;
   else if (compat == "ifac23") cfg.compat = MetricCompat::kIfac23;
   else throw UsageError("--metric-compat: '" + compat + "' is not standard or ifac23");
@@ -91,6 +92,7 @@ int cmd_sweep(int argc, char** argv) {
   if (args->has("raster")) cfg.model_options.raster = parse_raster_backend(args->str("raster"));
   for (const auto& m : cfg.models) make_predictor(m, cfg.model_options);  // unknown names, bad weights fail before any work
   cfg.shards = list_shards(split_commas(data));
+  cfg.data_labels = split_commas(data);
 
   tbb::global_control limit(tbb::global_control::max_allowed_parallelism,
                             threads > 0 ? static_cast<std::size_t>(threads)
@@ -102,41 +104,7 @@ int cmd_sweep(int argc, char** argv) {
   const Reducer reducer = run_sweep(cfg);
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 
-  // The configuration that determines the results (summary.json must be the same
-  // bytes with any thread count, so threads and timings go to run.json).
-  nlohmann::ordered_json config;
-  config["data"] = split_commas(data);
-  config["shards"] = cfg.shards.size();
-  config["models"] = cfg.models;
-  std::vector<std::string> labels;
-  for (const auto& p : reducer.perturbations()) labels.push_back(p.name);
-  config["perturbations"] = labels;
-  config["backend"] = backend;
-  config["precision"] = precision;
-  if (cfg.model_options.raster) config["raster"] = std::string(raster_backend_name(*cfg.model_options.raster));
-  config["weights"] = cfg.model_options.weights_dir.empty() ? default_weights_dir() : cfg.model_options.weights_dir;
-  config["seed"] = cfg.seed;
-  config["batch"] = cfg.batch_size;
-  config["metric_compat"] = compat;
-  config["bin_width"] = cfg.reducer.bin_width;
-  config["trajrobust_version"] = TRAJROBUST_VERSION;
-  const RunOutputs outputs = reducer.render(config.dump());
-
-  std::error_code ec;
-  std::filesystem::create_directories(out, ec);
-  if (ec) throw Error(out + ": cannot create run folder: " + ec.message());
-  const std::filesystem::path dir(out);
-  write_file_atomic((dir / "summary.json").string(), outputs.summary_json);
-  write_file_atomic((dir / "per_trajectory.csv").string(), outputs.per_trajectory_csv);
-  write_file_atomic((dir / "histograms.csv").string(), outputs.histograms_csv);
-  write_file_atomic((dir / "table.md").string(), outputs.table_md);
-  nlohmann::ordered_json run;
-  run["threads"] = tbb::global_control::active_value(tbb::global_control::max_allowed_parallelism);
-  run["isa"] = std::string(kernels::isa_name(kernels::active_isa()));
-  run["seconds"] = seconds;
-  run["trajectories"] = reducer.size();
-  run["trajectories_per_second"] = seconds > 0 ? static_cast<double>(reducer.size()) / seconds : 0.0;
-  write_file_atomic((dir / "run.json").string(), run.dump(2) + "\n");
+  const RunOutputs outputs = write_sweep_outputs(cfg, reducer, seconds, out);
   // The plots show the change under a perturbation: with only the original data there is none to show.
   bool perturbed = false;
   for (const auto& p : cfg.perturbations) perturbed = perturbed || p.kind != PerturbationKind::kOriginal;

@@ -13,5 +13,6 @@ int cmd_train(int argc, char** argv);
 int cmd_quantize(int argc, char** argv);
 int cmd_import_womd(int argc, char** argv);
 int cmd_import_sumo(int argc, char** argv);
+int cmd_reproduce(int argc, char** argv);
 
 }  // namespace trajrobust::cli

@@ -12,6 +12,8 @@
 #include <embree3/rtcore.h>
 
 #include <algorithm>
+#include <atomic>
+#include <unordered_map>
 #include <cmath>
 #include <cstring>
 #include <string>
@@ -487,37 +489,52 @@ namespace {
 
 struct CacheEntry {
   std::weak_ptr<const Shard> owner;
-  const Shard* shard = nullptr;
-  uint32_t scene = 0;
   uint64_t used = 0;
   std::unique_ptr<RoadScene> road;
 };
 
+struct CacheKey {
+  const Shard* shard;
+  uint32_t scene;
+  bool operator==(const CacheKey&) const = default;
+};
+struct CacheKeyHash {
+  std::size_t operator()(const CacheKey& k) const {
+    return std::hash<const void*>()(k.shard) ^ (static_cast<std::size_t>(k.scene) * 0x9E3779B97F4A7C15ull);
+  }
+};
+
 // A batch spans about 64 / 8 scenes; a few more keep the next batch's first scene.
-constexpr std::size_t kCacheScenes = 12;
+std::atomic<std::size_t> cache_capacity{kDefaultRoadSceneCache};
 
 }  // namespace
 
+void set_road_scene_cache(std::size_t scenes) { cache_capacity.store(std::max<std::size_t>(scenes, 1)); }
+
 const RoadScene& road_scene(const AgentBatch& b, int slot) {
-  thread_local std::vector<CacheEntry> cache;
+  thread_local std::unordered_map<CacheKey, CacheEntry, CacheKeyHash> cache;
   thread_local uint64_t clock = 0;
   const TargetRef& ref = b.refs[static_cast<std::size_t>(slot)];
   const std::shared_ptr<const Shard>& sh = b.shards[ref.shard];
   ++clock;
-  for (CacheEntry& e : cache)
-    if (e.shard == sh.get() && e.scene == ref.scene && !e.owner.expired()) {
-      e.used = clock;
-      return *e.road;
+  const CacheKey key{sh.get(), ref.scene};
+  if (const auto it = cache.find(key); it != cache.end()) {
+    if (!it->second.owner.expired()) {
+      it->second.used = clock;
+      return *it->second.road;
     }
-  auto road = std::make_unique<RoadScene>(*sh, ref.scene);
-  CacheEntry* slot_entry = nullptr;
-  if (cache.size() < kCacheScenes) {
-    slot_entry = &cache.emplace_back();
-  } else {
-    slot_entry = &*std::min_element(cache.begin(), cache.end(), [](const CacheEntry& x, const CacheEntry& y) { return x.used < y.used; });
+    cache.erase(it);  // a freed shard's address was reused
   }
-  *slot_entry = CacheEntry{sh, sh.get(), ref.scene, clock, std::move(road)};
-  return *slot_entry->road;
+  const std::size_t capacity = cache_capacity.load(std::memory_order_relaxed);
+  while (cache.size() >= capacity) {
+    auto lru = cache.begin();
+    for (auto it = cache.begin(); it != cache.end(); ++it)
+      if (it->second.owner.expired() || it->second.used < lru->second.used) lru = it;
+    cache.erase(lru);
+  }
+  auto& e = cache[key];
+  e = CacheEntry{sh, clock, std::make_unique<RoadScene>(*sh, ref.scene)};
+  return *e.road;
 }
 
 bool map_keep_mask(const ModelInput& in, int slot, const RoadScene& road, std::vector<uint8_t>& keep) {

@@ -14,15 +14,6 @@ namespace trajrobust {
 
 namespace {
 
-// numpy's default ("linear") percentile of sorted values.
-double percentile(const std::vector<double>& sorted, double q) {
-  if (sorted.empty()) return std::nan("");
-  const double pos = q * static_cast<double>(sorted.size() - 1);
-  const auto lo = static_cast<std::size_t>(std::floor(pos));
-  const std::size_t hi = std::min(lo + 1, sorted.size() - 1);
-  return sorted[lo] + (sorted[hi] - sorted[lo]) * (pos - static_cast<double>(lo));
-}
-
 std::string fmt(double v, const char* f = "%.9g") {
   if (!std::isfinite(v)) return "";
   char buf[64];
@@ -33,30 +24,61 @@ std::string fmt(double v, const char* f = "%.9g") {
 nlohmann::ordered_json number(double v) { return std::isfinite(v) ? nlohmann::ordered_json(v) : nlohmann::ordered_json(); }
 
 constexpr double kBinEdgeSlack = 1e-9;
-// A per-trajectory change smaller than this (0.1 mm) is float rounding, not an
-// improvement: the frame transform and its inverse round differently.
-constexpr double kNoChangeTolerance = 1e-4;
 constexpr AgentType kReportedTypes[] = {AgentType::kVehicle, AgentType::kPedestrian, AgentType::kCyclist};
 
 }  // namespace
 
-Reducer::Reducer(std::vector<ReducerColumn> models, std::vector<ReducerColumn> perturbations, ReducerOptions options)
-    : models_(std::move(models)), perts_(std::move(perturbations)), options_(options) {
-  if (perts_.empty() || perts_[0].name != "original") throw Error("internal: the reducer's first perturbation must be original");
-  if (!(options_.bin_width > 0) || options_.bin_width > options_.hist_hi - options_.hist_lo)
+double percentile(const std::vector<double>& sorted, double q) {
+  if (sorted.empty()) return std::nan("");
+  const double pos = q * static_cast<double>(sorted.size() - 1);
+  const auto lo = static_cast<std::size_t>(std::floor(pos));
+  const std::size_t hi = std::min(lo + 1, sorted.size() - 1);
+  return sorted[lo] + (sorted[hi] - sorted[lo]) * (pos - static_cast<double>(lo));
+}
+
+void check_histogram(const ReducerOptions& o) {
+  if (!(o.bin_width > 0) || o.bin_width > o.hist_hi - o.hist_lo)
     throw Error("--bin-width: must be > 0 and at most the histogram range (4 m)");
 }
 
-std::size_t Reducer::bin_index(double d) const {
-  // Bin i is [lo + i w, lo + (i+1) w); the tiny bias keeps values on an edge, like 1.0 for
-  // w = 0.05, in the upper bin despite 0.05 having no exact binary form.
-  const double pos = (d - options_.hist_lo) / options_.bin_width + kBinEdgeSlack;
-  return std::min(static_cast<std::size_t>(std::max(pos, 0.0)), static_cast<std::size_t>(histogram_bins() - 1));
+int histogram_bins(const ReducerOptions& o) {
+  return static_cast<int>(std::ceil((o.hist_hi - o.hist_lo) / o.bin_width - 1e-9));
 }
 
-int Reducer::histogram_bins() const {
-  return static_cast<int>(std::ceil((options_.hist_hi - options_.hist_lo) / options_.bin_width - 1e-9));
+DeltaStats delta_stats(const std::vector<double>& deltas, const ReducerOptions& o) {
+  DeltaStats s;
+  s.count = deltas.size();
+  const int bins = histogram_bins(o);
+  s.counts.assign(static_cast<std::size_t>(bins), 0);
+  for (double d : deltas) {
+    s.improved += d < -kNoChangeTolerance;
+    if (d < o.hist_lo) {
+      ++s.underflow;
+    } else if (d >= o.hist_hi) {
+      ++s.overflow;
+    } else {
+      // Bin i is [lo + i w, lo + (i+1) w); the tiny bias keeps values on an edge, like 1.0 for
+      // w = 0.05, in the upper bin despite 0.05 having no exact binary form.
+      const double pos = (d - o.hist_lo) / o.bin_width + kBinEdgeSlack;
+      s.counts[std::min(static_cast<std::size_t>(std::max(pos, 0.0)), static_cast<std::size_t>(bins - 1))]++;
+    }
+  }
+  std::vector<double> sorted = deltas;
+  std::sort(sorted.begin(), sorted.end());
+  s.median = percentile(sorted, 0.5);
+  s.p25 = percentile(sorted, 0.25);
+  s.p75 = percentile(sorted, 0.75);
+  s.share_improved = s.count ? static_cast<double>(s.improved) / static_cast<double>(s.count) : std::nan("");
+  return s;
 }
+
+Reducer::Reducer(std::vector<ReducerColumn> models, std::vector<ReducerColumn> perturbations, ReducerOptions options)
+    : models_(std::move(models)), perts_(std::move(perturbations)), options_(options) {
+  if (perts_.empty() || perts_[0].name != "original") throw Error("internal: the reducer's first perturbation must be original");
+  check_histogram(options_);
+}
+
+int Reducer::histogram_bins() const { return trajrobust::histogram_bins(options_); }
 
 void Reducer::add(TrajectoryKey key, std::span<const TrajectoryMetrics> metrics) {
   if (metrics.size() != models_.size() * perts_.size()) throw Error("internal: reducer got the wrong number of metrics");
@@ -106,8 +128,7 @@ RunOutputs Reducer::render(const std::string& config_json) const {
       // Trajectories scored both on original and on perturbed input, in canonical order.
       double sum = 0, sum_orig = 0;
       std::vector<double> deltas;
-      std::size_t excluded = 0, improved = 0, underflow = 0, overflow = 0;
-      std::vector<uint64_t> counts(static_cast<std::size_t>(bins), 0);
+      std::size_t excluded = 0;
       struct TypeAcc {
         std::size_t n = 0;
         double sum = 0, sum_orig = 0;
@@ -129,10 +150,6 @@ RunOutputs Reducer::render(const std::string& config_json) const {
         sum_orig += o.min_ade;
         const double d = static_cast<double>(p.min_ade) - static_cast<double>(o.min_ade);
         deltas.push_back(d);
-        improved += d < -kNoChangeTolerance;
-        if (d < options_.hist_lo) ++underflow;
-        else if (d >= options_.hist_hi) ++overflow;
-        else counts[bin_index(d)]++;
         auto& ta = by_type[keys_[t].type < kAgentTypeCount ? keys_[t].type : 0];
         ++ta.n;
         ta.sum += p.min_ade;
@@ -154,8 +171,9 @@ RunOutputs Reducer::render(const std::string& config_json) const {
       const double mean = n ? sum / n : std::nan(""), mean_orig = n ? sum_orig / n : std::nan("");
       const double delta = mean - mean_orig;
       const double pct = mean_orig > 0 ? 100.0 * delta / mean_orig : std::nan("");
-      std::vector<double> sorted = deltas;
-      std::sort(sorted.begin(), sorted.end());
+      const DeltaStats ds = delta_stats(deltas, options_);
+      const std::size_t underflow = ds.underflow, overflow = ds.overflow;
+      const auto& counts = ds.counts;
 
       nlohmann::ordered_json r;
       r["model"] = models_[mi].name;
@@ -166,10 +184,10 @@ RunOutputs Reducer::render(const std::string& config_json) const {
       r["min_ade_original"] = number(mean_orig);
       r["delta"] = number(delta);
       r["pct_delta"] = number(pct);
-      r["median_delta"] = number(percentile(sorted, 0.5));
-      r["p25_delta"] = number(percentile(sorted, 0.25));
-      r["p75_delta"] = number(percentile(sorted, 0.75));
-      r["share_improved"] = number(n ? static_cast<double>(improved) / n : std::nan(""));
+      r["median_delta"] = number(ds.median);
+      r["p25_delta"] = number(ds.p25);
+      r["p75_delta"] = number(ds.p75);
+      r["share_improved"] = number(ds.share_improved);
       r["model_uses_perturbed_input"] = (models_[mi].bits & perts_[pi].bits) != 0;
       nlohmann::ordered_json types;
       for (AgentType at_ : kReportedTypes) {

@@ -1,14 +1,19 @@
 // shards -> batches -> perturbations -> model inputs -> inference -> metrics -> reducer
 #include "trajrobust/sweep.h"
 
+#include <tbb/global_control.h>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_pipeline.h>
 #include <tbb/task_arena.h>
 
+#include <filesystem>
 #include <memory>
+#include <nlohmann/json.hpp>
 
 #include "trajrobust/batch.h"
+#include "kernels/isa.h"
 #include "trajrobust/error.h"
+#include "trajrobust/io.h"
 #include "trajrobust/model_input.h"
 #include "trajrobust/predictor.h"
 
@@ -117,6 +122,48 @@ Reducer run_sweep(const SweepConfig& cfg) {
             if (cfg.progress) cfg.progress(done, total);
           }));
   return reducer;
+}
+
+std::string describe_sweep(const SweepConfig& cfg, const Reducer& reducer) {
+  // summary.json must be the same bytes with any thread count, so threads and timings go to run.json.
+  nlohmann::ordered_json config;
+  config["data"] = cfg.data_labels.empty() ? cfg.shards : cfg.data_labels;
+  config["shards"] = cfg.shards.size();
+  config["models"] = cfg.models;
+  std::vector<std::string> labels;
+  for (const auto& p : reducer.perturbations()) labels.push_back(p.name);
+  config["perturbations"] = labels;
+  const bool torch = cfg.model_options.backend == Backend::kTorch;
+  config["backend"] = torch ? "torch" : "engine";
+  config["precision"] = std::string(precision_name(cfg.model_options.precision));
+  if (cfg.model_options.raster) config["raster"] = std::string(raster_backend_name(*cfg.model_options.raster));
+  config["weights"] = cfg.model_options.weights_dir.empty() ? default_weights_dir() : cfg.model_options.weights_dir;
+  config["seed"] = cfg.seed;
+  config["batch"] = cfg.batch_size;
+  config["metric_compat"] = cfg.compat == MetricCompat::kIfac23 ? "ifac23" : "standard";
+  config["bin_width"] = cfg.reducer.bin_width;
+  config["trajrobust_version"] = TRAJROBUST_VERSION;
+  return config.dump();
+}
+
+RunOutputs write_sweep_outputs(const SweepConfig& cfg, const Reducer& reducer, double seconds, const std::string& out) {
+  RunOutputs outputs = reducer.render(describe_sweep(cfg, reducer));
+  std::error_code ec;
+  std::filesystem::create_directories(out, ec);
+  if (ec) throw Error(out + ": cannot create run folder: " + ec.message());
+  const std::filesystem::path dir(out);
+  write_file_atomic((dir / "summary.json").string(), outputs.summary_json);
+  write_file_atomic((dir / "per_trajectory.csv").string(), outputs.per_trajectory_csv);
+  write_file_atomic((dir / "histograms.csv").string(), outputs.histograms_csv);
+  write_file_atomic((dir / "table.md").string(), outputs.table_md);
+  nlohmann::ordered_json run;
+  run["threads"] = tbb::global_control::active_value(tbb::global_control::max_allowed_parallelism);
+  run["isa"] = std::string(kernels::isa_name(kernels::active_isa()));
+  run["seconds"] = seconds;
+  run["trajectories"] = reducer.size();
+  run["trajectories_per_second"] = seconds > 0 ? static_cast<double>(reducer.size()) / seconds : 0.0;
+  write_file_atomic((dir / "run.json").string(), run.dump(2) + "\n");
+  return outputs;
 }
 
 }  // namespace trajrobust

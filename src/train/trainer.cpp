@@ -3,6 +3,12 @@
 #include "trajrobust/train.h"
 
 #include <chrono>
+#include <condition_variable>
+#include <exception>
+#include <functional>
+#include <mutex>
+#include <thread>
+#include <utility>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -78,8 +84,16 @@ class Task {
  public:
   virtual ~Task() = default;
   virtual torch::nn::Module& module() = 0;
+  // The model's input tensors (CPU) of a batch. Reads only `in` and the
+  // configuration, so the next minibatch's inputs are built while this one trains.
+  virtual std::vector<torch::Tensor> inputs(const ModelInput& in) const = 0;
+  // Whether building inputs on a second thread pays: only where input building is a
+  // large share of a step. A third busy thread on 2 cores slows libtorch's OpenMP
+  // convolutions (MotionCNN: 147 s -> 326 s an epoch), while MultiPath++'s
+  // nearest-segment features hide behind its small matrix products (21 s -> 13 s).
+  virtual bool prefetch() const { return false; }
   // Positions [B, M, 80, 2] (metres, agent frame) and mode logits [B, M] (zeros for one mode).
-  virtual std::pair<torch::Tensor, torch::Tensor> forward(const ModelInput& in, torch::Device d) = 0;
+  virtual std::pair<torch::Tensor, torch::Tensor> forward(const std::vector<torch::Tensor>& x, torch::Device d) = 0;
   // Training loss of a forward pass against the ground truth.
   virtual torch::Tensor loss(const torch::Tensor& pos, const torch::Tensor& logits, const torch::Tensor& future,
                              const torch::Tensor& valid) = 0;
@@ -91,10 +105,13 @@ class LstmTask final : public Task {
  public:
   explicit LstmTask(const nlohmann::json& arch) : c_(LstmConfig::from_json(arch)), net_(c_) {}
   torch::nn::Module& module() override { return *net_; }
-  std::pair<torch::Tensor, torch::Tensor> forward(const ModelInput& in, torch::Device d) override {
+  std::vector<torch::Tensor> inputs(const ModelInput& in) const override {
     const auto [features, start] = net_->inputs(in);
-    auto pos = net_->forward(features.to(d), start.to(d)).unsqueeze(1);
-    return {pos, torch::zeros({in.batch->size(), 1}, pos.options())};
+    return {features, start};
+  }
+  std::pair<torch::Tensor, torch::Tensor> forward(const std::vector<torch::Tensor>& x, torch::Device d) override {
+    auto pos = net_->forward(x[0].to(d), x[1].to(d)).unsqueeze(1);
+    return {pos, torch::zeros({pos.size(0), 1}, pos.options())};
   }
   // The mean L2 error over valid steps: ADE, which is what the study measures.
   torch::Tensor loss(const torch::Tensor& pos, const torch::Tensor&, const torch::Tensor& future,
@@ -114,8 +131,9 @@ class MotionCnnTask final : public Task {
  public:
   explicit MotionCnnTask(const nlohmann::json& arch) : c_(MotionCnnConfig::from_json(arch)), net_(c_) {}
   torch::nn::Module& module() override { return *net_; }
-  std::pair<torch::Tensor, torch::Tensor> forward(const ModelInput& in, torch::Device d) override {
-    return net_->forward(net_->patches(in).to(d));
+  std::vector<torch::Tensor> inputs(const ModelInput& in) const override { return {net_->patches(in)}; }
+  std::pair<torch::Tensor, torch::Tensor> forward(const std::vector<torch::Tensor>& x, torch::Device d) override {
+    return net_->forward(x[0].to(d));
   }
   // MotionCNN's multimodal negative log-likelihood with unit variance, per valid step.
   torch::Tensor loss(const torch::Tensor& pos, const torch::Tensor& logits, const torch::Tensor& future,
@@ -136,10 +154,13 @@ class MultipathTask final : public Task {
  public:
   explicit MultipathTask(const nlohmann::json& arch) : c_(MultipathConfig::from_json(arch)), net_(c_) {}
   torch::nn::Module& module() override { return *net_; }
-  std::pair<torch::Tensor, torch::Tensor> forward(const ModelInput& in, torch::Device d) override {
+  std::vector<torch::Tensor> inputs(const ModelInput& in) const override {
     const auto t = torchm::multipath_tensors(in, c_);
-    auto [mean, log_sigma, rho, logits] =
-        net_->forward(t.target.to(d), t.agents.to(d), t.agent_mask.to(d), t.segments.to(d), t.segment_mask.to(d));
+    return {t.target, t.agents, t.agent_mask, t.segments, t.segment_mask};
+  }
+  bool prefetch() const override { return true; }
+  std::pair<torch::Tensor, torch::Tensor> forward(const std::vector<torch::Tensor>& x, torch::Device d) override {
+    auto [mean, log_sigma, rho, logits] = net_->forward(x[0].to(d), x[1].to(d), x[2].to(d), x[3].to(d), x[4].to(d));
     last_log_sigma_ = log_sigma;
     last_rho_ = rho;
     return {mean, logits};
@@ -185,6 +206,86 @@ int pow2_at_least(std::size_t n) {
   return c;
 }
 
+// A training minibatch ready for the forward pass.
+struct Minibatch {
+  explicit Minibatch(AgentBatch b) : batch(std::move(b)), in(batch.capacity()) {}
+  AgentBatch batch;
+  ModelInput in;  // points at `batch`: a Minibatch never moves (held by unique_ptr)
+  torch::Tensor future, valid;
+  std::vector<torch::Tensor> x;
+};
+
+// One persistent worker thread that builds the next minibatch (so its
+// thread-local road-index cache lives for the whole run). submit() then wait(),
+// strictly alternating; an exception in the job is rethrown by wait().
+// Without a thread, wait() runs the job on the caller's thread.
+class Prefetcher {
+ public:
+  explicit Prefetcher(bool threaded) {
+    if (threaded) thread_ = std::thread([this] { loop(); });
+  }
+  ~Prefetcher() {
+    if (!thread_.joinable()) return;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      stop_ = true;
+    }
+    cv_.notify_all();
+    thread_.join();
+  }
+  void submit(std::function<std::unique_ptr<Minibatch>()> job) {
+    if (!thread_.joinable()) {
+      job_ = std::move(job);
+      return;
+    }
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      job_ = std::move(job);
+      ready_ = false;
+    }
+    cv_.notify_all();
+  }
+  std::unique_ptr<Minibatch> wait() {
+    if (!thread_.joinable()) return std::exchange(job_, nullptr)();
+    std::unique_lock<std::mutex> lock(mu_);
+    cv_.wait(lock, [this] { return ready_; });
+    ready_ = false;
+    if (error_) std::rethrow_exception(std::exchange(error_, nullptr));
+    return std::move(result_);
+  }
+
+ private:
+  void loop() {
+    std::unique_lock<std::mutex> lock(mu_);
+    for (;;) {
+      cv_.wait(lock, [this] { return stop_ || job_ != nullptr; });
+      if (stop_) return;
+      auto job = std::move(job_);
+      job_ = nullptr;
+      lock.unlock();
+      std::unique_ptr<Minibatch> r;
+      std::exception_ptr e;
+      try {
+        r = job();
+      } catch (...) {
+        e = std::current_exception();
+      }
+      lock.lock();
+      result_ = std::move(r);
+      error_ = e;
+      ready_ = true;
+      cv_.notify_all();
+    }
+  }
+  std::mutex mu_;
+  std::condition_variable cv_;
+  std::function<std::unique_ptr<Minibatch>()> job_;
+  std::unique_ptr<Minibatch> result_;
+  std::exception_ptr error_;
+  bool ready_ = false, stop_ = false;
+  std::thread thread_;  // last: started after the members it uses
+};
+
 }  // namespace
 
 TrainResult train_model(const TrainConfig& cfg) {
@@ -213,6 +314,15 @@ TrainResult train_model(const TrainConfig& cfg) {
   const auto train = load_samples(cfg.train), val = load_samples(cfg.val);
   if (train.empty()) throw Error(cfg.train.front() + ": the training data has no tracks to predict");
   if (val.empty()) throw Error(cfg.val.front() + ": the validation data has no tracks to predict");
+  // Minibatches draw scenes at random: keep every scene's road index (built on
+  // first use) for the run instead of rebuilding it for nearly every sample.
+  std::size_t scenes = 0;
+  for (const auto& list : {cfg.train, cfg.val})
+    for (const auto& p : list) scenes += Shard::open(p)->num_scenes();
+  struct CacheGuard {
+    explicit CacheGuard(std::size_t n) { set_road_scene_cache(n); }
+    ~CacheGuard() { set_road_scene_cache(kDefaultRoadSceneCache); }
+  } cache_guard(std::min<std::size_t>(scenes, kMaxTrainingRoadScenes));
 
   task->module().to(device);
   torch::optim::Adam opt(task->module().parameters(), torch::optim::AdamOptions(lr));
@@ -254,6 +364,7 @@ TrainResult train_model(const TrainConfig& cfg) {
   const auto t0 = std::chrono::steady_clock::now();
   auto seconds = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
   const int cap = pow2_at_least(static_cast<std::size_t>(batch));
+  Prefetcher prefetch(task->prefetch());
 
   for (int epoch = start_epoch; epoch < epochs; ++epoch) {
     task->module().train();
@@ -281,19 +392,25 @@ TrainResult train_model(const TrainConfig& cfg) {
       add_jobs(std::move(idx), static_cast<int>(p));
     }
     const auto order = permutation(jobs.size(), ekey ^ 0xB47Cu);
+    // Minibatch j + 1's inputs are built on the prefetch thread while j trains.
+    auto prepare = [&, epoch](std::size_t j) {
+      const Job& job = jobs[order[j]];
+      auto m = std::make_unique<Minibatch>(gather(train, lists[job.list], job.begin, job.end, cap));
+      const Perturbation& p = job.pert < 0 ? original : cfg.augment[static_cast<std::size_t>(job.pert)];
+      build_model_input(m->batch, p, cfg.seed + static_cast<uint64_t>(epoch), m->in);
+      future_tensors(m->in, m->future, m->valid);
+      m->x = task->inputs(m->in);
+      return m;
+    };
     double loss_sum = 0;
     int steps = 0;
+    if (!order.empty()) prefetch.submit([&] { return prepare(0); });
     for (std::size_t j = 0; j < order.size(); ++j) {
-      const Job& job = jobs[order[j]];
-      const AgentBatch b = gather(train, lists[job.list], job.begin, job.end, cap);
-      const Perturbation& p = job.pert < 0 ? original : cfg.augment[static_cast<std::size_t>(job.pert)];
-      ModelInput in(b.capacity());
-      build_model_input(b, p, cfg.seed + static_cast<uint64_t>(epoch), in);
-      torch::Tensor future, valid;
-      future_tensors(in, future, valid);
+      const std::unique_ptr<Minibatch> mb = prefetch.wait();
+      if (j + 1 < order.size()) prefetch.submit([&, j] { return prepare(j + 1); });
       opt.zero_grad();
-      const auto [pos, logits] = task->forward(in, device);
-      const auto loss = task->loss(pos, logits, future.to(device), valid.to(device));
+      const auto [pos, logits] = task->forward(mb->x, device);
+      const auto loss = task->loss(pos, logits, mb->future.to(device), mb->valid.to(device));
       loss.backward();
       torch::nn::utils::clip_grad_norm_(task->module().parameters(), 1.0);
       opt.step();
@@ -315,7 +432,7 @@ TrainResult train_model(const TrainConfig& cfg) {
         build_model_input(b, original, 0, in);
         torch::Tensor future, valid;
         future_tensors(in, future, valid);
-        const auto [pos, logits] = task->forward(in, device);
+        const auto [pos, logits] = task->forward(task->inputs(in), device);
         const auto [ade, has] = min_ade(pos.cpu(), future, valid);
         ade_sum += (ade * has).sum().item<double>();
         weight += has.sum().item<double>();

@@ -1,0 +1,105 @@
+// `trajrobust reproduce`: the robustness study end to end (docs/study.md).
+//
+// train base models -> quantise -> evaluate (Table 1) -> retrain with each
+// perturbation -> quantise -> evaluate (Table 2, cross-perturbation) ->
+// severity curves -> augmentation-ratio sweep -> example scene -> report.
+//
+// Every step writes its outputs under the run folder and a stamp
+// (RUN/steps/<step>.json) with the fingerprint of its inputs and of its
+// outputs; a rerun skips a step whose stamp matches, so an interrupted or
+// repeated run only does what is missing or stale.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <string>
+#include <tuple>
+#include <vector>
+
+#include "trajrobust/perturbation.h"
+#include "trajrobust/predictor.h"
+
+namespace trajrobust {
+
+enum class StudyScale { kSmall, kDefault, kFull };
+StudyScale parse_study_scale(const std::string& text);  // throws UsageError naming --scale
+std::string_view study_scale_name(StudyScale scale);
+
+// One sweep of a perturbation's severity: the perturbation with each level of one parameter.
+struct SeverityCurve {
+  std::string name;       // e.g. "heading_offset" (severity_<name>.csv / .png)
+  std::string base;       // perturbation name, e.g. "noisy_heading"
+  std::string parameter;  // e.g. "deg"
+  std::string unit;       // axis label
+  std::vector<double> levels;
+  std::vector<Perturbation> perturbations() const;
+};
+
+// What one scale runs: training budgets, calibration, the curves and ratios.
+// One place for every number of the protocol (docs/study.md lists them).
+struct StudyPlan {
+  StudyScale scale = StudyScale::kDefault;
+  std::vector<std::string> learned;           // lstm, motioncnn, multipath
+  std::vector<Perturbation> study;            // missing_road, late_detection, noisy_heading
+  std::vector<Perturbation> unseen;           // further perturbations no model is retrained on
+  std::map<std::string, int> epochs;          // per learned model; 0 = the architecture's default
+  uint64_t calibration_agents = 512;
+  std::vector<SeverityCurve> severity;
+  std::string ratio_model = "multipath";
+  Perturbation ratio_perturbation;
+  std::vector<double> ratios;                 // perturbed copies per original sample; 0 and 1 reuse Tables 1 and 2
+  std::string example_model = "multipath";
+};
+StudyPlan make_study_plan(StudyScale scale);
+
+struct StudyConfig {
+  std::string data;         // folder with train/, val/ and test/ shard folders
+  std::string out;          // the run folder
+  StudyScale scale = StudyScale::kDefault;
+  std::string weights_dir;  // given base weights (<model>.safetensors); empty: train them
+  uint64_t seed = 1;        // training, and the perturbations' random draws
+  int threads = 0;          // 0: all cores
+  Precision precision = Precision::kInt8;
+  std::string example;      // "SCENARIO_ID:AGENT_ID"; empty: picked from the numbers
+  bool plots = true;         // figures through tools_dir/plot_study.py (python3-matplotlib)
+  std::string tools_dir;     // the project's tools/ folder
+  std::function<void(const std::string&)> log;  // one line per step
+};
+
+struct StudyResult {
+  int steps_run = 0, steps_skipped = 0;
+  double seconds = 0;
+};
+
+// Throws Error naming the file or flag on any problem; what is written stays whole.
+StudyResult run_study(const StudyConfig& config, const StudyPlan& plan);
+
+// ---- The study's findings, computed from the numbers (study_findings.cpp) ----
+
+// A (model, perturbation) result: mean minADE on the perturbed and on the
+// original input over the same trajectories, and the share improved.
+struct StudyCell {
+  double min_ade = 0, min_ade_original = 0, share_improved = 0;
+  bool uses = true;  // the model reads the input the perturbation changes
+  double pct_delta() const;
+};
+
+struct StudyNumbers {
+  std::vector<std::string> models;         // every evaluated model, "cv" included
+  std::vector<std::string> perturbations;  // the study's three
+  std::map<std::pair<std::string, std::string>, StudyCell> base;  // (model, perturbation)
+  // (model, trained on, evaluated on): the retrained model; "original" as evaluated-on gives its clean minADE.
+  std::map<std::tuple<std::string, std::string, std::string>, StudyCell> retrained;
+  // Retrained vs base on original input, per trajectory: (model, trained on) -> share better.
+  std::map<std::pair<std::string, std::string>, double> retrained_share_better;
+};
+
+struct Finding {
+  std::string claim;     // the study's statement
+  bool holds = false;
+  std::string evidence;  // the numbers it was decided on
+};
+std::vector<Finding> study_findings(const StudyNumbers& numbers);
+
+}  // namespace trajrobust

@@ -1,0 +1,65 @@
+#include <unistd.h>
+
+#include <cstdio>
+#include <iostream>
+
+#include "src/cli/args.h"
+#include "src/cli/commands.h"
+#include "trajrobust/error.h"
+#include "trajrobust/study.h"
+
+namespace trajrobust::cli {
+
+namespace {
+const CommandSpec kSpec{
+    "reproduce",
+    "Run the robustness study end to end on DIR (train/, val/, test/): train the learned models,\n"
+    "evaluate every model on original and perturbed data (Table 1), retrain with each perturbation\n"
+    "and evaluate again (Table 2), per-trajectory densities, example figures, severity curves,\n"
+    "an augmentation-ratio sweep and cross-perturbation robustness; writes RUN/report.md with\n"
+    "CSVs and figures beside it. Resumable: a rerun skips every step whose stamp in RUN/steps/\n"
+    "matches its inputs and outputs (docs/study.md).",
+    "",
+    {{"data", "DIR", "dataset folder with train/, val/ and test/ shard folders", ""},
+     {"out", "RUN", "run folder (created if missing)", ""},
+     {"scale", "S", "small (minutes, tests), default (under an hour on 2 cores) or full (the recipes)", "default"},
+     {"weights", "DIR", "take the base models from DIR/<model>.safetensors instead of training them", ""},
+     {"precision", "P", "the engine's arithmetic for every evaluation: int8 or fp32", "int8"},
+     {"example", "SCENE:AGENT", "the scene and agent of the example figures", "picked from the numbers"},
+     {"seed", "S", "seed of training and of the random perturbations", "1"},
+     {"threads", "N", "threads (0 = all cores)", "0"},
+     {"no-plots", "", "skip the figures (they need python3-matplotlib)", ""},
+     {"quiet", "", "no progress on stderr", ""}}};
+}  // namespace
+
+int cmd_reproduce(int argc, char** argv) {
+  const auto args = Args::parse(kSpec, argc, argv);
+  if (!args) return 0;
+  StudyConfig cfg;
+  cfg.data = args->required("data");
+  cfg.out = args->required("out");
+  const std::string scale = args->str("scale");
+  if (scale != "small" && scale != "default" && scale != "full")
+    throw UsageError("--scale: '" + scale + "' is not small, default or full");
+  cfg.scale = parse_study_scale(scale);
+  if (args->has("weights")) cfg.weights_dir = args->str("weights");
+  const std::string precision = args->str("precision");
+  if (precision == "int8") cfg.precision = Precision::kInt8;
+  else if (precision == "fp32") cfg.precision = Precision::kFp32;
+  else throw UsageError("--precision: '" + precision + "' is not int8 or fp32");
+  if (args->has("example")) cfg.example = args->str("example");
+  cfg.seed = args->seed("seed");
+  cfg.threads = static_cast<int>(args->integer("threads", 0, 1024));
+  cfg.plots = !args->has("no-plots");
+  cfg.tools_dir = std::string(TRAJROBUST_SOURCE_DIR) + "/tools";
+  const bool quiet = args->has("quiet");
+  cfg.log = [quiet](const std::string& line) {
+    if (!quiet) std::fprintf(stderr, "%s\n", line.c_str());
+  };
+  const StudyResult r = run_study(cfg, make_study_plan(cfg.scale));
+  std::printf("reproduce: %d steps run, %d up to date, %.0f s; report in %s/report.md\n", r.steps_run, r.steps_skipped,
+              r.seconds, cfg.out.c_str());
+  return 0;
+}
+
+}  // namespace trajrobust::cli

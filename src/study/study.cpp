@@ -1,0 +1,356 @@
+// `trajrobust reproduce`: the study's protocol as resumable steps.
+// train -> quantise -> evaluate -> retrain -> evaluate -> severity -> ratios -> example -> tables -> figures -> report
+#include <tbb/global_control.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+
+#include "src/study/study_internal.h"
+#include "trajrobust/error.h"
+#include "trajrobust/model_config.h"
+#include "trajrobust/quantize.h"
+#include "trajrobust/shard.h"
+#include "trajrobust/sweep.h"
+#include "trajrobust/train.h"
+
+namespace trajrobust {
+
+namespace study {
+
+std::vector<std::string> StudyLayout::eval_perturbations() const {
+  std::vector<std::string> out;
+  for (const auto& p : plan->study) out.push_back(p.label);
+  for (const auto& p : plan->unseen) out.push_back(p.label);
+  return out;
+}
+
+std::vector<std::pair<std::string, std::vector<std::string>>> StudyLayout::retrained_in_order() const {
+  std::vector<std::pair<std::string, std::vector<std::string>>> out;
+  for (const auto& p : plan->study)
+    if (const auto it = retrained.find(p.label); it != retrained.end()) out.emplace_back(*it);
+  return out;
+}
+
+bool StudyLayout::model_uses(const std::string& model, const Perturbation& p) const {
+  return (uses.at(model) & p.touches()) != 0;
+}
+
+}  // namespace study
+
+namespace {
+
+namespace fs = std::filesystem;
+using json = nlohmann::ordered_json;
+using study::Steps;
+using study::StudyLayout;
+
+std::string ratio_text(double r) {
+  char t[32];
+  std::snprintf(t, sizeof t, "%g", r);
+  return t;
+}
+
+class Study {
+ public:
+  Study(const StudyConfig& cfg, const StudyPlan& plan) : cfg_(cfg), plan_(plan), steps_(cfg.out, cfg.log) {
+    layout_.run = cfg.out;
+    layout_.config = &cfg;
+    layout_.plan = &plan;
+    for (const char* split : {"train", "val", "test"}) {
+      const std::string dir = cfg.data + "/" + split;
+      if (!fs::is_directory(dir)) throw Error("--data: " + dir + " is not a folder (the data needs train/, val/ and test/)");
+    }
+    train_ = list_shards({cfg.data + "/train"});
+    val_ = list_shards({cfg.data + "/val"});
+    test_ = list_shards({cfg.data + "/test"});
+    if (!cfg.weights_dir.empty() && !fs::is_directory(cfg.weights_dir))
+      throw Error("--weights: " + cfg.weights_dir + " is not a folder");
+  }
+
+  StudyResult run() {
+    const auto t0 = std::chrono::steady_clock::now();
+    base_models();
+    layout_.models = {"cv"};
+    for (const auto& m : plan_.learned) layout_.models.push_back(m);
+    for (const auto& m : layout_.models) {
+      ModelOptions o;
+      o.weights_dir = layout_.model_dir("base");
+      layout_.uses[m] = make_predictor(m, o)->uses();
+    }
+    const auto evals = eval_list();
+    evaluate("base", "base", layout_.models, evals);
+
+    // Retraining: each learned model on original data plus a copy perturbed by each
+    // study perturbation that touches its input.
+    for (const auto& p : plan_.study) {
+      std::vector<std::string> models;
+      for (const auto& m : plan_.learned)
+        if (layout_.model_uses(m, p)) models.push_back(m);
+      layout_.retrained[p.label] = models;
+      for (const auto& m : models) {
+        train(p.label, m, {p}, 1.0);
+        quantize(p.label, m);
+      }
+      evaluate(p.label, p.label, models, evals);
+    }
+
+    // The augmentation-ratio sweep: ratio 0 is the base model, 1 the Table 2 model.
+    const auto& rp = plan_.ratio_perturbation;
+    for (double r : plan_.ratios) {
+      study::RatioPoint pt;
+      pt.ratio = r;
+      const bool in_table2 = layout_.retrained.count(rp.label) != 0;
+      if (r == 0) {
+        pt.variant = pt.eval = "base";
+      } else if (r == 1 && in_table2) {
+        pt.variant = pt.eval = rp.label;
+      } else {
+        pt.variant = pt.eval = "ratio_" + rp.label + "_" + ratio_text(r);
+        train(pt.variant, plan_.ratio_model, {rp}, r);
+        quantize(pt.variant, plan_.ratio_model);
+        evaluate(pt.eval, pt.variant, {plan_.ratio_model}, {rp});
+      }
+      layout_.ratios.push_back(pt);
+    }
+
+    // Severity curves of the base models.
+    std::vector<Perturbation> levels;
+    for (const auto& c : plan_.severity)
+      for (const auto& p : c.perturbations()) {
+        bool dup = p.kind == PerturbationKind::kOriginal;
+        for (const auto& q : levels) dup = dup || q.label == p.label;
+        if (!dup) levels.push_back(p);
+      }
+    evaluate("severity", "base", layout_.models, levels);
+
+    example();
+    tables();
+    figures();
+    report();
+    StudyResult result;
+    for (const auto& s : steps_.records()) (s.skipped ? result.steps_skipped : result.steps_run)++;
+    result.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    return result;
+  }
+
+ private:
+  std::vector<Perturbation> eval_list() const {
+    std::vector<Perturbation> v = plan_.study;
+    v.insert(v.end(), plan_.unseen.begin(), plan_.unseen.end());
+    return v;
+  }
+
+  std::string rel_weights(const std::string& variant, const std::string& model, bool int8) const {
+    return "models/" + variant + "/" + model + (int8 ? ".int8" : "") + ".safetensors";
+  }
+  std::string abs(const std::string& rel) const { return cfg_.out + "/" + rel; }
+  bool int8() const { return cfg_.precision == Precision::kInt8; }
+
+  void log(const std::string& line) const {
+    if (cfg_.log) cfg_.log(line);
+  }
+
+  void base_models() {
+    for (const auto& m : plan_.learned) {
+      if (cfg_.weights_dir.empty()) {
+        train("base", m, {}, 0.0);
+        quantize("base", m);
+        continue;
+      }
+      copy_weights(m, false);
+      if (int8()) {
+        if (fs::exists(cfg_.weights_dir + "/" + m + ".int8.safetensors")) copy_weights(m, true);
+        else quantize("base", m);
+      }
+    }
+  }
+
+  void copy_weights(const std::string& m, bool int8_file) {
+    const std::string src = cfg_.weights_dir + "/" + m + (int8_file ? ".int8" : "") + ".safetensors";
+    if (!fs::exists(src)) throw Error("--weights: " + src + " does not exist");
+    const std::string rel = rel_weights("base", m, int8_file);
+    json recipe = {{"step", "copy"}, {"source", study::fingerprint(src)}};
+    steps_.run(std::string(int8_file ? "copy_int8" : "copy") + ".base." + m, recipe, {rel}, [&] {
+      fs::create_directories(fs::path(abs(rel)).parent_path());
+      const std::string tmp = abs(rel) + ".tmp";
+      fs::copy_file(src, tmp, fs::copy_options::overwrite_existing);
+      fs::rename(tmp, abs(rel));
+    });
+  }
+
+  void train(const std::string& variant, const std::string& m, const std::vector<Perturbation>& augment, double ratio) {
+    const std::string rel = rel_weights(variant, m, false);
+    std::vector<std::string> labels;
+    for (const auto& p : augment) labels.push_back(p.label);
+    const int epochs = plan_.epochs.count(m) ? plan_.epochs.at(m) : 0;
+    json recipe = {{"step", "train"},         {"model", m},
+                   {"architecture", architecture(m).dump()},
+                   {"epochs", epochs},         {"seed", cfg_.seed},
+                   {"augment", labels},        {"augment_ratio", augment.empty() ? 0.0 : ratio},
+                   {"train", steps_.files(train_)}, {"val", steps_.files(val_)},
+                   {"version", TRAJROBUST_VERSION}};
+    steps_.run("train." + variant + "." + m, recipe, {rel}, [&] {
+      fs::create_directories(fs::path(abs(rel)).parent_path());
+      TrainConfig tc;
+      tc.model = m;
+      tc.train = train_;
+      tc.val = val_;
+      tc.out = abs(rel);
+      tc.augment = augment;
+      tc.augment_ratio = ratio;
+      tc.epochs = epochs;
+      tc.seed = cfg_.seed;
+      tc.threads = cfg_.threads;
+      tc.data_label = cfg_.data + "/train";
+      tc.epoch_done = [&](int epoch, double loss, double val, bool best, double secs) {
+        char t[160];
+        std::snprintf(t, sizeof t, "reproduce: train.%s.%s: epoch %d: loss %.4f, val minADE %.3f m%s (%.0f s)",
+                      variant.c_str(), m.c_str(), epoch, loss, val, best ? " (best)" : "", secs);
+        log(t);
+      };
+      train_model(tc);
+      for (const char* ext : {".ckpt.json", ".ckpt.model.pt", ".ckpt.optim.pt"}) fs::remove(abs(rel) + ext);
+    });
+  }
+
+  void quantize(const std::string& variant, const std::string& m) {
+    if (!int8()) return;
+    const std::string in = rel_weights(variant, m, false), out = rel_weights(variant, m, true);
+    json recipe = {{"step", "quantize"}, {"model", m}, {"weights", study::fingerprint(abs(in))},
+                   {"data", steps_.files(train_)}, {"agents", plan_.calibration_agents}, {"seed", cfg_.seed},
+                   {"version", TRAJROBUST_VERSION}};
+    steps_.run("quantize." + variant + "." + m, recipe, {out}, [&] {
+      QuantizeConfig q;
+      q.model = m;
+      q.weights = abs(in);
+      q.data = train_;
+      q.data_label = cfg_.data + "/train";
+      q.out = abs(out);
+      q.agents = plan_.calibration_agents;
+      q.perturbations = default_calibration_perturbations();
+      q.seed = cfg_.seed;
+      quantize_model(q);
+    });
+  }
+
+  void evaluate(const std::string& name, const std::string& variant, const std::vector<std::string>& models,
+                const std::vector<Perturbation>& perts) {
+    SweepConfig sc;
+    sc.shards = test_;
+    sc.data_labels = {cfg_.data + "/test"};
+    sc.models = models;
+    sc.model_options.weights_dir = layout_.model_dir(variant);
+    sc.model_options.precision = cfg_.precision;
+    sc.perturbations = perts;
+    sc.seed = cfg_.seed;
+    json weights = json::object();
+    for (const auto& m : models)
+      if (is_learned(m)) weights[m] = study::fingerprint(weights_path(m, sc.model_options));
+    std::vector<std::string> labels;
+    for (const auto& p : perts) labels.push_back(p.label);
+    json recipe = {{"step", "evaluate"}, {"models", models}, {"weights", weights}, {"perturbations", labels},
+                   {"test", steps_.files(test_)}, {"seed", cfg_.seed},
+                   {"precision", std::string(precision_name(cfg_.precision))}, {"version", TRAJROBUST_VERSION}};
+    const std::string rel = "eval/" + name;
+    steps_.run("eval." + name, recipe,
+               {rel + "/summary.json", rel + "/per_trajectory.csv", rel + "/histograms.csv", rel + "/table.md"}, [&] {
+                 const auto t0 = std::chrono::steady_clock::now();
+                 const Reducer r = run_sweep(sc);
+                 const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+                 write_sweep_outputs(sc, r, secs, abs(rel));
+               });
+  }
+
+  json eval_fingerprints() const {
+    json j = json::object();
+    for (const auto& e : fs::directory_iterator(cfg_.out + "/eval")) {
+      const std::string s = e.path().string() + "/summary.json";
+      if (fs::exists(s)) j[e.path().filename().string()] = study::fingerprint(s);
+    }
+    return j;
+  }
+
+  void example() {
+    json weights = json::object();
+    ModelOptions o;
+    o.precision = cfg_.precision;
+    const std::string& m = plan_.example_model;
+    o.weights_dir = layout_.model_dir("base");
+    weights["base"] = study::fingerprint(weights_path(m, o));
+    for (const auto& [p, models] : layout_.retrained) {
+      o.weights_dir = layout_.model_dir(p);
+      if (std::find(models.begin(), models.end(), m) != models.end()) weights[p] = study::fingerprint(weights_path(m, o));
+    }
+    json recipe = {{"step", "example"}, {"model", m}, {"choice", cfg_.example}, {"weights", weights},
+                   {"evaluations", eval_fingerprints()}, {"seed", cfg_.seed}, {"version", TRAJROBUST_VERSION}};
+    steps_.run("example", recipe, {"example.json"}, [&] { study::write_example(layout_, test_, abs("example.json")); });
+  }
+
+  void tables() {
+    json recipe = {{"step", "tables"}, {"evaluations", eval_fingerprints()}, {"version", TRAJROBUST_VERSION}};
+    steps_.run("tables", recipe, study::table_files(layout_), [&] { study::write_tables(layout_); });
+  }
+
+  std::vector<std::string> figure_files() const {
+    std::vector<std::string> f = {"density_base.png", "density_retrained.png", "density_retrained_vs_base.png",
+                                  "ratio_sweep.png"};
+    for (const auto& p : plan_.study) f.push_back("example_" + p.label + ".png");
+    for (const auto& c : plan_.severity) f.push_back("severity_" + c.name + ".png");
+    return f;
+  }
+
+  void figures() {
+    if (!cfg_.plots) return;
+    json inputs = json::object();
+    for (const auto& f : study::table_files(layout_)) inputs[f] = study::fingerprint(abs(f));
+    inputs["example.json"] = study::fingerprint(abs("example.json"));
+    const std::string script = cfg_.tools_dir + "/plot_study.py";
+    json recipe = {{"step", "figures"}, {"inputs", inputs}, {"script", study::fingerprint(script)}};
+    steps_.run("figures", recipe, figure_files(), [&] {
+      const char* py = std::getenv("TRAJROBUST_PYTHON");
+      const std::string python = py != nullptr && *py != '\0' ? py : "/usr/bin/python3";
+      const std::string cmd = "MPLBACKEND=Agg '" + python + "' '" + script + "' '" + cfg_.out + "' 2>&1";
+      if (std::system(cmd.c_str()) != 0)
+        throw Error(cfg_.out + ": the figures failed (" + cmd + "); install python3-matplotlib or pass --no-plots");
+    });
+  }
+
+  void report() {
+    // The report lists the time of every step before it, so it is remade when one ran again.
+    json timings = json::object();
+    for (const auto& s : steps_.records()) timings[s.name] = s.seconds;
+    json inputs = json::object();
+    for (const auto& f : study::table_files(layout_)) inputs[f] = study::fingerprint(abs(f));
+    inputs["example.json"] = study::fingerprint(abs("example.json"));
+    json recipe = {{"step", "report"}, {"inputs", inputs}, {"evaluations", eval_fingerprints()},
+                   {"timings", timings}, {"plots", cfg_.plots}, {"version", TRAJROBUST_VERSION}};
+    const auto records = steps_.records();
+    steps_.run("report", recipe, {"report.md"}, [&] { study::write_report(layout_, records); });
+  }
+
+  const StudyConfig& cfg_;
+  const StudyPlan& plan_;
+  Steps steps_;
+  StudyLayout layout_;
+  std::vector<std::string> train_, val_, test_;
+};
+
+}  // namespace
+
+StudyResult run_study(const StudyConfig& cfg, const StudyPlan& plan) {
+  if (cfg.out.empty()) throw Error("--out: no run folder given");
+  std::error_code ec;
+  fs::create_directories(cfg.out, ec);
+  if (ec) throw Error(cfg.out + ": cannot create run folder: " + ec.message());
+  tbb::global_control limit(tbb::global_control::max_allowed_parallelism,
+                            cfg.threads > 0 ? static_cast<std::size_t>(cfg.threads)
+                                            : tbb::global_control::active_value(tbb::global_control::max_allowed_parallelism));
+  Study s(cfg, plan);
+  return s.run();
+}
+
+}  // namespace trajrobust

@@ -1,0 +1,260 @@
+// `trajrobust reproduce`: the study end to end at the small scale, resumability,
+// bad flags, and the findings decided from the numbers.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include <nlohmann/json.hpp>
+
+#include "test_util.h"
+#include "trajrobust/error.h"
+#include "trajrobust/study.h"
+
+namespace trajrobust {
+namespace {
+
+using testing::run_cli;
+using testing::TempDir;
+
+std::string slurp(const std::string& path) {
+  std::ifstream f(path);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+// The study's Tables 1 and 2 (share improved and cross-perturbation cells made up).
+StudyNumbers study_like() {
+  StudyNumbers n;
+  n.models = {"cv", "lstm", "motioncnn", "multipath"};
+  n.perturbations = {"missing_road", "late_detection", "noisy_heading"};
+  auto put = [&](const std::string& m, const std::string& p, double orig, double pert, double share, bool uses = true) {
+    n.base[{m, p}] = {pert, orig, share, uses};
+  };
+  for (const auto& m : n.models) put(m, "original", 0, 0, 0);
+  n.base[{"cv", "original"}] = {8.83, 8.83, 0, true};
+  n.base[{"lstm", "original"}] = {5.16, 5.16, 0, true};
+  n.base[{"motioncnn", "original"}] = {1.39, 1.39, 0, true};
+  n.base[{"multipath", "original"}] = {1.34, 1.34, 0, true};
+  put("cv", "missing_road", 8.83, 8.83, 0, false);
+  put("cv", "late_detection", 8.83, 8.83, 0, false);
+  put("cv", "noisy_heading", 8.83, 8.83, 0, false);
+  put("lstm", "missing_road", 5.16, 5.16, 0, false);
+  put("lstm", "late_detection", 5.16, 9.44, 0.2);
+  put("lstm", "noisy_heading", 5.16, 23.45, 0.05);
+  put("motioncnn", "missing_road", 1.39, 2.93, 0.3);
+  put("motioncnn", "late_detection", 1.39, 3.96, 0.2);
+  put("motioncnn", "noisy_heading", 1.39, 18.74, 0.02);
+  put("multipath", "missing_road", 1.34, 2.30, 0.3);
+  put("multipath", "late_detection", 1.34, 2.49, 0.2);
+  put("multipath", "noisy_heading", 1.34, 20.70, 0.02);
+  auto ret = [&](const std::string& m, const std::string& trained, double orig, double pert) {
+    n.retrained[{m, trained, "original"}] = {orig, orig, 0, true};
+    n.retrained[{m, trained, trained}] = {pert, orig, 0.4, true};
+    n.retrained_share_better[{m, trained}] = 0.5;
+  };
+  ret("lstm", "late_detection", 5.17, 9.37);
+  ret("lstm", "noisy_heading", 5.39, 6.30);
+  ret("motioncnn", "missing_road", 1.35, 1.59);
+  ret("motioncnn", "late_detection", 1.34, 1.75);
+  ret("motioncnn", "noisy_heading", 1.45, 1.46);
+  ret("multipath", "missing_road", 1.56, 1.81);
+  ret("multipath", "late_detection", 1.28, 2.40);
+  ret("multipath", "noisy_heading", 1.33, 1.31);
+  // Retrained on noisy heading, tested on late detection: no better than the base model.
+  n.retrained[{"multipath", "noisy_heading", "late_detection"}] = {2.48, 1.33, 0.2, true};
+  return n;
+}
+
+const Finding& find(const std::vector<Finding>& fs, const std::string& start) {
+  for (const auto& f : fs)
+    if (f.claim.rfind(start, 0) == 0) return f;
+  throw std::runtime_error("no finding starting '" + start + "'");
+}
+
+TEST(StudyFindings, OnTheStudysOwnNumbers) {
+  const auto fs = study_findings(study_like());
+  ASSERT_GE(fs.size(), 10u);
+  // The study's Table 2 itself has the two exceptions: MultiPath++ keeps its
+  // late-detection degradation (+85.82% -> +87.50%) and loses 16.42% on original
+  // data when retrained without the road.
+  const auto& reduces = find(fs, "retraining with the perturbation reduces");
+  EXPECT_FALSE(reduces.holds);
+  EXPECT_NE(reduces.evidence.find("7 of 8"), std::string::npos) << reduces.evidence;
+  EXPECT_NE(reduces.evidence.find("multipath/late_detection +85.8% → +87.5%"), std::string::npos) << reduces.evidence;
+  const auto& keeps = find(fs, "retraining keeps the accuracy");
+  EXPECT_FALSE(keeps.holds);
+  EXPECT_NE(keeps.evidence.find("multipath/missing_road +16.4%"), std::string::npos) << keeps.evidence;
+  for (const auto& f : fs)
+    if (&f != &reduces && &f != &keeps) EXPECT_TRUE(f.holds) << f.claim << ": " << f.evidence;
+}
+
+TEST(StudyFindings, LinesFollowTheNumbers) {
+  {
+    auto n = study_like();
+    n.base[{"cv", "late_detection"}].min_ade = 9.5;  // +7.6%: constant velocity is affected
+    const auto fs = study_findings(n);
+    const auto& f = find(fs, "constant velocity is unaffected");
+    EXPECT_FALSE(f.holds);
+    EXPECT_NE(f.evidence.find("late_detection +7.6%"), std::string::npos) << f.evidence;
+  }
+  {
+    auto n = study_like();
+    n.base[{"motioncnn", "late_detection"}].min_ade = 40;  // worse than under noisy heading
+    const auto fs = study_findings(n);
+    const auto& f = find(fs, "the learned models degrade most under noisy heading");
+    EXPECT_FALSE(f.holds);
+    EXPECT_NE(f.evidence.find("motioncnn: worst late_detection"), std::string::npos) << f.evidence;
+  }
+  {
+    auto n = study_like();
+    n.retrained[{"multipath", "late_detection", "late_detection"}].min_ade = 2.2;  // now it helps
+    EXPECT_TRUE(find(study_findings(n), "retraining with the perturbation reduces").holds);
+    n.retrained[{"motioncnn", "missing_road", "missing_road"}].min_ade = 3.5;  // retraining made it worse
+    const auto fs = study_findings(n);
+    const auto& f = find(fs, "retraining with the perturbation reduces");
+    EXPECT_FALSE(f.holds);
+    EXPECT_NE(f.evidence.find("7 of 8"), std::string::npos) << f.evidence;
+    EXPECT_NE(f.evidence.find("motioncnn/missing_road"), std::string::npos) << f.evidence;
+  }
+  {
+    auto n = study_like();
+    for (auto& [key, cell] : n.base) cell.share_improved = 0;  // no trajectory improves
+    EXPECT_FALSE(find(study_findings(n), "some trajectories get better").holds);
+  }
+  {
+    auto n = study_like();
+    // Retraining on noisy heading now also fixes late detection: robustness carries over.
+    n.retrained[{"multipath", "noisy_heading", "late_detection"}] = {1.40, 1.33, 0.2, true};
+    EXPECT_FALSE(find(study_findings(n), "retraining on one perturbation does not").holds);
+  }
+  {
+    auto n = study_like();
+    n.base[{"lstm", "original"}].min_ade = 1.0;  // the map-free LSTM beats the map models
+    EXPECT_FALSE(find(study_findings(n), "the models that use the road").holds);
+  }
+}
+
+TEST(StudyPlan, ScalesAndCurves) {
+  for (auto scale : {StudyScale::kSmall, StudyScale::kDefault, StudyScale::kFull}) {
+    const auto p = make_study_plan(scale);
+    EXPECT_EQ(p.study.size(), 3u);
+    ASSERT_EQ(p.severity.size(), 5u);
+    for (const auto& c : p.severity) {
+      const auto perts = c.perturbations();
+      ASSERT_EQ(perts.size(), c.levels.size());
+      EXPECT_EQ(perts.front().param(c.parameter), c.levels.front());
+      EXPECT_EQ(perts.back().param(c.parameter), c.levels.back());
+    }
+    EXPECT_EQ(parse_study_scale(std::string(study_scale_name(scale))), scale);
+  }
+  EXPECT_THROW(parse_study_scale("huge"), Error);
+}
+
+class Reproduce : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    data_ = new TempDir;
+    for (auto [split, scenes, seed] : {std::tuple{"train", 12, 31}, {"val", 4, 32}, {"test", 5, 33}}) {
+      const auto r = run_cli("generate --quiet --out " + data_->file(split) + " --scenes " + std::to_string(scenes) +
+                             " --seed " + std::to_string(seed));
+      ASSERT_EQ(r.exit_code, 0) << r.err;
+    }
+  }
+  static void TearDownTestSuite() {
+    delete data_;
+    data_ = nullptr;
+  }
+  static TempDir* data_;
+};
+TempDir* Reproduce::data_ = nullptr;
+
+TEST_F(Reproduce, SmallScaleWritesEveryTableAndFigureThenRerunsNothing) {
+  TempDir run;
+  const std::string out = run.file("run");
+  const std::string cmd = "reproduce --quiet --scale small --data " + data_->path().string() + " --out " + out;
+  auto r = run_cli(cmd);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const StudyPlan plan = make_study_plan(StudyScale::kSmall);
+  std::vector<std::string> files = {"report.md", "example.json", "plan.json", "table1.csv", "table2.csv", "by_type.csv",
+                                    "cross_perturbation.csv", "ratio_sweep.csv", "densities.csv", "density_stats.csv",
+                                    "density_base.png", "density_retrained.png", "density_retrained_vs_base.png",
+                                    "ratio_sweep.png"};
+  for (const auto& c : plan.severity) {
+    files.push_back("severity_" + c.name + ".csv");
+    files.push_back("severity_" + c.name + ".png");
+  }
+  for (const auto& p : plan.study) files.push_back("example_" + p.label + ".png");
+  for (const auto& f : files) {
+    EXPECT_TRUE(std::filesystem::exists(out + "/" + f)) << f;
+    EXPECT_GT(std::filesystem::file_size(out + "/" + f), 20u) << f;
+  }
+  const std::string report = slurp(out + "/report.md");
+  for (const char* part : {"## Table 1", "## Table 2", "## The study's findings", "Figure 3", "Figure 4", "## By agent type",
+                           "### Severity curves", "### Augmentation ratio", "not retrained on", "## Time per step",
+                           "| MotionCNN |", "| MultiPath++ |", "| LSTM |"})
+    EXPECT_NE(report.find(part), std::string::npos) << part;
+  EXPECT_NE(report.find("**holds**"), std::string::npos);
+  // Table 2: the LSTM reads no map, so it has no missing-road column of its own.
+  EXPECT_NE(report.find("| LSTM | - | - | - | - |"), std::string::npos);
+  // Eight retrained models (LSTM twice, the map models three times each).
+  const std::string t2 = slurp(out + "/table2.csv");
+  EXPECT_EQ(testing::count_lines(t2), 1 + 8 * 7) << t2;
+  // The ratio sweep's points: the base model, the Table 2 model and the ones between.
+  EXPECT_EQ(testing::count_lines(slurp(out + "/ratio_sweep.csv")), 1 + static_cast<int>(plan.ratios.size()));
+
+  // A second run does no work and leaves every byte as it was.
+  const std::string t1 = slurp(out + "/table1.csv");
+  r = run_cli(cmd);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find(" 0 steps run"), std::string::npos) << r.out;
+  EXPECT_EQ(slurp(out + "/report.md"), report);
+  EXPECT_EQ(slurp(out + "/table1.csv"), t1);
+
+  // A damaged output is made again, with what depends on it, and nothing else.
+  {
+    std::ofstream(out + "/eval/severity/summary.json") << "{}";
+  }
+  r = run_cli(cmd);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  // The severity sweep again (same bytes, so the tables and figures stay), and the
+  // report, whose step timings changed.
+  EXPECT_NE(r.out.find(" 2 steps run"), std::string::npos) << r.out;
+  EXPECT_EQ(slurp(out + "/table1.csv"), t1);
+
+  // The example scene can be chosen.
+  const auto ex = nlohmann::json::parse(slurp(out + "/example.json"));
+  EXPECT_EQ(ex["panels"].size(), 1 + plan.study.size() + 2 * plan.study.size());
+  EXPECT_EQ(ex["panels"][0]["modes"].size(), 6u);
+}
+
+TEST_F(Reproduce, TakesGivenWeightsAndRefusesBadInput) {
+  TempDir run;
+  const std::string data = data_->path().string();
+  auto r = run_cli("reproduce --scale huge --data " + data + " --out " + run.file("a"));
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.err.find("--scale"), std::string::npos) << r.err;
+  r = run_cli("reproduce --data " + run.file("none") + " --out " + run.file("a"));
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.err.find(run.file("none")), std::string::npos) << r.err;
+  r = run_cli("reproduce --precision int4 --data " + data + " --out " + run.file("a"));
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.err.find("--precision"), std::string::npos) << r.err;
+  r = run_cli("reproduce --weights " + run.file("none") + " --data " + data + " --out " + run.file("a"));
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.err.find("--weights"), std::string::npos) << r.err;
+  // A bad --example fails at the example step, after the evaluations it does not need to redo.
+  r = run_cli("reproduce --quiet --no-plots --scale small --weights " + std::string(TRAJROBUST_SOURCE_DIR) +
+              "/models --example nonsense --data " + data + " --out " + run.file("b"));
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.err.find("--example"), std::string::npos) << r.err;
+  EXPECT_TRUE(std::filesystem::exists(run.file("b") + "/eval/base/summary.json"));
+  // The given base weights were copied, not trained.
+  EXPECT_TRUE(std::filesystem::exists(run.file("b") + "/steps/copy.base.motioncnn.json"));
+  EXPECT_FALSE(std::filesystem::exists(run.file("b") + "/steps/train.base.motioncnn.json"));
+}
+
+}  // namespace
+}  // namespace trajrobust
