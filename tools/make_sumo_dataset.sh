@@ -24,8 +24,9 @@ make_net rand --rand --rand.iterations 60 --rand.min-distance 60
 
 for name in grid spider rand; do
   net="$WORK/$name.net.xml"
-  /usr/bin/python3 "$TRIPS" -n "$net" -o "$WORK/$name.cars.xml" --period 1.2 -e "$END" --seed 11 --validate >/dev/null
-  /usr/bin/python3 "$TRIPS" -n "$net" -o "$WORK/$name.bikes.xml" --period 8 -e "$END" --seed 12 --vehicle-class bicycle \
+  # --validate routes the trips with duarouter; -r keeps its route file in WORK, not the current folder.
+  /usr/bin/python3 "$TRIPS" -n "$net" -o "$WORK/$name.cars.xml" -r "$WORK/$name.cars.rou.xml" --period 1.2 -e "$END" --seed 11 --validate >/dev/null
+  /usr/bin/python3 "$TRIPS" -n "$net" -o "$WORK/$name.bikes.xml" -r "$WORK/$name.bikes.rou.xml" --period 8 -e "$END" --seed 12 --vehicle-class bicycle \
     --prefix bike --validate >/dev/null
   /usr/bin/python3 "$TRIPS" -n "$net" -o "$WORK/$name.peds.xml" --period 4 -e "$END" --seed 13 --pedestrians --prefix ped >/dev/null
   sumo -n "$net" -r "$WORK/$name.cars.xml,$WORK/$name.bikes.xml,$WORK/$name.peds.xml" --step-length 0.1 --begin 0 \
