@@ -224,7 +224,15 @@ TEST_F(Reproduce, SmallScaleWritesEveryTableAndFigureThenRerunsNothing) {
   EXPECT_NE(r.out.find(" 2 steps run"), std::string::npos) << r.out;
   EXPECT_EQ(slurp(out + "/table1.csv"), t1);
 
-  // The example scene can be chosen.
+  // One thread gives the same bytes (training always runs on two libtorch threads,
+  // the evaluations are thread-independent).
+  const std::string one = run.file("one");
+  r = run_cli("reproduce --quiet --no-plots --threads 1 --scale small --data " + data_->path().string() + " --out " + one);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  for (const char* f : {"table1.csv", "table2.csv", "by_type.csv", "cross_perturbation.csv", "ratio_sweep.csv",
+                        "density_stats.csv", "densities.csv", "severity_heading_offset.csv", "example.json"})
+    EXPECT_EQ(slurp(one + "/" + f), slurp(out + "/" + f)) << f;
+
   const auto ex = nlohmann::json::parse(slurp(out + "/example.json"));
   EXPECT_EQ(ex["panels"].size(), 1 + plan.study.size() + 2 * plan.study.size());
   EXPECT_EQ(ex["panels"][0]["modes"].size(), 6u);

@@ -38,14 +38,12 @@ def save(fig, path):
     os.replace(tmp, path)
 
 
-def densities(run, comparison, title, out):
+def densities(run, plan, comparison, title, out):
     dens = [r for r in rows(os.path.join(run, "densities.csv")) if r["comparison"] == comparison]
     stats = {(r["model"], r["perturbation"]): r for r in rows(os.path.join(run, "density_stats.csv"))
              if r["comparison"] == comparison}
-    perts = []
-    for r in dens:
-        if r["perturbation"] not in perts:
-            perts.append(r["perturbation"])
+    present = {r["perturbation"] for r in dens}
+    perts = [p for p in plan["study"] if p in present]  # the study's order
     fig, axes = plt.subplots(1, max(1, len(perts)), figsize=(4.6 * max(1, len(perts)), 3.4), squeeze=False)
     for ax, p in zip(axes[0], perts or [None]):
         if p is None:
@@ -78,7 +76,7 @@ def densities(run, comparison, title, out):
         ax.set_xlabel("Δ minADE per trajectory (m)")
         ax.set_ylabel("density")
         ax.legend(fontsize=7)
-    fig.suptitle(title)
+    fig.suptitle(title, y=1.04)
     save(fig, out)
 
 
@@ -190,10 +188,10 @@ def main():
     run = sys.argv[1]
     with open(os.path.join(run, "plan.json")) as f:
         plan = json.load(f)
-    densities(run, "base", "Base models: Δ = perturbed − original input", os.path.join(run, "density_base.png"))
-    densities(run, "retrained", "Retrained models: Δ = perturbed − original input",
+    densities(run, plan, "base", "Base models: Δ = perturbed − original input", os.path.join(run, "density_base.png"))
+    densities(run, plan, "retrained", "Retrained models: Δ = perturbed − original input",
               os.path.join(run, "density_retrained.png"))
-    densities(run, "retrained_vs_base", "Original input: Δ = retrained − base model",
+    densities(run, plan, "retrained_vs_base", "Original input: Δ = retrained − base model",
               os.path.join(run, "density_retrained_vs_base.png"))
     examples(run, plan["study"])
     severity(run, plan)

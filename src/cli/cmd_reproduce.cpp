@@ -27,7 +27,7 @@ const CommandSpec kSpec{
      {"precision", "P", "the engine's arithmetic for every evaluation: int8 or fp32", "int8"},
      {"example", "SCENE:AGENT", "the scene and agent of the example figures", "picked from the numbers"},
      {"seed", "S", "seed of training and of the random perturbations", "1"},
-     {"threads", "N", "threads (0 = all cores)", "0"},
+     {"threads", "N", "threads of the evaluations (0 = all cores); training always uses 2, so results do not depend on N", "0"},
      {"no-plots", "", "skip the figures (they need python3-matplotlib)", ""},
      {"quiet", "", "no progress on stderr", ""}}};
 }  // namespace

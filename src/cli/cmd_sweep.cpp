@@ -44,16 +44,6 @@ const CommandSpec kSpec{
      {"no-plots", "", "skip the density plots (they need python3-matplotlib)", ""},
      {"quiet", "", "no progress on stderr", ""}}};
 
-void make_plots(const std::string& run) {
-  const char* py = std::getenv("TRAJROBUST_PYTHON");
-  const std::string python = py != nullptr && *py != '\0' ? py : "/usr/bin/python3";
-  const std::string script = std::string(TRAJROBUST_SOURCE_DIR) + "/tools/plot_density.py";
-  const std::string cmd = "MPLBACKEND=Agg '" + python + "' '" + script + "' '" + run + "' 2>&1";
-  if (std::system(cmd.c_str()) != 0)
-    throw Error(run + ": the density plots failed (" + cmd +
-                "); the other outputs are written; install python3-matplotlib or pass --no-plots");
-}
-
 }  // namespace
 
 int cmd_sweep(int argc, char** argv) {
@@ -109,7 +99,9 @@ int cmd_sweep(int argc, char** argv) {
   bool perturbed = false;
   for (const auto& p : cfg.perturbations) perturbed = perturbed || p.kind != PerturbationKind::kOriginal;
   const bool plots = !args->has("no-plots") && perturbed;
-  if (plots) make_plots(out);
+  if (plots)
+    run_plot_script(std::string(TRAJROBUST_SOURCE_DIR) + "/tools/plot_density.py", out,
+                    "the other outputs are written; install python3-matplotlib or pass --no-plots");
   std::cout << outputs.table_md << "\nwrote " << out << "/{summary.json,per_trajectory.csv,histograms.csv,table.md,run.json"
             << (plots ? ",density_delta.png" : "") << "} (" << reducer.size() << " trajectories, " << seconds
             << " s)\n";

@@ -3,6 +3,7 @@
 #include <unistd.h>
 
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 
@@ -28,6 +29,13 @@ void write_file_atomic(const std::string& path, const void* data, std::size_t si
     std::remove(tmp.c_str());
     fail(path, "cannot rename temporary file: " + ec.message());
   }
+}
+
+void run_plot_script(const std::string& script, const std::string& run, const std::string& hint) {
+  const char* py = std::getenv("TRAJROBUST_PYTHON");
+  const std::string python = py != nullptr && *py != '\0' ? py : "/usr/bin/python3";
+  const std::string cmd = "MPLBACKEND=Agg '" + python + "' '" + script + "' '" + run + "' 2>&1";
+  if (std::system(cmd.c_str()) != 0) throw Error(run + ": the figures failed (" + cmd + "); " + hint);
 }
 
 }  // namespace trajrobust

@@ -35,7 +35,7 @@ std::string metres(double v) {
 }
 std::string share(double v) {
   char t[32];
-  std::snprintf(t, sizeof t, "%.0f%%", 100.0 * v);
+  std::snprintf(t, sizeof t, v < 0.1 ? "%.1f%%" : "%.0f%%", 100.0 * v);
   return t;
 }
 

@@ -283,8 +283,11 @@ void write_report(const StudyLayout& L, const std::vector<StepRecord>& steps) {
   r << (cfg.weights_dir.empty() ? "The base models were trained on the original training data."
                                 : "The base models are the given weights in `" + cfg.weights_dir + "`.");
   r << " Training epochs per model at this scale:";
-  for (const auto& [m, e] : L.plan->epochs)
-    r << " " << display_model(m) << " " << (e > 0 ? std::to_string(e) : std::string("(architecture default)"));
+  for (std::size_t i = 0; i < L.plan->learned.size(); ++i) {
+    const std::string& m = L.plan->learned[i];
+    const int e = L.plan->epochs.count(m) ? L.plan->epochs.at(m) : 0;
+    r << (i ? ", " : " ") << display_model(m) << " " << (e > 0 ? std::to_string(e) : std::string("(its architecture's recipe)"));
+  }
   r << ". Every number below comes from the CSV files beside this report; definitions in docs/metrics.md and docs/study.md.\n\n";
 
   // Table 1, the study's layout.

@@ -11,6 +11,7 @@
 
 #include "src/study/study_internal.h"
 #include "trajrobust/error.h"
+#include "trajrobust/io.h"
 #include "trajrobust/model_config.h"
 #include "trajrobust/quantize.h"
 #include "trajrobust/shard.h"
@@ -47,6 +48,12 @@ namespace fs = std::filesystem;
 using json = nlohmann::ordered_json;
 using study::Steps;
 using study::StudyLayout;
+
+// libtorch's CPU convolution gradients are summed in a thread-dependent order, so
+// MotionCNN's weights differ in the last bits between thread counts. Training
+// always runs on this many threads, whatever --threads says, so a study is the
+// same bytes with any --threads (and on a machine with fewer cores, only slower).
+constexpr int kTrainThreads = 2;
 
 std::string ratio_text(double r) {
   char t[32];
@@ -204,7 +211,7 @@ class Study {
       tc.augment_ratio = ratio;
       tc.epochs = epochs;
       tc.seed = cfg_.seed;
-      tc.threads = cfg_.threads;
+      tc.threads = kTrainThreads;
       tc.data_label = cfg_.data + "/train";
       tc.epoch_done = [&](int epoch, double loss, double val, bool best, double secs) {
         char t[160];
@@ -266,11 +273,12 @@ class Study {
   }
 
   json eval_fingerprints() const {
+    std::vector<std::string> names;  // sorted: a directory's order is the file system's
+    for (const auto& e : fs::directory_iterator(cfg_.out + "/eval"))
+      if (fs::exists(e.path() / "summary.json")) names.push_back(e.path().filename().string());
+    std::sort(names.begin(), names.end());
     json j = json::object();
-    for (const auto& e : fs::directory_iterator(cfg_.out + "/eval")) {
-      const std::string s = e.path().string() + "/summary.json";
-      if (fs::exists(s)) j[e.path().filename().string()] = study::fingerprint(s);
-    }
+    for (const auto& n : names) j[n] = study::fingerprint(cfg_.out + "/eval/" + n + "/summary.json");
     return j;
   }
 
@@ -311,11 +319,7 @@ class Study {
     const std::string script = cfg_.tools_dir + "/plot_study.py";
     json recipe = {{"step", "figures"}, {"inputs", inputs}, {"script", study::fingerprint(script)}};
     steps_.run("figures", recipe, figure_files(), [&] {
-      const char* py = std::getenv("TRAJROBUST_PYTHON");
-      const std::string python = py != nullptr && *py != '\0' ? py : "/usr/bin/python3";
-      const std::string cmd = "MPLBACKEND=Agg '" + python + "' '" + script + "' '" + cfg_.out + "' 2>&1";
-      if (std::system(cmd.c_str()) != 0)
-        throw Error(cfg_.out + ": the figures failed (" + cmd + "); install python3-matplotlib or pass --no-plots");
+      run_plot_script(script, cfg_.out, "install python3-matplotlib or pass --no-plots");
     });
   }
 
