@@ -38,10 +38,11 @@ int cmd_reproduce(int argc, char** argv) {
   StudyConfig cfg;
   cfg.data = args->required("data");
   cfg.out = args->required("out");
-  const std::string scale = args->str("scale");
-  if (scale != "small" && scale != "default" && scale != "full")
-    throw UsageError("--scale: '" + scale + "' is not small, default or full");
-  cfg.scale = parse_study_scale(scale);
+  try {
+    cfg.scale = parse_study_scale(args->str("scale"));
+  } catch (const Error& e) {
+    throw UsageError(e.what());  // a bad flag value is a usage error (exit 2)
+  }
   if (args->has("weights")) cfg.weights_dir = args->str("weights");
   const std::string precision = args->str("precision");
   if (precision == "int8") cfg.precision = Precision::kInt8;

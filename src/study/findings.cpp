@@ -185,8 +185,7 @@ std::vector<Finding> study_findings(const StudyNumbers& n) {
 
   if (!n.retrained.empty()) {
     int pairs = 0, reduced = 0, nearly = 0, nh_pairs = 0, keeps = 0, halved = 0, cross = 0;
-    std::string missed, not_nearly, moved, kept_ev;
-    double worst_move = 0;
+    std::string missed, not_nearly, kept_ev;
     for (const auto& m : learned)
       for (const auto& p : n.perturbations) {
         const auto* r = c.ret(m, p, p);
@@ -204,7 +203,6 @@ std::vector<Finding> study_findings(const StudyNumbers& n) {
         const double change = 100.0 * (ro->min_ade - c.original(m)) / c.original(m);
         if (std::abs(change) <= kKeepsAccuracyPct) ++keeps;
         kept_ev += (kept_ev.empty() ? "" : ", ") + m + "/" + p + " " + pct(change);
-        worst_move = std::max(worst_move, std::abs(change));
         // Carry-over to the perturbations it was not trained on.
         for (const auto& [key, cell] : n.retrained) {
           const auto& [rm, rt, re] = key;
@@ -215,7 +213,6 @@ std::vector<Finding> study_findings(const StudyNumbers& n) {
           if (cell.pct_delta() <= 0.5 * bq->pct_delta()) ++halved;
         }
       }
-    (void)moved;
     if (pairs > 0) {
       add(out, "retraining with the perturbation reduces its degradation", reduced == pairs,
           std::to_string(reduced) + " of " + std::to_string(pairs) + " retrained models degrade less than their base model" +

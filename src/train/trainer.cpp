@@ -13,6 +13,7 @@
 #include <filesystem>
 #include <fstream>
 #include <numeric>
+#include <set>
 
 #include "kernels/rng_spec.h"
 #include "src/models/model_loading.h"
@@ -317,8 +318,10 @@ TrainResult train_model(const TrainConfig& cfg) {
   // Minibatches draw scenes at random: keep every scene's road index (built on
   // first use) for the run instead of rebuilding it for nearly every sample.
   std::size_t scenes = 0;
-  for (const auto& list : {cfg.train, cfg.val})
-    for (const auto& p : list) scenes += Shard::open(p)->num_scenes();
+  std::set<const Shard*> shards;
+  for (const auto* samples : {&train, &val})
+    for (const auto& s : *samples)
+      if (shards.insert(s.shard.get()).second) scenes += s.shard->num_scenes();
   struct CacheGuard {
     explicit CacheGuard(std::size_t n) { set_road_scene_cache(n); }
     ~CacheGuard() { set_road_scene_cache(kDefaultRoadSceneCache); }
