@@ -45,6 +45,10 @@ struct DeltaStats {
 void check_histogram(const ReducerOptions& options);
 int histogram_bins(const ReducerOptions& options);
 DeltaStats delta_stats(const std::vector<double>& deltas, const ReducerOptions& options);
+// One histogram in histograms.csv's layout (docs/outputs.md): `prefix` then
+// "bin_lo,bin_hi,count" for the underflow, every bin and the overflow.
+std::string histogram_csv_rows(const std::string& prefix, const ReducerOptions& options, uint64_t underflow,
+                               const std::vector<uint64_t>& counts, uint64_t overflow);
 // numpy's default ("linear") percentile of sorted values; NaN when empty.
 double percentile(const std::vector<double>& sorted, double q);
 

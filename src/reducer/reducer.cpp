@@ -72,6 +72,17 @@ DeltaStats delta_stats(const std::vector<double>& deltas, const ReducerOptions& 
   return s;
 }
 
+std::string histogram_csv_rows(const std::string& prefix, const ReducerOptions& o, uint64_t underflow,
+                               const std::vector<uint64_t>& counts, uint64_t overflow) {
+  std::ostringstream out;
+  out << prefix << "-inf," << fmt(o.hist_lo) << "," << underflow << "\n";
+  for (std::size_t b = 0; b < counts.size(); ++b)
+    out << prefix << fmt(o.hist_lo + static_cast<double>(b) * o.bin_width) << ","
+        << fmt(std::min(o.hist_hi, o.hist_lo + static_cast<double>(b + 1) * o.bin_width)) << "," << counts[b] << "\n";
+  out << prefix << fmt(o.hist_hi) << ",inf," << overflow << "\n";
+  return out.str();
+}
+
 Reducer::Reducer(std::vector<ReducerColumn> models, std::vector<ReducerColumn> perturbations, ReducerOptions options)
     : models_(std::move(models)), perts_(std::move(perturbations)), options_(options) {
   if (perts_.empty() || perts_[0].name != "original") throw Error("internal: the reducer's first perturbation must be original");
@@ -217,11 +228,7 @@ RunOutputs Reducer::render(const std::string& config_json) const {
       table[mi][pi] = r;
 
       const std::string prefix = models_[mi].name + "," + perts_[pi].name + ",";
-      hist << prefix << "-inf," << fmt(options_.hist_lo) << "," << underflow << "\n";
-      for (int b = 0; b < bins; ++b)
-        hist << prefix << fmt(options_.hist_lo + b * options_.bin_width) << ","
-             << fmt(std::min(options_.hist_hi, options_.hist_lo + (b + 1) * options_.bin_width)) << "," << counts[b] << "\n";
-      hist << prefix << fmt(options_.hist_hi) << ",inf," << overflow << "\n";
+      hist << histogram_csv_rows(prefix, options_, underflow, counts, overflow);
     }
   }
   summary["results"] = results;

@@ -55,11 +55,13 @@ Loaded load(const StudyLayout& L) {
   Loaded d;
   d.base = load_eval(L.eval_dir("base"));
   d.severity = load_eval(L.eval_dir("severity"));
+  std::map<std::string, std::map<std::pair<std::string, int>, double>> base_original;  // per model, read once
   for (const auto& [p, models] : L.retrained_in_order()) {
     d.retrained[p] = load_eval(L.eval_dir(p));
     for (const auto& m : models) {
-      std::map<std::pair<std::string, int>, double> base;
-      for (const auto& t : load_trajectories(L.eval_dir("base"), m, "original")) base[{t.scenario_id, t.agent_id}] = t.min_ade;
+      auto& base = base_original[m];
+      if (base.empty())
+        for (const auto& t : load_trajectories(L.eval_dir("base"), m, "original")) base[{t.scenario_id, t.agent_id}] = t.min_ade;
       std::vector<double> deltas;
       for (const auto& t : load_trajectories(L.eval_dir(p), m, "original")) {
         const auto it = base.find({t.scenario_id, t.agent_id});
@@ -115,16 +117,6 @@ std::string row(std::initializer_list<std::string> fields) {
 }
 
 std::string severity_file(const SeverityCurve& c) { return "severity_" + c.name + ".csv"; }
-
-void histogram_rows(std::ostringstream& out, const std::string& prefix, double lo, double width, uint64_t under,
-                    const std::vector<uint64_t>& counts, uint64_t over) {
-  const ReducerOptions o;
-  out << prefix << "-inf," << f(lo) << "," << under << "\n";
-  for (std::size_t b = 0; b < counts.size(); ++b)
-    out << prefix << f(lo + static_cast<double>(b) * width) << "," << f(std::min(o.hist_hi, lo + static_cast<double>(b + 1) * width))
-        << "," << counts[b] << "\n";
-  out << prefix << f(o.hist_hi) << ",inf," << over << "\n";
-}
 
 }  // namespace
 
@@ -247,8 +239,11 @@ void write_tables(const StudyLayout& L) {
   auto from_summary = [&](const std::string& comparison, const EvalResult& e, const std::string& m, const std::string& p) {
     const auto& r = e.at(m, p);
     const auto& h = r["histogram"];
-    histogram_rows(dens, comparison + "," + m + "," + p + ",", h["bin_lo"].get<double>(), h["bin_width"].get<double>(),
-                   h["underflow"].get<uint64_t>(), h["counts"].get<std::vector<uint64_t>>(), h["overflow"].get<uint64_t>());
+    ReducerOptions bins;
+    bins.hist_lo = h["bin_lo"].get<double>();
+    bins.bin_width = h["bin_width"].get<double>();
+    dens << histogram_csv_rows(comparison + "," + m + "," + p + ",", bins, h["underflow"].get<uint64_t>(),
+                               h["counts"].get<std::vector<uint64_t>>(), h["overflow"].get<uint64_t>());
     stats << row({comparison, m, p, std::to_string(r.value("count", 0)), f(e.number(m, p, "median_delta")),
                   f(e.number(m, p, "p25_delta")), f(e.number(m, p, "p75_delta")), f(e.number(m, p, "share_improved"))});
   };
@@ -262,7 +257,7 @@ void write_tables(const StudyLayout& L) {
   for (const auto& [p, models] : L.retrained_in_order())
     for (const auto& m : models) {
       const DeltaStats& s = d.vs_base.at({m, p});
-      histogram_rows(dens, "retrained_vs_base," + m + "," + p + ",", o.hist_lo, o.bin_width, s.underflow, s.counts, s.overflow);
+      dens << histogram_csv_rows("retrained_vs_base," + m + "," + p + ",", o, s.underflow, s.counts, s.overflow);
       stats << row({"retrained_vs_base", m, p, std::to_string(s.count), f(s.median), f(s.p25), f(s.p75), f(s.share_improved)});
     }
   put("densities.csv", dens.str());

@@ -22,10 +22,15 @@ namespace trajrobust {
 
 namespace study {
 
+std::vector<Perturbation> StudyLayout::evaluated() const {
+  std::vector<Perturbation> v = plan->study;
+  v.insert(v.end(), plan->unseen.begin(), plan->unseen.end());
+  return v;
+}
+
 std::vector<std::string> StudyLayout::eval_perturbations() const {
   std::vector<std::string> out;
-  for (const auto& p : plan->study) out.push_back(p.label);
-  for (const auto& p : plan->unseen) out.push_back(p.label);
+  for (const auto& p : evaluated()) out.push_back(p.label);
   return out;
 }
 
@@ -88,7 +93,7 @@ class Study {
       o.weights_dir = layout_.model_dir("base");
       layout_.uses[m] = make_predictor(m, o)->uses();
     }
-    const auto evals = eval_list();
+    const auto evals = layout_.evaluated();
     evaluate("base", "base", layout_.models, evals);
 
     // Retraining: each learned model on original data plus a copy perturbed by each
@@ -145,12 +150,6 @@ class Study {
   }
 
  private:
-  std::vector<Perturbation> eval_list() const {
-    std::vector<Perturbation> v = plan_.study;
-    v.insert(v.end(), plan_.unseen.begin(), plan_.unseen.end());
-    return v;
-  }
-
   std::string rel_weights(const std::string& variant, const std::string& model, bool int8) const {
     return "models/" + variant + "/" + model + (int8 ? ".int8" : "") + ".safetensors";
   }
@@ -311,11 +310,17 @@ class Study {
     return f;
   }
 
-  void figures() {
-    if (!cfg_.plots) return;
+  // What the figures and the report are drawn from: the tables and the example.
+  json table_fingerprints() const {
     json inputs = json::object();
     for (const auto& f : study::table_files(layout_)) inputs[f] = study::fingerprint(abs(f));
     inputs["example.json"] = study::fingerprint(abs("example.json"));
+    return inputs;
+  }
+
+  void figures() {
+    if (!cfg_.plots) return;
+    const json inputs = table_fingerprints();
     const std::string script = cfg_.tools_dir + "/plot_study.py";
     json recipe = {{"step", "figures"}, {"inputs", inputs}, {"script", study::fingerprint(script)}};
     steps_.run("figures", recipe, figure_files(), [&] {
@@ -327,9 +332,7 @@ class Study {
     // The report lists the time of every step before it, so it is remade when one ran again.
     json timings = json::object();
     for (const auto& s : steps_.records()) timings[s.name] = s.seconds;
-    json inputs = json::object();
-    for (const auto& f : study::table_files(layout_)) inputs[f] = study::fingerprint(abs(f));
-    inputs["example.json"] = study::fingerprint(abs("example.json"));
+    const json inputs = table_fingerprints();
     json recipe = {{"step", "report"}, {"inputs", inputs}, {"evaluations", eval_fingerprints()},
                    {"timings", timings}, {"plots", cfg_.plots}, {"version", TRAJROBUST_VERSION}};
     const auto records = steps_.records();

@@ -28,7 +28,8 @@ struct StudyLayout {
   std::vector<RatioPoint> ratios;
   // `retrained` in the study's perturbation order.
   std::vector<std::pair<std::string, std::vector<std::string>>> retrained_in_order() const;
-  std::vector<std::string> eval_perturbations() const;  // the study's three, then the unseen ones
+  std::vector<Perturbation> evaluated() const;          // the study's three, then the unseen ones
+  std::vector<std::string> eval_perturbations() const;  // their labels
   std::string eval_dir(const std::string& eval) const { return run + "/eval/" + eval; }
   std::string model_dir(const std::string& variant) const { return run + "/models/" + variant; }
   bool model_uses(const std::string& model, const Perturbation& p) const;
