@@ -100,7 +100,9 @@ TEST_F(ExternalSweep, ExternalRowsJoinTheBuiltInOnesAndARerunReusesThem) {
   std::vector<std::string> row;
   while (csv.next(row)) {
     ++rows[row[cm]];
-    if (row[cm] == "xcv" && row[cp] == "missing_road" && row[cs] == "1") EXPECT_EQ(std::stod(row[cd]), 0.0) << "the road moved CV";
+    if (row[cm] == "xcv" && row[cp] == "missing_road" && row[cs] == "1") {
+      EXPECT_EQ(std::stod(row[cd]), 0.0) << "the road moved CV";
+    }
   }
   EXPECT_GT(rows["xcv"], 0);
   EXPECT_EQ(rows["xcv"], rows["cv"]) << "one row per trajectory and perturbation for each model";

@@ -7,6 +7,9 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <optional>
+#include <random>
+#include <set>
 #include <nlohmann/json.hpp>
 #include <sstream>
 
@@ -252,6 +255,91 @@ TEST_F(Score, BadFlagsAndCorruptFilesGetOneLine) {
     EXPECT_EQ(testing::count_lines(r.err), 1) << args << "\n" << r.err;
     EXPECT_NE(r.err.find(expect), std::string::npos) << args << "\n" << r.err;
   }
+}
+
+// Predictions with several modes of varied errors and confidences, so every
+// Waymo metric (mAP's global ranking included) has something to rank.
+std::vector<ScenarioPrediction> varied_predictions(const std::string& data, uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> offset(-4.f, 4.f), conf(0.f, 1.f);
+  std::map<std::string, ScenarioPrediction> by_scenario;
+  for (const auto& [key, t] : truths(data)) {
+    auto& sp = by_scenario[key.first];
+    sp.scenario_id = key.first;
+    ObjectPrediction o;
+    o.object_id = key.second;
+    const int modes = 1 + static_cast<int>(rng() % 6);
+    for (int m = 0; m < modes; ++m) {
+      PredictedTrajectory tr;
+      tr.confidence = m == 1 ? o.trajectories[0].confidence : conf(rng);  // a tie, too
+      const float dx = offset(rng), dy = offset(rng) * 0.3f;
+      for (int i = 0; i < 16; ++i) {
+        const int step = 15 + 5 * i;
+        tr.x.push_back(t.x[step] + dx * static_cast<float>(i + 1) / 16);
+        tr.y.push_back(t.y[step] + dy * static_cast<float>(i + 1) / 16);
+      }
+      o.trajectories.push_back(tr);
+    }
+    sp.objects.push_back(o);
+  }
+  std::vector<ScenarioPrediction> out;
+  for (auto& [id, sp] : by_scenario) out.push_back(sp);
+  return out;
+}
+
+// Waymo's metrics are accumulated over the whole dataset and computed once at
+// the end (mAP ranks every object's confidences together), so no output
+// depends on how the targets are batched or in which order shards arrive.
+// (Waymo's users who computed mAP per batch got 0.07 against the server's 0.44.)
+TEST_F(Score, WaymoMetricsAreTheSameInOneBatchOrMany) {
+  write(dir_->file("v_orig.bin"), encode_submission(varied_predictions(data(), 1)));
+  write(dir_->file("v_late.bin"), encode_submission(varied_predictions(data(), 2)));
+  ScoreConfig cfg;
+  cfg.shards = list_shards({data()});
+  cfg.model = "mine";
+  cfg.predictions = {{parse_perturbation("original"), dir_->file("v_orig.bin")},
+                     {parse_perturbation("late_detection"), dir_->file("v_late.bin")}};
+  cfg.batch_size = 1024;  // every target of the data in one batch
+  const std::string one = run_score(cfg).reducer.render(describe_score(cfg)).summary_json;
+  const auto summary = nlohmann::json::parse(one);
+  const auto& w = summary["results"][0]["waymo"];
+  const auto& veh = w["by_object_type"]["vehicle"]["8s"];
+  ASSERT_GT(veh["objects"].get<int>(), 5);
+  EXPECT_GT(veh["map"].get<double>(), 0.0);
+  EXPECT_LT(veh["map"].get<double>(), 1.0);
+  EXPECT_GE(veh["soft_map"].get<double>(), veh["map"].get<double>()) << "soft mAP only drops false positives";
+  EXPECT_TRUE(w["overall"]["overlap_rate"].is_number());
+  for (const int batch : {1, 4, 64}) {
+    cfg.batch_size = batch;
+    EXPECT_EQ(run_score(cfg).reducer.render(describe_score(cfg)).summary_json, one) << "batch " << batch;
+  }
+  // Shards scored separately, in reverse order, each with its own scenarios' predictions, and merged.
+  const auto shards = cfg.shards;
+  ASSERT_GT(shards.size(), 1u);
+  const auto all_orig = varied_predictions(data(), 1), all_late = varied_predictions(data(), 2);
+  std::optional<Reducer> merged;
+  for (std::size_t i = shards.size(); i-- > 0;) {
+    std::set<std::string> ids;
+    const auto sh = Shard::open(shards[i]);
+    for (uint32_t sc = 0; sc < sh->num_scenes(); ++sc) ids.insert(std::string(sh->scene(sc).scenario_id()));
+    auto only = [&](const std::vector<ScenarioPrediction>& all) {
+      std::vector<ScenarioPrediction> out;
+      for (const auto& sp : all)
+        if (ids.count(sp.scenario_id)) out.push_back(sp);
+      return out;
+    };
+    const std::string o = dir_->file("v_orig_" + std::to_string(i) + ".bin"), l = dir_->file("v_late_" + std::to_string(i) + ".bin");
+    write(o, encode_submission(only(all_orig)));
+    write(l, encode_submission(only(all_late)));
+    ScoreConfig part = cfg;
+    part.shards = {shards[i]};
+    part.predictions[0].path = o;
+    part.predictions[1].path = l;
+    auto r = run_score(part).reducer;
+    if (merged) merged->merge(r);
+    else merged.emplace(std::move(r));
+  }
+  EXPECT_EQ(merged->render(describe_score(cfg)).summary_json, one);
 }
 
 // The full loop of an external model: export -> tools/external_cv.py (Waymo's

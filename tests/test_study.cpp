@@ -243,6 +243,53 @@ TEST_F(Reproduce, SmallScaleWritesEveryTableAndFigureThenRerunsNothing) {
   EXPECT_EQ(ex["panels"][0]["modes"].size(), 6u);
 }
 
+// An external model in the study: Table 1, the Figure 3 densities and the
+// severity curves hold its rows; Table 2 does not, and the report says why.
+TEST_F(Reproduce, AnExternalModelJoinsTable1TheDensitiesAndTheSeverityCurves) {
+  const std::string protos = std::string(TRAJROBUST_SOURCE_DIR) + "/../shared/womd-protos";
+  if (!std::filesystem::exists(protos))
+    GTEST_SKIP() << "Waymo's .proto files are not here (" << protos << "): ../shared is absent on this machine";
+  TempDir run;
+  const std::string out = run.file("run");
+  const std::string cmd = "reproduce --quiet --no-plots --scale small --weights " + std::string(TRAJROBUST_SOURCE_DIR) +
+                          "/models --data " + data_->path().string() + " --out " + out +
+                          " --external \"xcv=/usr/bin/python3 " + TRAJROBUST_SOURCE_DIR + "/tools/external_cv.py --in {in} --out {out} --protos " +
+                          protos + "\"";
+  auto r = run_cli(cmd);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto rows_of = [](const std::string& csv, const std::string& model) {
+    std::vector<std::string> rows;
+    std::istringstream in(csv);
+    for (std::string line; std::getline(in, line);)
+      if (line.rfind(model + ",", 0) == 0) rows.push_back(line);
+    return rows;
+  };
+  const StudyPlan plan = make_study_plan(StudyScale::kSmall);
+  const std::string t1 = slurp(out + "/table1.csv");
+  EXPECT_EQ(rows_of(t1, "xcv").size(), rows_of(t1, "cv").size()) << t1;
+  for (const auto& line : rows_of(t1, "xcv"))
+    if (line.rfind("xcv,missing_road,", 0) == 0) {
+      EXPECT_NE(line.find(",0,0,"), std::string::npos) << "CV does not see the road: " << line;
+    }
+  EXPECT_TRUE(rows_of(slurp(out + "/table2.csv"), "xcv").empty());
+  for (const auto& c : plan.severity) EXPECT_FALSE(rows_of(slurp(out + "/severity_" + c.name + ".csv"), "xcv").empty()) << c.name;
+  const std::string dens = slurp(out + "/density_stats.csv");
+  EXPECT_NE(dens.find("base,xcv,late_detection"), std::string::npos) << dens;
+  const std::string report = slurp(out + "/report.md");
+  EXPECT_NE(report.find("| xcv |"), std::string::npos);
+  EXPECT_NE(report.find("`xcv` is not in this table"), std::string::npos) << report;
+  // The findings are about the study's own models: the same as without the external one.
+  EXPECT_EQ(report.find("xcv", report.find("## The study's findings")), report.find("xcv", report.find("## Per-trajectory change")));
+  // A rerun does nothing, and the model is not run again.
+  r = run_cli(cmd);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find(" 0 steps run"), std::string::npos) << r.out;
+  // A built-in model's name is refused.
+  r = run_cli("reproduce --scale small --data " + data_->path().string() + " --out " + run.file("b") + " --external cv=true");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("--external cv"), std::string::npos) << r.err;
+}
+
 TEST_F(Reproduce, TakesGivenWeightsAndRefusesBadInput) {
   TempDir run;
   const std::string data = data_->path().string();

@@ -6,6 +6,7 @@
 
 #include "trajrobust/batch.h"
 #include "trajrobust/predictor.h"
+#include "trajrobust/waymo_metrics.h"
 
 namespace trajrobust {
 
@@ -31,6 +32,7 @@ struct TrajectoryMetrics {
   std::array<int8_t, kHorizons.size()> miss{};    // 1 miss, 0 hit, -1 ground truth invalid at the horizon
   uint8_t valid_future = 0;                       // valid ground-truth steps
   bool scored = false;                            // false: excluded (no valid future step, or nothing observed)
+  WaymoObjectMetrics waymo;                       // compute_waymo_metrics (waymo_metrics.h)
 };
 
 float miss_threshold_scale(float speed);

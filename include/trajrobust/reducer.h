@@ -17,6 +17,7 @@ struct TrajectoryKey {
   std::string scenario_id;
   int32_t agent_id = 0;
   uint8_t type = 0;
+  uint8_t trajectory_type = kUnclassified;  // classify_track of the ground truth (waymo_metrics.h)
 };
 
 struct ReducerOptions {

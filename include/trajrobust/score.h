@@ -29,6 +29,7 @@ struct ScoreConfig {
   MetricCompat compat = MetricCompat::kStandard;
   ReducerOptions reducer;
   bool allow_missing = false;                 // score what is there instead of failing on a missing prediction
+  int batch_size = kDefaultBatchSize;         // targets per batch (no output depends on it)
 };
 
 // At most this many trajectories per object, ranked by confidence (the challenge's limit).

@@ -19,6 +19,7 @@
 
 #include "trajrobust/perturbation.h"
 #include "trajrobust/predictor.h"
+#include "trajrobust/sweep.h"
 
 namespace trajrobust {
 
@@ -65,6 +66,11 @@ struct StudyConfig {
   bool plots = true;         // figures through tools_dir/plot_study.py (python3-matplotlib)
   std::string tools_dir;     // the project's tools/ folder
   std::function<void(const std::string&)> log;  // one line per step
+  // Models outside trajrobust (docs/external-models.md): in Table 1, the Figure 3
+  // densities and the severity curves; not in Table 2 (they cannot be retrained here).
+  std::vector<ExternalModel> external;
+  std::string external_format = "scenario";
+  double external_timeout_seconds = 0;
 };
 
 struct StudyResult {

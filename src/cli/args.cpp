@@ -7,6 +7,9 @@
 #include <iostream>
 #include <sstream>
 
+#include "trajrobust/error.h"
+#include "trajrobust/external.h"
+
 namespace trajrobust::cli {
 
 std::vector<std::string> split_commas(const std::string& s) {
@@ -144,6 +147,24 @@ std::string Args::choice(const std::string& flag, std::initializer_list<std::str
     ++i;
   }
   throw UsageError("--" + flag + ": '" + s + "' is not " + list);
+}
+
+std::vector<std::pair<std::string, std::string>> external_commands(const Args& args) {
+  std::vector<std::pair<std::string, std::string>> out;
+  for (const auto& e : args.all("external")) {
+    const auto eq = e.find('=');
+    if (eq == std::string::npos || eq == 0 || eq + 1 == e.size()) throw UsageError("--external: '" + e + "' is not NAME=CMD");
+    const std::string name = e.substr(0, eq);
+    for (const auto& [n, c] : out)
+      if (n == name) throw UsageError("--external: '" + name + "' given twice");
+    try {
+      split_command(e.substr(eq + 1), "--external " + name);
+    } catch (const Error& err) {
+      throw UsageError(err.what());
+    }
+    out.emplace_back(name, e.substr(eq + 1));
+  }
+  return out;
 }
 
 }  // namespace trajrobust::cli

@@ -63,4 +63,8 @@ std::string help_text(const CommandSpec& spec);
 // "a,b,c" -> {"a", "b", "c"} (empty items kept, so callers can reject them).
 std::vector<std::string> split_commas(const std::string& s);
 
+// Every `--external NAME=CMD`, in the order given, each command checked to split
+// into words (external.h); a malformed or repeated one is a UsageError.
+std::vector<std::pair<std::string, std::string>> external_commands(const Args& args);
+
 }  // namespace trajrobust::cli

@@ -1,5 +1,6 @@
 #include <unistd.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <iostream>
 
@@ -29,6 +30,9 @@ const CommandSpec kSpec{
      {"example", "SCENE:AGENT", "the scene and agent of the example figures", "picked from the numbers"},
      {"seed", "S", "seed of training and of the random perturbations", "1"},
      {"threads", "N", "threads of the evaluations (0 = all cores); training always uses 2, so results do not depend on N", "0"},
+     {"external", "NAME=CMD", "an external model in Table 1, the densities and the severity curves, {in} and {out} filled in (repeatable; docs/external-models.md)", "", true},
+     {"external-format", "F", "what external commands read: scenario or tf_example records", "scenario"},
+     {"external-timeout", "S", "seconds each external command may run (0: no limit)", "0"},
      {"no-plots", "", "skip the figures (they need python3-matplotlib)", ""},
      {"quiet", "", "no progress on stderr", ""}}};
 }  // namespace
@@ -54,6 +58,14 @@ int cmd_reproduce(int argc, char** argv) {
   cfg.seed = args->seed("seed");
   cfg.threads = static_cast<int>(args->integer("threads", 0, 1024));
   cfg.plots = !args->has("no-plots");
+  for (auto& [name, command] : external_commands(*args)) {
+    const auto builtin = model_names();
+    if (std::find(builtin.begin(), builtin.end(), name) != builtin.end())
+      throw UsageError("--external " + name + ": a built-in model has that name");
+    cfg.external.push_back({name, command});
+  }
+  cfg.external_format = args->choice("external-format", {"scenario", "tf_example"});
+  cfg.external_timeout_seconds = args->number("external-timeout", false);
   cfg.tools_dir = tools_dir();
   const bool quiet = args->has("quiet");
   cfg.log = [quiet](const std::string& line) {

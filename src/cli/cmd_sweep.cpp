@@ -60,11 +60,7 @@ int cmd_sweep(int argc, char** argv) {
   const std::string data = args->required("data");
   const std::string out = args->required("out");
   std::map<std::string, std::string> commands;  // --external NAME=CMD
-  for (const auto& e : args->all("external")) {
-    const auto eq = e.find('=');
-    if (eq == std::string::npos || eq == 0 || eq + 1 == e.size()) throw UsageError("--external: '" + e + "' is not NAME=CMD");
-    if (!commands.emplace(e.substr(0, eq), e.substr(eq + 1)).second) throw UsageError("--external: '" + e.substr(0, eq) + "' given twice");
-  }
+  for (auto& [name, command] : external_commands(*args)) commands.emplace(name, command);
   std::vector<std::string> seen;
   for (const auto& m : split_commas(args->str("models"))) {
     if (m.empty()) throw UsageError("--models: empty model name in '" + args->str("models") + "'");
@@ -74,11 +70,6 @@ int cmd_sweep(int argc, char** argv) {
       const std::string name = m.substr(4);
       const auto it = commands.find(name);
       if (it == commands.end()) throw UsageError("--models: '" + m + "' needs --external " + name + "=CMD");
-      try {
-        split_command(it->second, "--external " + name);
-      } catch (const Error& e) {
-        throw UsageError(e.what());
-      }
       cfg.external.push_back({name, it->second});
       commands.erase(it);
     } else {

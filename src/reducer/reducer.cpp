@@ -11,6 +11,7 @@
 #include "trajrobust/csv.h"
 #include "trajrobust/error.h"
 #include "trajrobust/types.h"
+#include "trajrobust/waymo_metrics.h"
 
 namespace trajrobust {
 
@@ -27,6 +28,65 @@ nlohmann::ordered_json number(double v) { return std::isfinite(v) ? nlohmann::or
 
 constexpr double kBinEdgeSlack = 1e-9;
 constexpr AgentType kReportedTypes[] = {AgentType::kVehicle, AgentType::kPedestrian, AgentType::kCyclist};
+constexpr const char* kWaymoFields[] = {"min_ade", "min_fde", "miss_rate", "overlap_rate", "map", "soft_map"};
+
+nlohmann::ordered_json bundle_json(const WaymoBundle& b) {
+  const double v[] = {b.min_ade, b.min_fde, b.miss_rate, b.overlap_rate, b.map, b.soft_map};
+  nlohmann::ordered_json j;
+  j["objects"] = b.objects;
+  for (std::size_t i = 0; i < std::size(kWaymoFields); ++i) j[kWaymoFields[i]] = number(v[i]);
+  return j;
+}
+
+// summary.json's "waymo" of one (model, perturbation): Waymo's metric set per
+// object type and per trajectory type at each horizon, the mean over the object
+// types that have objects at each horizon, and the mean of those over the
+// horizons (the leaderboard's way; docs/metrics.md).
+nlohmann::ordered_json waymo_json(const WaymoAccumulator& acc) {
+  nlohmann::ordered_json by_type, by_tt, average, overall;
+  std::array<std::array<double, std::size(kWaymoFields)>, kHorizons.size()> mean{};
+  std::array<int, kHorizons.size()> types{};
+  for (AgentType t : kReportedTypes) {
+    const auto bundles = acc.by_object_type(t);
+    nlohmann::ordered_json j;
+    for (std::size_t h = 0; h < kHorizons.size(); ++h) {
+      j[kHorizons[h].label] = bundle_json(bundles[h]);
+      if (bundles[h].objects == 0) continue;
+      const double v[] = {bundles[h].min_ade, bundles[h].min_fde, bundles[h].miss_rate, bundles[h].overlap_rate,
+                          bundles[h].map, bundles[h].soft_map};
+      for (std::size_t i = 0; i < std::size(kWaymoFields); ++i) mean[h][i] += std::isfinite(v[i]) ? v[i] : 0.0;
+      ++types[h];
+    }
+    by_type[std::string(agent_type_name(t))] = j;
+  }
+  for (int i = 0; i <= kTrajectoryTypeCount; ++i) {
+    const uint8_t tt = i < kTrajectoryTypeCount ? static_cast<uint8_t>(i) : kUnclassified;
+    const auto bundles = acc.by_trajectory_type(tt);
+    nlohmann::ordered_json j;
+    for (std::size_t h = 0; h < kHorizons.size(); ++h) j[kHorizons[h].label] = bundle_json(bundles[h]);
+    by_tt[std::string(trajectory_type_name(tt))] = j;
+  }
+  std::array<double, std::size(kWaymoFields)> over{};
+  int horizons = 0;
+  for (std::size_t h = 0; h < kHorizons.size(); ++h) {
+    nlohmann::ordered_json j;
+    j["object_types"] = types[h];
+    for (std::size_t i = 0; i < std::size(kWaymoFields); ++i)
+      j[kWaymoFields[i]] = number(types[h] ? mean[h][i] / types[h] : std::nan(""));
+    average[kHorizons[h].label] = j;
+    if (!types[h]) continue;
+    for (std::size_t i = 0; i < std::size(kWaymoFields); ++i) over[i] += mean[h][i] / types[h];
+    ++horizons;
+  }
+  for (std::size_t i = 0; i < std::size(kWaymoFields); ++i)
+    overall[kWaymoFields[i]] = number(horizons ? over[i] / horizons : std::nan(""));
+  nlohmann::ordered_json w;
+  w["overall"] = overall;
+  w["average"] = average;
+  w["by_object_type"] = by_type;
+  w["by_trajectory_type"] = by_tt;
+  return w;
+}
 
 }  // namespace
 
@@ -97,6 +157,7 @@ const std::vector<std::string>& per_trajectory_columns() {
     for (const auto& h : kHorizons) c.push_back("min_fde_" + std::string(h.label));
     for (const auto& h : kHorizons) c.push_back("miss_" + std::string(h.label));
     c.push_back("valid_future_steps");
+    c.push_back("trajectory_type");
     return c;
   }();
   return columns;
@@ -200,6 +261,8 @@ RunOutputs Reducer::render(const std::string& config_json) const {
         double fde = 0, fde_orig = 0;
       };
       std::array<HorizonAcc, kHorizons.size()> by_h{};
+      std::array<TypeAcc, kTrajectoryTypeCount + 1> by_tt{};  // the last: unclassified
+      WaymoAccumulator waymo;
       for (std::size_t t : order) {
         const auto& p = at(t, mi, pi);
         const auto& o = at(t, mi, 0);
@@ -215,6 +278,11 @@ RunOutputs Reducer::render(const std::string& config_json) const {
         ++ta.n;
         ta.sum += p.min_ade;
         ta.sum_orig += o.min_ade;
+        auto& tt = by_tt[std::min<std::size_t>(keys_[t].trajectory_type, kTrajectoryTypeCount)];
+        ++tt.n;
+        tt.sum += p.min_ade;
+        tt.sum_orig += o.min_ade;
+        waymo.add(keys_[t].type, keys_[t].trajectory_type, p);
         for (std::size_t h = 0; h < kHorizons.size(); ++h) {
           if (p.miss[h] >= 0) {
             ++by_h[h].n;
@@ -261,6 +329,18 @@ RunOutputs Reducer::render(const std::string& config_json) const {
                                                     {"pct_delta", number(mo > 0 ? 100.0 * (m - mo) / mo : std::nan(""))}};
       }
       r["by_type"] = types;
+      nlohmann::ordered_json ttypes;
+      for (std::size_t i = 0; i <= kTrajectoryTypeCount; ++i) {
+        const auto& ta = by_tt[i];
+        const double m = ta.n ? ta.sum / ta.n : std::nan(""), mo = ta.n ? ta.sum_orig / ta.n : std::nan("");
+        ttypes[std::string(trajectory_type_name(i < kTrajectoryTypeCount ? static_cast<uint8_t>(i) : kUnclassified))] = {
+            {"count", ta.n},
+            {"min_ade", number(m)},
+            {"min_ade_original", number(mo)},
+            {"delta", number(m - mo)},
+            {"pct_delta", number(mo > 0 ? 100.0 * (m - mo) / mo : std::nan(""))}};
+      }
+      r["by_trajectory_type"] = ttypes;
       nlohmann::ordered_json horizons;
       for (std::size_t h = 0; h < kHorizons.size(); ++h) {
         const auto& a = by_h[h];
@@ -272,6 +352,7 @@ RunOutputs Reducer::render(const std::string& config_json) const {
             {"miss_rate_original", number(a.n_orig ? static_cast<double>(a.miss_orig) / a.n_orig : std::nan(""))}};
       }
       r["by_horizon"] = horizons;
+      r["waymo"] = waymo_json(waymo);
       r["histogram"] = {{"bin_lo", options_.hist_lo}, {"bin_width", options_.bin_width}, {"underflow", underflow},
                         {"overflow", overflow}, {"counts", counts}};
       results.push_back(r);
@@ -302,6 +383,7 @@ RunOutputs Reducer::render(const std::string& config_json) const {
         for (float f : p.min_fde) fields.push_back(when_scored(fmt(f)));
         for (int8_t m : p.miss) fields.push_back(scored && m >= 0 ? std::to_string(m) : "");
         fields.push_back(std::to_string(static_cast<int>(p.valid_future)));
+        fields.emplace_back(trajectory_type_name(keys_[t].trajectory_type));
         csv += csv_row(fields);
       }
   out.per_trajectory_csv = std::move(csv);
@@ -332,6 +414,40 @@ RunOutputs Reducer::render(const std::string& config_json) const {
   md << "\nminADE in metres over " << keys_.size()
      << " trajectories; Δ = perturbed − original, %Δ = Δ / original. A dash: the model does not use the input the "
         "perturbation changes (its numbers are still in summary.json).\n";
+
+  // Waymo's metric set, the leaderboard's overall value of each (docs/metrics.md).
+  md << "\n### Waymo's metrics\n\n| Model | Perturbation | minADE | minFDE | Miss rate | Overlap rate | mAP | Soft mAP |\n"
+     << "|---|---|---|---|---|---|---|---|\n";
+  for (std::size_t mi = 0; mi < models_.size(); ++mi)
+    for (std::size_t pi = 0; pi < perts_.size(); ++pi) {
+      const auto& o = table[mi][pi]["waymo"]["overall"];
+      md << "| " << models_[mi].name << " | " << perts_[pi].name << " | " << cell(o["min_ade"], "%.2f") << " | "
+         << cell(o["min_fde"], "%.2f") << " | " << cell(o["miss_rate"], "%.3f") << " | " << cell(o["overlap_rate"], "%.3f")
+         << " | " << cell(o["map"], "%.3f") << " | " << cell(o["soft_map"], "%.3f") << " |\n";
+    }
+  md << "\nWaymo's definitions on the 2 Hz grid, the mean over the object types with objects and over the 3, 5 and 8 s "
+        "horizons; per type, per trajectory type and per horizon in summary.json.\n";
+
+  // The minADE change per trajectory type (Waymo's ClassifyTrack of the ground truth).
+  if (perts_.size() > 1) {
+    md << "\n### %Δ minADE by trajectory type\n\n| Model | Perturbation |";
+    const auto& counts = table.front().front()["by_trajectory_type"];
+    for (const auto& [name, v] : counts.items()) md << " " << name << " (" << v["count"].get<uint64_t>() << ") |";
+    md << "\n|---|---|";
+    for (std::size_t i = 0; i < counts.size(); ++i) md << "---|";
+    md << "\n";
+    for (std::size_t mi = 0; mi < models_.size(); ++mi)
+      for (std::size_t pi = 1; pi < perts_.size(); ++pi) {
+        if (!table[mi][pi]["model_uses_perturbed_input"].get<bool>()) continue;
+        md << "| " << models_[mi].name << " | " << perts_[pi].name << " |";
+        for (const auto& [name, v] : table[mi][pi]["by_trajectory_type"].items()) {
+          const std::string c = cell(v["pct_delta"], "%.1f");
+          md << " " << c << (c == "n/a" ? "" : "%") << " |";
+        }
+        md << "\n";
+      }
+    md << "\nIn parentheses: the trajectories of each type scored on the original input by the first model.\n";
+  }
   out.table_md = md.str();
   return out;
 }

@@ -168,13 +168,14 @@ void check_config(const ScoreConfig& cfg) {
 // A source's trajectories of the batch's targets into `pred` (world frame,
 // modes ranked by confidence, fewer than `pred.modes` padded with the best);
 // `form[s]` says which steps slot s is scored at, 0 where nothing is predicted.
-void fill(const Source& src, const AgentBatch& b, Prediction& pred, std::vector<int>& form) {
+void fill(const Source& src, const AgentBatch& b, Prediction& pred, std::vector<int>& form, std::vector<uint8_t>& entries) {
   const auto& mask2 = scored_step_mask(ScoredSteps::kSubmission2Hz);
   std::vector<int> steps2;
   for (int t = 0; t < kFutureSteps; ++t)
     if (mask2[static_cast<std::size_t>(t)]) steps2.push_back(t);
   for (int s = 0; s < b.size(); ++s) {
     form[static_cast<std::size_t>(s)] = 0;
+    entries[static_cast<std::size_t>(s)] = 0;
     const ObjectPrediction* o = src.find(std::string(b.scenario_id(s)), b.agent_id(s));
     if (!o || !trajectory_problem(*o).empty()) continue;
     std::vector<const PredictedTrajectory*> ranked;
@@ -182,6 +183,7 @@ void fill(const Source& src, const AgentBatch& b, Prediction& pred, std::vector<
     std::stable_sort(ranked.begin(), ranked.end(), [](auto* a, auto* c) { return a->confidence > c->confidence; });
     const bool hz2 = ranked.front()->x.size() == kPoints2Hz;
     form[static_cast<std::size_t>(s)] = hz2 ? 2 : 10;
+    entries[static_cast<std::size_t>(s)] = static_cast<uint8_t>(std::min<std::size_t>(ranked.size(), static_cast<std::size_t>(pred.modes)));
     for (int m = 0; m < pred.modes; ++m) {
       const PredictedTrajectory& t = *ranked[std::min<std::size_t>(static_cast<std::size_t>(m), ranked.size() - 1)];
       float* x = &pred.x[pred.at(s, m)];
@@ -241,19 +243,22 @@ ScoreResult score_predictions(const ScoreConfig& cfg, const LoadedPredictions& l
   }
   constexpr uint32_t kEverything = ~0u;  // an external model may read any input
   ScoreResult result{Reducer({{cfg.model, kEverything}}, perts, cfg.reducer), check};
-  BatchReader reader(cfg.shards, kDefaultBatchSize, Verify::kStructure);
-  AgentBatch batch(kDefaultBatchSize);
-  ModelInput in(kDefaultBatchSize);
+  if (cfg.batch_size < 1) throw Error("--batch: must be at least 1");
+  const int cap = cfg.batch_size;
+  BatchReader reader(cfg.shards, cap, Verify::kStructure);
+  AgentBatch batch(cap);
+  ModelInput in(cap);
   const Perturbation original = parse_perturbation("original");
-  Prediction pred(kDefaultBatchSize, kMaxSubmittedTrajectories);
-  std::vector<int> form(kDefaultBatchSize);
-  std::vector<TrajectoryMetrics> all(kDefaultBatchSize), hz2(kDefaultBatchSize);
+  Prediction pred(cap, kMaxSubmittedTrajectories);
+  std::vector<int> form(static_cast<std::size_t>(cap));
+  std::vector<uint8_t> entries(static_cast<std::size_t>(cap));
+  std::vector<TrajectoryMetrics> all(static_cast<std::size_t>(cap)), hz2(static_cast<std::size_t>(cap));
   std::vector<TrajectoryMetrics> row(by_column.size());
   while (reader.next(batch)) {
     build_model_input(batch, original, 0, in);  // which targets are observed (scored as the sweep scores)
     std::vector<std::vector<TrajectoryMetrics>> per_column(by_column.size());
     for (std::size_t c = 0; c < by_column.size(); ++c) {
-      fill(*by_column[c], batch, pred, form);
+      fill(*by_column[c], batch, pred, form, entries);
       // Each scoring only where a slot needs it: the 2 Hz steps for 16-point
       // trajectories, every step for 80-point ones and for unpredicted slots
       // (whose valid_future_steps per_trajectory.csv still reports).
@@ -267,10 +272,13 @@ ScoreResult score_predictions(const ScoreConfig& cfg, const LoadedPredictions& l
         if (form[static_cast<std::size_t>(s)] == 0) m.scored = false;  // not predicted (--allow-missing)
         per_column[c][static_cast<std::size_t>(s)] = m;
       }
+      compute_waymo_metrics(batch, pred, entries.data(), per_column[c].data());
     }
     for (int s = 0; s < batch.size(); ++s) {
       for (std::size_t c = 0; c < by_column.size(); ++c) row[c] = per_column[c][static_cast<std::size_t>(s)];
-      result.reducer.add({std::string(batch.scenario_id(s)), batch.agent_id(s), batch.type[static_cast<std::size_t>(s)]}, row);
+      result.reducer.add({std::string(batch.scenario_id(s)), batch.agent_id(s), batch.type[static_cast<std::size_t>(s)],
+                          classify_track(batch, s)},
+                         row);
     }
   }
   return result;

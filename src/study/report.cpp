@@ -97,7 +97,11 @@ void introduction(const Report& R) {
     r << (i ? ", " : " ") << display_model(learned[i]) << " "
       << (e > 0 ? std::to_string(e) : std::string("(its architecture's recipe)"));
   }
-  r << ". Every number below comes from the CSV files beside this report; definitions in docs/metrics.md and docs/study.md.\n\n";
+  r << ".";
+  for (const auto& e : cfg.external)
+    r << " External model `" << e.name << "`: `" << e.command << "`, run on " << cfg.external_format
+      << " records of each input (docs/external-models.md).";
+  r << " Every number below comes from the CSV files beside this report; definitions in docs/metrics.md and docs/study.md.\n\n";
 }
 
 void table1(const Report& R) {
@@ -142,7 +146,15 @@ void table2(const Report& R) {
     md_row(R.r, row);
   }
   R.r << "\nEach column's model was retrained on the original training data plus a perturbed copy of it. In parentheses: the "
-         "change of its minADE on original data relative to the base model of Table 1.\n\n";
+         "change of its minADE on original data relative to the base model of Table 1.";
+  if (!L.external.empty()) {
+    R.r << " The external model" << (L.external.size() > 1 ? "s " : " ");
+    for (std::size_t i = 0; i < L.external.size(); ++i) R.r << (i ? ", " : "") << "`" << L.external[i] << "`";
+    R.r << (L.external.size() > 1 ? " are" : " is")
+        << " not in this table: trajrobust cannot retrain a model it only runs (its rows are in Table 1, Figure 3 and the "
+           "severity curves).";
+  }
+  R.r << "\n\n";
 }
 
 void findings(const Report& R) {
@@ -171,6 +183,8 @@ void figure3(const Report& R) {
   for (const auto& m : L.plan->learned)
     for (const auto& p : L.plan->study)
       if (L.model_uses(m, p)) from_eval("base: perturbed − original", d.base, m, p.label);
+  for (const auto& m : L.external)
+    for (const auto& p : L.plan->study) from_eval("base: perturbed − original", d.base, m, p.label);
   for (const auto& [p, models] : L.retrained_in_order())
     for (const auto& m : models) from_eval("retrained: perturbed − original", d.retrained.at(p), m, p);
   for (const auto& [p, models] : L.retrained_in_order())

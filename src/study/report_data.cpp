@@ -48,9 +48,11 @@ StudyCell cell(const EvalResult& e, const std::string& m, const std::string& p) 
 
 StudyNumbers study_numbers(const StudyLayout& L, const Loaded& d) {
   StudyNumbers n;
-  n.models = L.models;
-  for (const auto& p : L.plan->study) n.perturbations.push_back(p.label);
+  // The findings are the study's statements about its own models.
   for (const auto& m : L.models)
+    if (!L.is_external(m)) n.models.push_back(m);
+  for (const auto& p : L.plan->study) n.perturbations.push_back(p.label);
+  for (const auto& m : n.models)
     for (const auto& p : with_original(n.perturbations)) n.base[{m, p}] = cell(d.base, m, p);
   for (const auto& [p, models] : L.retrained_in_order())
     for (const auto& m : models) {

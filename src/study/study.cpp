@@ -10,6 +10,7 @@
 
 #include "src/study/study_internal.h"
 #include "trajrobust/error.h"
+#include "trajrobust/external.h"
 #include "trajrobust/io.h"
 #include "trajrobust/model_config.h"
 #include "trajrobust/quantize.h"
@@ -93,6 +94,14 @@ class Study {
       ModelOptions o;
       o.weights_dir = layout_.model_dir("base");
       layout_.uses[m] = make_predictor(m, o)->uses();
+    }
+    // External models follow the built-in ones in every base-model evaluation;
+    // trajrobust cannot know what they read, so they "use" every input.
+    for (const auto& e : cfg_.external) {
+      if (layout_.uses.count(e.name)) throw Error("--external " + e.name + ": a built-in model has that name");
+      layout_.models.push_back(e.name);
+      layout_.external.push_back(e.name);
+      layout_.uses[e.name] = ~0u;
     }
     const auto evals = layout_.evaluated();
     evaluate("base", "base", layout_.models, evals);
@@ -249,24 +258,41 @@ class Study {
     SweepConfig sc;
     sc.shards = test_;
     sc.data_labels = {cfg_.data + "/test"};
-    sc.models = models;
+    for (const auto& m : models) {
+      if (!layout_.is_external(m)) sc.models.push_back(m);
+      for (const auto& e : cfg_.external)
+        if (e.name == m) sc.external.push_back(e);
+    }
+    sc.external_format = cfg_.external_format;
+    sc.external_timeout_seconds = cfg_.external_timeout_seconds;
     sc.model_options.weights_dir = layout_.model_dir(variant);
     sc.model_options.precision = cfg_.precision;
     sc.perturbations = perts;
     sc.seed = cfg_.seed;
     json weights = json::object();
-    for (const auto& m : models)
+    for (const auto& m : sc.models)
       if (is_learned(m)) weights[m] = study::fingerprint(weights_path(m, sc.model_options));
     std::vector<std::string> labels;
     for (const auto& p : perts) labels.push_back(p.label);
     json recipe = {{"step", "evaluate"}, {"models", models}, {"weights", weights}, {"perturbations", labels},
                    {"test", steps_.files(test_)}, {"seed", cfg_.seed},
                    {"precision", std::string(precision_name(cfg_.precision))}, {"version", TRAJROBUST_VERSION}};
+    if (!sc.external.empty()) {
+      json ext = json::object();
+      for (const auto& e : sc.external) ext[e.name] = e.command;
+      recipe["external"] = ext;
+      recipe["external_format"] = sc.external_format;
+    }
     const std::string rel = "eval/" + name;
     steps_.run("eval." + name, recipe,
                {rel + "/summary.json", rel + "/per_trajectory.csv", rel + "/histograms.csv", rel + "/table.md"}, [&] {
                  const auto t0 = std::chrono::steady_clock::now();
-                 const Reducer r = run_sweep(sc);
+                 Reducer r = run_sweep(sc);
+                 // Exported, predicted and scored under RUN/eval/<name>/external/NAME/<label>/.
+                 for (const auto& ext : run_external_models(sc, abs(rel), [&](const std::string& line) {
+                        log("reproduce: eval." + name + ": " + line);
+                      }))
+                   r.add_models(ext);
                  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
                  write_sweep_outputs(sc, r, secs, abs(rel));
                });

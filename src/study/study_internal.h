@@ -21,7 +21,13 @@ struct StudyLayout {
   std::string run;                          // the run folder
   const StudyConfig* config = nullptr;
   const StudyPlan* plan = nullptr;
-  std::vector<std::string> models;          // every evaluated model: "cv" then the learned ones
+  std::vector<std::string> models;          // every evaluated model: "cv", the learned ones, then the external ones
+  std::vector<std::string> external;        // the external models (--external): base evaluations only
+  bool is_external(const std::string& m) const {
+    for (const auto& e : external)
+      if (e == m) return true;
+    return false;
+  }
   std::map<std::string, uint32_t> uses;     // InputBits per model
   // perturbation label -> the learned models retrained on it (the ones it touches).
   std::map<std::string, std::vector<std::string>> retrained;

@@ -110,12 +110,14 @@ Reducer run_sweep(const SweepConfig& cfg) {
                     models[mi]->predict(w->input, pred);
                     pred.to_world(w->input);
                     compute_metrics(w->batch, w->input, pred, cfg.compat, tmp.data());
+                    compute_waymo_metrics(w->batch, pred, nullptr, tmp.data());
                     for (int s = 0; s < n; ++s) w->metrics[(static_cast<std::size_t>(s) * n_models + mi) * n_perts + pi] = tmp[s];
                   }
                 }
                 w->keys.resize(static_cast<std::size_t>(n));
                 for (int s = 0; s < n; ++s)
-                  w->keys[s] = {std::string(w->batch.scenario_id(s)), w->batch.agent_id(s), w->batch.type[s]};
+                  w->keys[s] = {std::string(w->batch.scenario_id(s)), w->batch.agent_id(s), w->batch.type[s],
+                                classify_track(w->batch, s)};
                 return w;
               }) &
           tbb::make_filter<std::shared_ptr<Work>, void>(tbb::filter_mode::serial_in_order, [&](std::shared_ptr<Work> w) {
