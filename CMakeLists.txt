@@ -18,6 +18,17 @@ set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 option(TRAJROBUST_WITH_TORCH "Build the libtorch library: training and the --backend torch reference" ON)
 option(TRAJROBUST_BUILD_TESTS "Build the tests (they need TRAJROBUST_WITH_TORCH)" ON)
 option(TRAJROBUST_BUILD_BENCH "Build the benchmarks (they need TRAJROBUST_WITH_TORCH)" ON)
+# The fuzz build (make -f Makefile.ci fuzz; docs/reliability.md): clang, everything
+# instrumented for libFuzzer with ASan and UBSan, target trajrobust_fuzz.
+option(TRAJROBUST_FUZZ "Build the libFuzzer targets (clang; no libtorch)" OFF)
+if(TRAJROBUST_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "TRAJROBUST_FUZZ needs clang (CXX=clang++)")
+  endif()
+  set(TRAJROBUST_WITH_TORCH OFF)
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer -g)
+  add_link_options(-fsanitize=address,undefined)
+endif()
 
 find_package(Threads REQUIRED)
 find_package(ZLIB REQUIRED)
@@ -114,12 +125,19 @@ if(NOT TRAJROBUST_WITH_TORCH AND (TRAJROBUST_BUILD_TESTS OR TRAJROBUST_BUILD_BEN
   set(TRAJROBUST_BUILD_BENCH OFF)
 endif()
 
+if(TRAJROBUST_FUZZ)
+  add_executable(trajrobust_fuzz tests/fuzz/fuzz_main.cpp tests/fuzz/targets.cpp src/cli/args.cpp)
+  target_link_libraries(trajrobust_fuzz PRIVATE trajrobust_core)
+  target_link_options(trajrobust_fuzz PRIVATE -fsanitize=fuzzer)
+endif()
+
 if(TRAJROBUST_BUILD_TESTS)
   enable_testing()
   find_package(GTest REQUIRED)
   include(GoogleTest)
   file(GLOB TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/*.cpp)
-  add_executable(trajrobust_tests ${TEST_SOURCES})
+  # The fuzz targets replay tests/fuzz/regressions/ in an ordinary build (tests/test_fuzz_regressions.cpp).
+  add_executable(trajrobust_tests ${TEST_SOURCES} tests/fuzz/targets.cpp src/cli/args.cpp)
   target_link_libraries(trajrobust_tests PRIVATE trajrobust_train GTest::gtest)
   target_include_directories(trajrobust_tests PRIVATE ${OpenCV_INCLUDE_DIRS})
   target_link_libraries(trajrobust_tests PRIVATE embree ZLIB::ZLIB ${OPENCV_IMGPROC_LIB} ${OPENCV_CORE_LIB})

@@ -10,6 +10,7 @@
 #include <cstring>
 
 #include "kernels/kernels_impl.h"
+#include "kernels/target.h"
 
 // GCC 12 warns about the intrinsics headers' own undefined-vector idiom.
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
@@ -108,8 +109,7 @@ void gemm_u8s8_scalar(const GemmA& a, const PackedS8& w, const GemmOut& o) {
 }  // namespace trajrobust::kernels
 
 // ---- AVX-512 VNNI: vpdpbusd ----
-#pragma GCC push_options
-#pragma GCC target("avx512f,avx512bw,avx512dq,avx512vl,avx512vnni,avx2,fma")
+TRAJROBUST_TARGET_PUSH("avx512f,avx512bw,avx512dq,avx512vl,avx512vnni,avx2,fma")
 namespace trajrobust::kernels::gemm_vnni {
 #include "kernels/gemm_s8_avx512_ops.inc"
 struct Ops : Avx512Ops {
@@ -122,11 +122,10 @@ struct Ops : Avx512Ops {
 #include "kernels/gemm_s8_avx512_epilogue.inc"
 #include "kernels/gemm_s8.inc"
 }  // namespace trajrobust::kernels::gemm_vnni
-#pragma GCC pop_options
+TRAJROBUST_TARGET_POP()
 
 // ---- AVX-512BW: vpmaddubsw + vpmaddwd ----
-#pragma GCC push_options
-#pragma GCC target("avx512f,avx512bw,avx512dq,avx512vl,avx2,fma")
+TRAJROBUST_TARGET_PUSH("avx512f,avx512bw,avx512dq,avx512vl,avx2,fma")
 namespace trajrobust::kernels::gemm_avx512 {
 #include "kernels/gemm_s8_avx512_ops.inc"
 struct Ops : Avx512Ops {
@@ -139,11 +138,10 @@ struct Ops : Avx512Ops {
 #include "kernels/gemm_s8_avx512_epilogue.inc"
 #include "kernels/gemm_s8.inc"
 }  // namespace trajrobust::kernels::gemm_avx512
-#pragma GCC pop_options
+TRAJROBUST_TARGET_POP()
 
 // ---- AVX2: vpmaddubsw + vpmaddwd on two 8-lane halves ----
-#pragma GCC push_options
-#pragma GCC target("avx2,fma")
+TRAJROBUST_TARGET_PUSH("avx2,fma")
 namespace trajrobust::kernels::gemm_avx2 {
 struct Ops {
   struct Acc {
@@ -249,7 +247,7 @@ static void store(const Ops::Acc& acc, const Ops::Acc* lo, const GemmOut& o, con
 }
 #include "kernels/gemm_s8.inc"
 }  // namespace trajrobust::kernels::gemm_avx2
-#pragma GCC pop_options
+TRAJROBUST_TARGET_POP()
 
 namespace trajrobust::kernels {
 void gemm_u8s8_avx512vnni(const GemmA& a, const PackedS8& w, const GemmOut& o) { gemm_vnni::gemm(a, w, o); }

@@ -5,10 +5,10 @@
 #include <immintrin.h>
 
 #include "kernels/kernels_impl.h"
+#include "kernels/target.h"
 #include "kernels/rng_spec.h"
 
-#pragma GCC push_options
-#pragma GCC target("avx2,fma")
+TRAJROBUST_TARGET_PUSH("avx2,fma")
 #include "kernels/vec_avx2.h"
 
 namespace trajrobust::kernels::avx2 {
@@ -18,4 +18,4 @@ namespace trajrobust::kernels::avx2 {
 #undef GEMM_U8S8
 #undef THIS_ISA
 }  // namespace trajrobust::kernels::avx2
-#pragma GCC pop_options
+TRAJROBUST_TARGET_POP()

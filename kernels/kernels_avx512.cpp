@@ -5,13 +5,13 @@
 #include <immintrin.h>
 
 #include "kernels/kernels_impl.h"
+#include "kernels/target.h"
 #include "kernels/rng_spec.h"
 
 // GCC 12 warns about the intrinsics headers' own undefined-vector idiom.
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 #pragma GCC diagnostic ignored "-Wuninitialized"
-#pragma GCC push_options
-#pragma GCC target("avx512f,avx512bw,avx512dq,avx512vl,avx2,fma")
+TRAJROBUST_TARGET_PUSH("avx512f,avx512bw,avx512dq,avx512vl,avx2,fma")
 #include "kernels/vec_avx512.h"
 
 namespace trajrobust::kernels::avx512 {
@@ -21,4 +21,4 @@ namespace trajrobust::kernels::avx512 {
 #undef GEMM_U8S8
 #undef THIS_ISA
 }  // namespace trajrobust::kernels::avx512
-#pragma GCC pop_options
+TRAJROBUST_TARGET_POP()

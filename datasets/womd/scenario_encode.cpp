@@ -4,6 +4,8 @@
 // boundaries, objects_of_interest, sensor data. Invalid states carry WOMD's
 // placeholders (-1), which the importer reads back as zeros; every track's
 // box size is the Scene's one size per track.
+#include <algorithm>
+
 #include "datasets/womd/protowire.h"
 #include "datasets/womd/womd.h"
 
@@ -78,9 +80,10 @@ std::vector<uint8_t> encode_scenario(const Scene& s, const ScenarioEncodeOptions
     pb::Writer t;
     t.int_field(1, tr.id);
     t.int_field(2, static_cast<int>(tr.type));
-    const int states = static_cast<int>(a) == options.drop_state_of_track ? kSteps - 1 : kSteps;
+    int states = static_cast<int>(a) == options.drop_state_of_track ? kSteps - 1 : kSteps;
+    if (static_cast<int>(a) == options.extra_states_of_track) states += options.extra_states;
     for (int k = 0; k < states; ++k) {
-      pb::Writer st = object_state(tr, k);
+      pb::Writer st = object_state(tr, std::min(k, kSteps - 1));
       if (options.unknown_fields) st.int_field(42, 7);
       t.message(3, st);
     }

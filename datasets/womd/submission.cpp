@@ -48,7 +48,7 @@ ObjectPrediction object_prediction(const Field& f) {
   Field g;
   while (r.next(g)) {
     if (g.number == 1) o.object_id = static_cast<int32_t>(g.as_int());
-    else if (g.number == 2) o.trajectories.push_back(scored_trajectory(g));
+    else if (g.number == 2 && ++o.trajectory_count <= kKeptTrajectories) o.trajectories.push_back(scored_trajectory(g));
   }
   return o;
 }

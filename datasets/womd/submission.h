@@ -15,9 +15,14 @@ struct PredictedTrajectory {
   std::vector<float> x, y;  // 16 points (steps 15, 20, ..., 90) or 80 (steps 11 ... 90)
 };
 
+// A submission may hold any number of trajectories per object; the decoder keeps
+// the first kKeptTrajectories (the challenge allows 6) and counts them all, so a
+// hostile file cannot make it hold millions.
+inline constexpr std::size_t kKeptTrajectories = 16;
 struct ObjectPrediction {
   int32_t object_id = 0;
-  std::vector<PredictedTrajectory> trajectories;
+  std::vector<PredictedTrajectory> trajectories;  // the first kKeptTrajectories
+  uint64_t trajectory_count = 0;                  // every one in the file
 };
 
 struct ScenarioPrediction {

@@ -36,6 +36,8 @@ Scene decode_scenario(const uint8_t* data, std::size_t size);
 struct ScenarioEncodeOptions {
   bool unknown_fields = false;   // add fields this schema does not have (a reader must skip them)
   int drop_state_of_track = -1;  // this track gets kSteps - 1 states
+  int extra_states_of_track = -1;  // this track gets `extra_states` more than kSteps
+  int extra_states = 0;
 };
 std::vector<uint8_t> encode_scenario(const Scene& scene, const ScenarioEncodeOptions& options = {});
 

@@ -48,8 +48,8 @@ std::string where(const ScenarioPrediction& s) { return s.file + ": scenario " +
 // The problems of one object's trajectories, or "" when it can be scored.
 std::string trajectory_problem(const ObjectPrediction& o) {
   if (o.trajectories.empty()) return "no trajectories";
-  if (o.trajectories.size() > static_cast<std::size_t>(kMaxSubmittedTrajectories))
-    return std::to_string(o.trajectories.size()) + " trajectories, at most " + std::to_string(kMaxSubmittedTrajectories);
+  if (o.trajectory_count > static_cast<uint64_t>(kMaxSubmittedTrajectories))
+    return std::to_string(o.trajectory_count) + " trajectories, at most " + std::to_string(kMaxSubmittedTrajectories);
   const std::size_t n = o.trajectories.front().x.size();
   for (const auto& t : o.trajectories) {
     if (t.x.size() != t.y.size())

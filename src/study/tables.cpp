@@ -87,9 +87,10 @@ std::string by_type_csv(const StudyLayout& L, const Loaded& d) {
   auto rows = [&](const std::string& trained, const EvalResult& e, const std::string& m) {
     for (const auto& p : with_original(L.eval_perturbations())) {
       if (!e.has(m, p)) continue;
-      for (const auto& [type, v] : e.at(m, p)["by_type"].items()) {
+      for (const auto& item : e.at(m, p)["by_type"].items()) {
+        const auto& v = item.value();
         auto num = [&](const char* k) { return format_number(v[k].is_number() ? v[k].get<double>() : std::nan("")); };
-        t += csv_row({trained, m, p, type, std::to_string(v.value("count", 0)), num("min_ade"), num("min_ade_original"),
+        t += csv_row({trained, m, p, item.key(), std::to_string(v.value("count", 0)), num("min_ade"), num("min_ade_original"),
                       num("pct_delta")});
       }
     }
