@@ -75,6 +75,22 @@ TEST(Hostile, XmlNestedAHundredThousandDeepIsRefused) {
                          "deep.fcd.xml");
 }
 
+// Found by the sumo_net fuzzer: an index too large for an int was cast anyway (undefined behaviour).
+TEST(Hostile, ASumoIndexBeyondAnyLaneCountIsRefusedByName) {
+  TempDir dir;
+  for (const char* attr : {"index=\"1e120\"", "index=\"2.5\"", "index=\"-3\""}) {
+    write(dir.file("n.net.xml"), std::string("<net><edge id=\"e\"><lane id=\"e_0\" ") + attr +
+                                     " speed=\"10\" length=\"10\" shape=\"0,0 10,0\"/></edge></net>");
+    try {
+      (void)sumo::read_network(dir.file("n.net.xml"));
+      FAIL() << attr << " was accepted";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("index="), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("n.net.xml"), std::string::npos) << e.what();
+    }
+  }
+}
+
 TEST(Hostile, TenMillionTrajectoriesForOneObjectAreCountedNotHeld) {
   womd::pb::Writer obj;
   obj.int_field(1, 7);

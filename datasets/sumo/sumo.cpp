@@ -67,6 +67,15 @@ class Xml {
     }
   }
   double number(const char* a, double fallback) const { return has(a) ? number(a) : fallback; }
+  // A whole number in [lo, hi] (SUMO's indices), the attribute named otherwise.
+  int integer(const char* a, int fallback, int lo, int hi) const {
+    if (!has(a)) return fallback;
+    const double v = number(a);
+    if (v != std::floor(v) || v < lo || v > hi)
+      fail(std::string("<") + name() + "> " + a + "=\"" + attr(a) + "\" is not a whole number in [" + std::to_string(lo) + ", " +
+           std::to_string(hi) + "]");
+    return static_cast<int>(v);
+  }
   [[noreturn]] void fail(const std::string& what) const {
     throw Error(path_ + ":" + std::to_string(xmlTextReaderGetParserLineNumber(r_)) + ": " + what);
   }
@@ -177,7 +186,7 @@ Network read_network(const std::string& path) {
       if (edges.empty()) x.fail("<lane> outside an <edge>");
       Lane l;
       l.id = x.attr("id");
-      l.index = static_cast<int>(x.number("index", 0));
+      l.index = x.integer("index", 0, 0, 1 << 20);
       l.speed = x.number("speed", 13.9);
       l.width = x.number("width", 3.2);
       l.allow = x.attr("allow");
@@ -195,7 +204,7 @@ Network read_network(const std::string& path) {
       p.phases.emplace_back(d, x.attr("state"));
       p.cycle += d;
     } else if (n == "connection" && x.has("tl") && x.has("via")) {
-      conns.push_back({x.attr("via"), x.attr("tl"), static_cast<int>(x.number("linkIndex", -1))});
+      conns.push_back({x.attr("via"), x.attr("tl"), x.integer("linkIndex", -1, -1, 1 << 20)});
     }
   }
   if (!root) throw Error(path + ": empty file");
