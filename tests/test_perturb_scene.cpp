@@ -33,6 +33,7 @@ std::vector<Perturbation> every_kind() {
 template <class V>
 void expect_same(const V& a, const V& b, const std::string& what) {
   ASSERT_EQ(a.size(), b.size()) << what;
+  if (a.empty()) return;  // memcmp may not be given an empty vector's null data()
   EXPECT_EQ(std::memcmp(a.data(), b.data(), a.size() * sizeof(a[0])), 0) << what;
 }
 
