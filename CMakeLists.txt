@@ -30,6 +30,20 @@ if(TRAJROBUST_FUZZ)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
+# The sanitizer builds (make -f Makefile.ci test-asan / test-tsan; docs/reliability.md):
+# "address" is ASan with UBSan, any UB report fatal; "thread" is TSan. Only this
+# project's code is instrumented: libtorch, TBB and OpenBLAS come from Debian as they are.
+set(TRAJROBUST_SANITIZE "" CACHE STRING "Instrument the build: address (ASan+UBSan) or thread (TSan)")
+if(TRAJROBUST_SANITIZE STREQUAL "address")
+  add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer -g1)
+  add_link_options(-fsanitize=address,undefined)
+elseif(TRAJROBUST_SANITIZE STREQUAL "thread")
+  add_compile_options(-fsanitize=thread -fno-omit-frame-pointer -g1)
+  add_link_options(-fsanitize=thread)
+elseif(NOT TRAJROBUST_SANITIZE STREQUAL "")
+  message(FATAL_ERROR "TRAJROBUST_SANITIZE is address, thread or empty, not '${TRAJROBUST_SANITIZE}'")
+endif()
+
 find_package(Threads REQUIRED)
 find_package(ZLIB REQUIRED)
 find_package(TBB REQUIRED)
@@ -146,11 +160,14 @@ if(TRAJROBUST_BUILD_TESTS)
     TRAJROBUST_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
     TRAJROBUST_CORE_LIBRARY="$<TARGET_FILE:trajrobust_core>")
   add_dependencies(trajrobust_tests trajrobust_cli)
-  # Tests whose name has "Slow" go to the slow tier (ctest -L slow), the rest to default.
-  gtest_discover_tests(trajrobust_tests DISCOVERY_TIMEOUT 60 TEST_FILTER "-*Slow*"
+  # Tests whose name has "Slow" go to the slow tier (ctest -L slow), the Faults
+  # suite to the fault tier (ctest -L faults), the rest to default.
+  gtest_discover_tests(trajrobust_tests DISCOVERY_TIMEOUT 60 TEST_FILTER "-*Slow*:Faults.*"
     PROPERTIES LABELS default)
   gtest_discover_tests(trajrobust_tests DISCOVERY_TIMEOUT 60 TEST_FILTER "*Slow*"
     PROPERTIES LABELS slow)
+  gtest_discover_tests(trajrobust_tests DISCOVERY_TIMEOUT 60 TEST_FILTER "Faults.*"
+    PROPERTIES LABELS faults)
 endif()
 
 if(TRAJROBUST_BUILD_BENCH)

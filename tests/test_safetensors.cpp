@@ -73,3 +73,52 @@ TEST(Safetensors, DamagedFiles) {
 
 }  // namespace
 }  // namespace trajrobust
+
+namespace trajrobust {
+namespace {
+
+// The shipped weights carry the checksum, and trajrobust's writer gives back their
+// exact bytes (so tools/add_weights_checksum.py and the writer agree).
+TEST(Safetensors, ShippedWeightsCarryTheirChecksumAndRewriteToTheSameBytes) {
+  testing::TempDir dir;
+  int n = 0;
+  for (const auto& e : std::filesystem::directory_iterator(std::string(TRAJROBUST_SOURCE_DIR) + "/models")) {
+    if (e.path().extension() != ".safetensors") continue;
+    const std::string bytes = testing::read_file(e.path().string());
+    EXPECT_NE(bytes.find("\"trajrobust_crc32\":\""), std::string::npos) << e.path();
+    write_safetensors(dir.file("w"), read_safetensors(e.path().string()));
+    EXPECT_EQ(testing::read_file(dir.file("w")), bytes) << e.path();
+    ++n;
+  }
+  EXPECT_EQ(n, 8);
+}
+
+TEST(Safetensors, ADamagedByteOrAMissingChecksumIsRefused) {
+  testing::TempDir dir;
+  TensorFile f;
+  f.tensors["w"] = Tensor::f32({4}, {1, 2, 3, 4});
+  f.metadata["provenance"] = "a test";
+  write_safetensors(dir.file("ok"), f);
+  EXPECT_EQ(read_safetensors(dir.file("ok")).metadata, f.metadata);
+  std::string bytes = testing::read_file(dir.file("ok"));
+  bytes[bytes.size() - 3] ^= 0x10;  // inside the tensor data: still finite, so only the checksum can tell
+  testing::write_bytes(dir.file("bad"), std::vector<char>(bytes.begin(), bytes.end()));
+  try {
+    read_safetensors(dir.file("bad"));
+    ADD_FAILURE() << "a damaged file was read";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("checksum mismatch"), std::string::npos) << e.what();
+  }
+  std::string renamed = testing::read_file(dir.file("ok"));
+  renamed.replace(renamed.find("trajrobust_crc32"), 16, "trajrobust_crc33");
+  testing::write_bytes(dir.file("nokey"), std::vector<char>(renamed.begin(), renamed.end()));
+  try {
+    read_safetensors(dir.file("nokey"));
+    ADD_FAILURE() << "a file of trajrobust's without its checksum was read";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("no trajrobust_crc32 checksum"), std::string::npos) << e.what();
+  }
+}
+
+}  // namespace
+}  // namespace trajrobust

@@ -257,9 +257,10 @@ TEST(Womd, BadRecordsNameTheFileAndRecordAndSkipBadGoesOn) {
     EXPECT_EQ(r.exit_code, 1) << path;
     EXPECT_EQ(testing::count_lines(r.err), 1) << r.err;
     EXPECT_NE(r.err.find(path + ": " + expect), std::string::npos) << r.err;
-    // Record 0 was imported before the failure and stays whole.
-    ASSERT_EQ(list_shards({out}).size(), 1u) << path;
-    EXPECT_EQ(Shard::open(list_shards({out}).front(), Verify::kFull)->num_scenes(), 1u);
+    // A dataset is all its records or nothing: no folder, and nothing left beside it.
+    EXPECT_FALSE(std::filesystem::exists(out)) << path;
+    for (const auto& e : std::filesystem::directory_iterator(dir.path()))
+      EXPECT_EQ(e.path().filename().string().find(".partial-"), std::string::npos) << e.path();
     // --skip-bad: the bad record is listed, the good ones are imported.
     r = testing::run_cli("import-womd " + path + " --out " + out + " --scenes-per-shard 1 --skip-bad");
     EXPECT_EQ(r.exit_code, 0) << r.err;

@@ -383,7 +383,7 @@ ImportResult import_fcd(const Network& net, const std::string& fcd_path, const I
   const std::string stem = std::filesystem::path(fcd_path).stem().string();
   ImportResult res;
   Xml x(fcd_path);
-  ShardSink sink(opt.out, opt.scenes_per_shard, opt.producer);
+  ShardSink sink(opt.out, opt.scenes_per_shard, opt.producer, "import-sumo");
   std::deque<Frame> frames;
   bool root = false;
   const auto emit = [&] {
@@ -399,7 +399,7 @@ ImportResult import_fcd(const Network& net, const std::string& fcd_path, const I
       for (int i = 0; i < stride && !frames.empty(); ++i) frames.pop_front();
     }
   };
-  try {
+  {
     while (x.next_element()) {
       const std::string n = x.name();
       if (!root) {
@@ -426,13 +426,12 @@ ImportResult import_fcd(const Network& net, const std::string& fcd_path, const I
         frames.back().obs.push_back(std::move(o));
       }
     }
-  } catch (...) {
-    sink.finish();  // the scenes before the bad step stay, in whole shards
-    throw;
-  }
+  }  // an error on the way leaves the folder as it was
   if (!root) throw Error(fcd_path + ": empty file");
   emit();
-  sink.finish();
+  nlohmann::ordered_json run;
+  run["steps"] = res.steps;
+  sink.finish(std::move(run));
   res.shards = sink.shards();
   return res;
 }

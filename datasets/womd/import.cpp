@@ -37,7 +37,7 @@ struct Item {
 
 ImportResult import_scenarios(const std::vector<std::string>& files, const ImportOptions& opt) {
   ImportResult res;
-  ShardSink sink(opt.out, opt.scenes_per_shard, opt.producer);
+  ShardSink sink(opt.out, opt.scenes_per_shard, opt.producer, "import-womd");
 
   // Read (serial, in file order) -> decode (parallel) -> shard (serial, in order):
   // a bounded number of records in flight, so memory stays flat.
@@ -115,9 +115,13 @@ ImportResult import_scenarios(const std::vector<std::string>& files, const Impor
         if (opt.progress) opt.progress(res.records, bytes_done);
       }));
   res.bytes = bytes_done + (reader ? reader->bytes_read() : 0);
-  sink.finish();  // what was imported before a fatal error stays, whole
+  if (fatal) throw Error(*fatal);  // the folder stays as it was: the dataset is all the records or nothing
+  nlohmann::ordered_json run;
+  run["input_files"] = res.files;
+  run["records"] = res.records;
+  run["skipped"] = res.skipped.size();
+  sink.finish(std::move(run));
   res.shards = sink.shards();
-  if (fatal) throw Error(*fatal);
   return res;
 }
 

@@ -63,6 +63,9 @@ class BatchReader {
  public:
   BatchReader(std::vector<std::string> shard_paths, int batch_size = kDefaultBatchSize,
               Verify verify = Verify::kStructure);
+  // Each shard, when opened, must have this shard_fingerprint (the one verified
+  // before the run): a shard replaced since is an Error naming it.
+  void expect_fingerprints(std::vector<uint32_t> fingerprints) { fingerprints_ = std::move(fingerprints); }
   // Fills `out` with the next batch; false when every target has been handed out.
   bool next(AgentBatch& out);
   int batch_size() const { return batch_size_; }
@@ -71,6 +74,7 @@ class BatchReader {
   bool advance_shard();
 
   std::vector<std::string> paths_;
+  std::vector<uint32_t> fingerprints_;
   int batch_size_;
   Verify verify_;
   std::size_t next_path_ = 0;

@@ -1,5 +1,7 @@
 // Writing a whole dataset folder from any scene producer (the generator, the
-// importers): DIR/shard-00000.trs, DIR/shard-00001.trs, ...
+// importers): DIR/shard-00000.trs, DIR/shard-00001.trs, ... and DIR/run.json.
+// The folder is an OutputDir: it replaces DIR whole when the last shard is written,
+// so a kill or an error leaves the previous dataset (or none), never a mix.
 #pragma once
 
 #include <cstdint>
@@ -7,6 +9,7 @@
 #include <string>
 #include <vector>
 
+#include "trajrobust/io.h"
 #include "trajrobust/scene.h"
 
 namespace trajrobust {
@@ -14,6 +17,7 @@ namespace trajrobust {
 struct DatasetWriteOptions {
   uint32_t scenes_per_shard = 100;
   std::string producer;  // stored in every shard's directory
+  std::string command = "generate";  // run.json's "command"
   std::function<void(uint64_t done, uint64_t total)> progress;  // after each shard
 };
 
@@ -21,32 +25,31 @@ std::string shard_file_name(uint64_t index);
 
 // Calls make_scene(i) for i in [0, num_scenes), in parallel within a shard
 // (so make_scene must be thread-safe and deterministic in i), and writes the
-// shards in order. Shards named shard-NNNNN.trs beyond the new count, left by an
-// earlier larger run, are removed at the end so the folder holds exactly this dataset.
+// shards in order; the folder then holds exactly this dataset.
 void write_dataset(const std::string& dir, uint64_t num_scenes, const std::function<Scene(uint64_t)>& make_scene,
                    const DatasetWriteOptions& options);
 
 // Streaming producers (the importers): scenes in, shards of `scenes_per_shard`
-// out as they fill (each written to a temp file and renamed). finish() writes
-// the last partial shard and removes stale shards an earlier, larger dataset
-// left in the folder; call it also on the way out of an error, so what was
-// imported before the error stays whole.
+// out as they fill. finish() writes the last partial shard and puts the folder
+// in place; destroyed without finish() (an error), it leaves DIR as it was.
 class ShardSink {
  public:
-  ShardSink(std::string dir, uint32_t scenes_per_shard, std::string producer);
+  ShardSink(std::string dir, uint32_t scenes_per_shard, std::string producer, std::string command);
   void push(Scene scene);
-  void finish();
+  void finish(nlohmann::ordered_json run = nlohmann::ordered_json::object());
   uint64_t shards() const { return shards_; }
+  uint64_t scenes() const { return scenes_; }
 
  private:
   void flush();
-  std::string dir_, producer_;
+  OutputDir dir_;
+  std::string producer_;
   uint32_t per_shard_;
-  uint64_t shards_ = 0;
+  uint64_t shards_ = 0, scenes_ = 0;
   std::vector<Scene> pending_;
 };
 
-// Removes DIR/shard-NNNNN.trs for NNNNN >= first, up to the first gap.
-void remove_shards_from(const std::string& dir, uint64_t first);
+// The entries a dataset folder holds: shard-NNNNN.trs (and run.json).
+bool is_dataset_output(const std::string& name, bool is_folder);
 
 }  // namespace trajrobust

@@ -34,16 +34,19 @@ struct ExportOptions {
   std::string tf_example_version = "1.0";   // 1.0: 20,000 roadgraph samples; 1.2: 30,000
   uint64_t seed = 0;
   std::function<void(uint64_t files_done, uint64_t files)> progress;  // called from worker threads, serialised
+  // out is an OutputDir (replaced whole, with run.json) unless false: the external
+  // models' step folders, which their own stamps guard, write in place.
+  bool whole_folder = true;
 };
 
 struct ExportResult {
   uint64_t scenes = 0, records = 0, files = 0, bytes = 0;  // records and bytes over every perturbation
 };
 
-// Writes every (perturbation, shard) file on the current TBB arena, each to a
-// temporary file renamed into place, then the manifest (also atomically). The
-// bytes are the same whatever the thread count. Throws Error naming the shard
-// or file; what is already complete stays.
+// Writes every (perturbation, shard) file on the current TBB arena, then the
+// manifest, into a folder that replaces `out` whole when complete (OutputDir).
+// The bytes are the same whatever the thread count. Throws Error naming the
+// shard or file; `out` then stays as it was.
 ExportResult export_dataset(const ExportOptions& options);
 
 // Where a perturbation's file for input shard `index` of `count` goes, relative

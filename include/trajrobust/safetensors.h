@@ -1,7 +1,10 @@
 // safetensors files (the format PyTorch's `safetensors` package reads): an
 // 8-byte little-endian header length, a JSON header naming every tensor's
 // dtype, shape and byte range, then the raw little-endian data. Metadata is a
-// string-to-string map under "__metadata__".
+// string-to-string map under "__metadata__". trajrobust adds one entry there,
+// "trajrobust_crc32": the CRC-32 of the whole file with those 8 hex digits read as
+// "00000000", so a flipped bit anywhere is refused; read_safetensors checks it
+// (required when the file has trajrobust's "provenance") and leaves it out of `metadata`.
 #pragma once
 
 #include <cstdint>
@@ -26,7 +29,8 @@ struct TensorFile {
   std::map<std::string, std::string> metadata;
 };
 
-// Throws Error("PATH: problem") on a malformed file.
+// Throws Error("PATH: problem") on a malformed or damaged file. Reads at most the
+// file's own size, whatever its header claims.
 TensorFile read_safetensors(const std::string& path);
 // Written to a temp file and renamed. Tensors in name order.
 void write_safetensors(const std::string& path, const TensorFile& file);

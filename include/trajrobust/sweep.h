@@ -9,6 +9,7 @@
 
 #include "trajrobust/perturbation.h"
 #include "trajrobust/predictor.h"
+#include "trajrobust/io.h"
 #include "trajrobust/reducer.h"
 
 namespace trajrobust {
@@ -45,14 +46,22 @@ Reducer run_sweep(const SweepConfig& config);
 
 // The configuration that determines a sweep's results (summary.json's "config").
 std::string describe_sweep(const SweepConfig& config, const Reducer& reducer);
-// Writes summary.json, per_trajectory.csv, histograms.csv, table.md and run.json
-// (threads, ISA, timing) into the folder `out`, each through a temp file and a
-// rename; returns the rendered outputs.
-RunOutputs write_sweep_outputs(const SweepConfig& config, const Reducer& reducer, double seconds, const std::string& out);
+// Writes summary.json, per_trajectory.csv, histograms.csv and table.md into the
+// run's folder (OutputDir::path(), which commit() then puts in place with run.json);
+// returns the rendered outputs.
+RunOutputs write_sweep_outputs(const SweepConfig& config, const Reducer& reducer, const OutputDir& out);
 // The same files for any reducer (`trajrobust score`): `config_json` becomes summary.json's "config".
-RunOutputs write_run_outputs(const Reducer& reducer, const std::string& config_json, double seconds, const std::string& out);
+RunOutputs write_run_outputs(const Reducer& reducer, const std::string& config_json, const OutputDir& out);
+// run.json's fields besides the files: threads, ISA, timing (none of which changes a result).
+nlohmann::ordered_json run_record(const Reducer& reducer, double seconds);
+// A sweep's whole output folder: write_sweep_outputs, then commit with run_record.
+RunOutputs write_sweep_folder(const SweepConfig& config, const Reducer& reducer, double seconds, OutputDir& out);
 
-// Fully verifies every shard (checksums and values) and counts its tracks to predict.
-uint64_t verify_and_count_targets(const std::vector<std::string>& shards);
+// Fully verifies every shard (checksums and values) and counts its tracks to
+// predict; `fingerprints`, when given, gets each shard's shard_fingerprint.
+uint64_t verify_and_count_targets(const std::vector<std::string>& shards, std::vector<uint32_t>* fingerprints = nullptr);
+// After a run: every shard still holds, byte for byte, what it held when verified
+// (full verification again, against `fingerprints`); an Error names the first that does not.
+void check_unchanged(const std::vector<std::string>& shards, const std::vector<uint32_t>& fingerprints);
 
 }  // namespace trajrobust

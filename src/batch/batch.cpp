@@ -86,7 +86,10 @@ BatchReader::BatchReader(std::vector<std::string> shard_paths, int batch_size, V
 
 bool BatchReader::advance_shard() {
   while (next_path_ < paths_.size()) {
-    current_ = Shard::open(paths_[next_path_++], verify_);
+    const std::size_t i = next_path_++;
+    current_ = Shard::open(paths_[i], verify_);
+    if (i < fingerprints_.size() && shard_fingerprint(*current_) != fingerprints_[i])
+      fail(paths_[i], "changed while the run read the data: its checksums differ from the ones verified at the start");
     targets_ = current_->target_agents();
     next_target_ = 0;
     if (!targets_.empty()) return true;

@@ -83,14 +83,13 @@ int cmd_score(int argc, char** argv) {
               << " tracks to predict have a prediction\n";
     return check.problems.empty() ? 0 : 1;
   }
+  OutputDir dir(out, "score", is_run_output);  // a folder that is not a run's is refused before any work
   const auto start = std::chrono::steady_clock::now();
   const ScoreResult r = run_score(cfg);
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  const RunOutputs outputs = write_run_outputs(r.reducer, describe_score(cfg), seconds, out);
+  const RunOutputs outputs = write_run_outputs(r.reducer, describe_score(cfg), dir);
   const bool plots = !args->has("no-plots") && cfg.predictions.size() > 1;
-  if (plots)
-    run_plot_script(tools_dir() + "/plot_density.py", out,
-                    "the other outputs are written; install python3-matplotlib or pass --no-plots");
+  commit_with_plots(dir, run_record(r.reducer, seconds), plots ? tools_dir() + "/plot_density.py" : "");
   if (!args->has("quiet")) {
     std::cout << outputs.table_md << "\nscored " << r.check.predicted << " of " << r.check.targets << " tracks to predict";
     if (r.check.missing > 0) std::cout << " (" << r.check.missing << " without a prediction, left out: --allow-missing)";

@@ -102,6 +102,8 @@ int cmd_sweep(int argc, char** argv) {
   cfg.shards = list_shards(split_commas(data));
   cfg.data_labels = split_commas(data);
 
+  OutputDir dir(out, "sweep", is_run_output);  // a folder that is not a run's is refused before any work
+  dir.cache("external");
   const ThreadLimit limit(static_cast<int>(threads));
   Progress progress("sweep", "targets", !args->has("quiet"));
   cfg.progress = [&](uint64_t done, uint64_t total) { progress.update(done, total); };
@@ -116,14 +118,12 @@ int cmd_sweep(int argc, char** argv) {
     else reducer.emplace(std::move(ext));
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 
-  const RunOutputs outputs = write_sweep_outputs(cfg, *reducer, seconds, out);
+  const RunOutputs outputs = write_sweep_outputs(cfg, *reducer, dir);
   // The plots show the change under a perturbation: with only the original data there is none to show.
   bool perturbed = false;
   for (const auto& p : cfg.perturbations) perturbed = perturbed || p.kind != PerturbationKind::kOriginal;
   const bool plots = !args->has("no-plots") && perturbed;
-  if (plots)
-    run_plot_script(tools_dir() + "/plot_density.py", out,
-                    "the other outputs are written; install python3-matplotlib or pass --no-plots");
+  commit_with_plots(dir, run_record(*reducer, seconds), plots ? tools_dir() + "/plot_density.py" : "");
   std::cout << outputs.table_md << "\nwrote " << out << "/{summary.json,per_trajectory.csv,histograms.csv,table.md,run.json"
             << (plots ? ",density_delta.png" : "") << "} (" << reducer->size() << " trajectories, " << seconds
             << " s)\n";

@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <mutex>
+#include <optional>
 #include <nlohmann/json.hpp>
 
 #include "datasets/womd/tfrecord.h"
@@ -51,10 +52,11 @@ struct FileRecord {
 };
 
 // One perturbation of one shard into one file.
-FileRecord export_file(const Shard& shard, const Perturbation& p, const ExportOptions& o, const std::string& rel, int samples) {
+FileRecord export_file(const Shard& shard, const Perturbation& p, const ExportOptions& o, const std::string& dir,
+                       const std::string& rel, int samples) {
   FileRecord rec;
   rec.path = rel;
-  AtomicFile file(o.out + "/" + rel);
+  AtomicFile file(dir + "/" + rel);
   Sha256 sha;
   std::vector<uint8_t> framed;
   for (uint32_t s = 0; s < shard.num_scenes(); ++s) {
@@ -94,11 +96,22 @@ ExportResult export_dataset(const ExportOptions& o) {
   if (!o.folders.empty() && o.folders.size() != o.perturbations.size())
     throw Error("export: " + std::to_string(o.folders.size()) + " folders for " + std::to_string(o.perturbations.size()) + " perturbations");
   auto folder = [&](std::size_t j) { return o.folders.empty() ? o.perturbations[j].label : o.folders[j]; };
-  // A manifest from an earlier export would list files this one replaces: it goes
-  // first, and the new one is written only when every file is complete.
-  fs::remove(fs::path(o.out) / kExportManifest, ec);
+  // An earlier export's folder holds a manifest and folders of TFRecords, nothing else.
+  const auto owned = [&](const std::string& name, bool is_folder) {
+    if (!is_folder) return name == kExportManifest;
+    std::error_code e;
+    for (const auto& f : fs::directory_iterator(fs::path(o.out) / name, e)) {
+      const std::string n = f.path().filename().string();
+      if (n.find(".tfrecord-") == std::string::npos || !f.is_regular_file(e)) return false;
+    }
+    return !e;
+  };
+  std::optional<OutputDir> whole;
+  if (o.whole_folder) whole.emplace(o.out, "export", owned);
+  else fs::remove(fs::path(o.out) / kExportManifest, ec);  // the new one is written only when every file is complete
+  const std::string dir = whole ? whole->path() : o.out;
   for (std::size_t j = 0; j < o.perturbations.size(); ++j) {
-    fs::create_directories(fs::path(o.out) / folder(j), ec);
+    fs::create_directories(fs::path(dir) / folder(j), ec);
     if (ec) throw Error((fs::path(o.out) / folder(j)).string() + ": cannot create: " + ec.message());
   }
   const std::size_t n = shards.size(), units = n * o.perturbations.size();
@@ -108,7 +121,7 @@ ExportResult export_dataset(const ExportOptions& o) {
   tbb::parallel_for(std::size_t{0}, units, [&](std::size_t u) {
     const Perturbation& p = o.perturbations[u / n];
     const std::size_t i = u % n;
-    files[u] = export_file(*shards[i], p, o, export_file_name(folder(u / n), o.format, i, n), samples);
+    files[u] = export_file(*shards[i], p, o, dir, export_file_name(folder(u / n), o.format, i, n), samples);
     if (o.progress) {
       std::lock_guard<std::mutex> lock(progress_mu);
       o.progress(++done, units);
@@ -149,7 +162,8 @@ ExportResult export_dataset(const ExportOptions& o) {
     result.bytes += f.bytes;
   }
   result.files = files.size();
-  write_file_atomic(o.out + "/" + kExportManifest, m.dump(2) + "\n");
+  write_file_atomic(dir + "/" + kExportManifest, m.dump(2) + "\n");
+  if (whole) whole->commit({{"scenes", result.scenes}, {"records", result.records}});
   return result;
 }
 

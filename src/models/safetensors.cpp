@@ -5,7 +5,9 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <sstream>
+#include <string_view>
 
+#include "trajrobust/checksum.h"
 #include "trajrobust/error.h"
 #include "trajrobust/io.h"
 
@@ -49,6 +51,30 @@ const float* Tensor::f32_data() const {
   return reinterpret_cast<const float*>(data.data());
 }
 
+namespace {
+
+// The checksum trajrobust writes into __metadata__: the CRC-32 of the whole file
+// with its own 8 hex digits read as "00000000", so it covers every byte.
+constexpr const char* kCrcKey = "trajrobust_crc32";
+
+// Where the checksum's 8 hex digits are in `header` (npos without one).
+std::size_t crc_digits_at(const std::string& header) {
+  const std::string key = std::string("\"") + kCrcKey + "\"";
+  const std::size_t k = header.find(key);
+  if (k == std::string::npos) return std::string::npos;
+  const std::size_t q = header.find('"', k + key.size());
+  return q == std::string::npos || q + 9 > header.size() ? std::string::npos : q + 1;
+}
+
+uint32_t content_crc(std::string_view bytes, std::size_t digits_at) {
+  static const char zeros[8] = {'0', '0', '0', '0', '0', '0', '0', '0'};
+  uint32_t c = crc32(bytes.data(), digits_at, 0);
+  c = crc32(zeros, 8, c);
+  return crc32(bytes.data() + digits_at + 8, bytes.size() - digits_at - 8, c);
+}
+
+}  // namespace
+
 TensorFile read_safetensors(const std::string& path) {
   std::ifstream f(path, std::ios::binary);
   if (!f) fail(path, "cannot open");
@@ -58,8 +84,11 @@ TensorFile read_safetensors(const std::string& path) {
   uint64_t header_len = 0;
   if (size < 8 || !f.read(reinterpret_cast<char*>(&header_len), 8)) fail(path, "truncated: no safetensors header");
   if (header_len > size - 8) fail(path, "truncated: the header runs past the end of the file");
-  std::string header(header_len, '\0');
-  f.read(header.data(), static_cast<std::streamsize>(header_len));
+  // The header length is bounded by the file's size, so this reads what is there, never more.
+  std::string bytes(size, '\0');
+  f.seekg(0);
+  if (!f.read(bytes.data(), static_cast<std::streamsize>(size))) fail(path, "read error");
+  const std::string header = bytes.substr(8, header_len);
   nlohmann::json j;
   try {
     j = nlohmann::json::parse(header);
@@ -81,11 +110,16 @@ TensorFile read_safetensors(const std::string& path) {
     const std::string ctx = "tensor '" + name + "': ";
     if (!v.is_object() || !v.contains("dtype") || !v.contains("shape") || !v.contains("data_offsets"))
       fail(path, ctx + "needs dtype, shape and data_offsets");
+    if (!v["dtype"].is_string() || !v["shape"].is_array()) fail(path, ctx + "bad dtype or shape");
     Tensor t;
     t.dtype = v["dtype"].get<std::string>();
     if (dtype_bytes(t.dtype) == 0) fail(path, ctx + "unknown dtype " + t.dtype);
+    uint64_t elements = 1;
     for (const auto& d : v["shape"]) {
       if (!d.is_number_integer() || d.get<int64_t>() < 0) fail(path, ctx + "bad shape");
+      const auto dim = static_cast<uint64_t>(d.get<int64_t>());
+      if (dim != 0 && elements > data_size / dim) fail(path, ctx + "shape is larger than the file");
+      elements *= dim;
       t.shape.push_back(d.get<int64_t>());
     }
     const auto& off = v["data_offsets"];
@@ -93,24 +127,39 @@ TensorFile read_safetensors(const std::string& path) {
       fail(path, ctx + "bad data_offsets");
     const uint64_t b = off[0].get<uint64_t>(), e = off[1].get<uint64_t>();
     if (b > e || e > data_size) fail(path, ctx + "data lies outside the file");
-    if (e - b != static_cast<uint64_t>(t.numel()) * dtype_bytes(t.dtype)) fail(path, ctx + "byte size does not match its shape");
+    if (e - b != elements * dtype_bytes(t.dtype)) fail(path, ctx + "byte size does not match its shape");
     t.data.resize(e - b);
-    f.seekg(static_cast<std::streamoff>(data_start + b));
-    if (!f.read(reinterpret_cast<char*>(t.data.data()), static_cast<std::streamsize>(t.data.size())))
-      fail(path, ctx + "truncated data");
+    std::memcpy(t.data.data(), bytes.data() + data_start + b, t.data.size());
     if (t.dtype == "F32")
       for (int64_t i = 0; i < t.numel(); ++i)
         if (!std::isfinite(t.f32_data()[i])) fail(path, ctx + "non-finite value");
     out.tensors.emplace(name, std::move(t));
+  }
+  // Files from trajrobust carry a checksum over every byte; other tools' files
+  // (no "provenance") are read as they are.
+  const auto crc = out.metadata.find(kCrcKey);
+  if (crc != out.metadata.end()) {
+    const std::size_t at = crc_digits_at(header);
+    char want[16];
+    if (at == std::string::npos) fail(path, "its checksum cannot be found in the header");
+    std::snprintf(want, sizeof want, "%08x", content_crc(bytes, 8 + at));
+    if (crc->second != want) fail(path, "checksum mismatch (the file is damaged): " + std::string(kCrcKey) + " says " + crc->second + ", the bytes give " + want);
+    out.metadata.erase(crc);
+  } else if (out.metadata.count("provenance")) {
+    // trajrobust writes both: one missing (a flipped bit in its key) is damage.
+    fail(path, "has no " + std::string(kCrcKey) + " checksum though trajrobust wrote it (damaged, or written before "
+               "weights had checksums: train or quantize it again)");
   }
   return out;
 }
 
 void write_safetensors(const std::string& path, const TensorFile& file) {
   nlohmann::ordered_json j;
-  if (!file.metadata.empty()) {
+  {
     nlohmann::ordered_json m;
-    for (const auto& [k, v] : file.metadata) m[k] = v;
+    for (const auto& [k, v] : file.metadata)
+      if (k != kCrcKey) m[k] = v;
+    m[kCrcKey] = "00000000";  // filled in below, once every other byte is known
     j["__metadata__"] = m;
   }
   uint64_t at = 0;
@@ -127,6 +176,10 @@ void write_safetensors(const std::string& path, const TensorFile& file) {
   std::memcpy(content.data(), &n, 8);
   content += header;
   for (const auto& [name, t] : file.tensors) content.append(reinterpret_cast<const char*>(t.data.data()), t.data.size());
+  const std::size_t digits_at = 8 + crc_digits_at(header);
+  char digits[16];
+  std::snprintf(digits, sizeof digits, "%08x", content_crc(content, digits_at));
+  std::memcpy(content.data() + digits_at, digits, 8);
   write_file_atomic(path, content);
 }
 

@@ -29,9 +29,14 @@ std::vector<std::string> list_shards(const std::vector<std::string>& paths) {
     if (ec || !fs::exists(status)) fail(p, "no such file or folder");
     if (fs::is_directory(status)) {
       std::vector<std::string> found;
-      for (const auto& entry : fs::recursive_directory_iterator(p, ec))
-        if (entry.is_regular_file() && entry.path().extension() == shard::kShardExtension)
-          found.push_back(entry.path().string());
+      // Hidden entries are skipped: among them the partial folders of runs in progress (OutputDir).
+      for (auto it = fs::recursive_directory_iterator(p, ec); !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
+        if (it->path().filename().string().rfind('.', 0) == 0) {
+          it.disable_recursion_pending();
+          continue;
+        }
+        if (it->is_regular_file() && it->path().extension() == shard::kShardExtension) found.push_back(it->path().string());
+      }
       if (ec) fail(p, "cannot list folder: " + ec.message());
       if (found.empty()) fail(p, "folder holds no shards (*" + std::string(shard::kShardExtension) + ")");
       std::sort(found.begin(), found.end());

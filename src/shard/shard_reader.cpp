@@ -1,13 +1,16 @@
 // Opening a shard: map it, check the header and directory, and hand out
 // columns in place. Every check names the file and the problem.
 #include <fcntl.h>
+#include <signal.h>
 #include <sys/mman.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <cerrno>
 #include <cmath>
 #include <cstring>
+#include <mutex>
 #include <nlohmann/json.hpp>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_invoke.h>
@@ -30,10 +33,65 @@ T load(const std::byte* p) {
   return v;
 }
 
+// A shard truncated on disk while mapped makes reading its lost pages a SIGBUS
+// (the kernel's rule for file mappings). The handler names the file from this
+// table of open mappings and exits with one line, as for any other bad input.
+struct Mapping {
+  std::atomic<uintptr_t> begin{0}, end{0};
+  char path[240] = {};
+};
+Mapping g_mappings[256];
+std::mutex g_mappings_mu;
+
+void on_sigbus(int, siginfo_t* info, void*) {
+  const auto at = reinterpret_cast<uintptr_t>(info->si_addr);
+  const char* path = "a mapped data file";
+  for (const auto& m : g_mappings)
+    if (at >= m.begin.load(std::memory_order_relaxed) && at < m.end.load(std::memory_order_relaxed)) path = m.path;
+  const char head[] = "trajrobust: error: ";
+  const char tail[] = ": truncated on disk while it was read (SIGBUS); nothing was written\n";
+  ssize_t ignored = ::write(2, head, sizeof head - 1);
+  ignored = ::write(2, path, std::strlen(path));
+  ignored = ::write(2, tail, sizeof tail - 1);
+  (void)ignored;
+  ::_exit(1);
+}
+
+void register_mapping(const void* base, std::size_t size, const std::string& path) {
+  static std::once_flag installed;
+  std::call_once(installed, [] {
+    struct sigaction sa {};
+    sa.sa_sigaction = on_sigbus;
+    sa.sa_flags = SA_SIGINFO;
+    sigemptyset(&sa.sa_mask);
+    ::sigaction(SIGBUS, &sa, nullptr);
+  });
+  std::lock_guard<std::mutex> lock(g_mappings_mu);
+  for (auto& m : g_mappings)
+    if (m.begin.load() == 0) {
+      std::snprintf(m.path, sizeof m.path, "%s", path.c_str());
+      m.end.store(reinterpret_cast<uintptr_t>(base) + size);
+      m.begin.store(reinterpret_cast<uintptr_t>(base));
+      return;
+    }
+}
+
+void unregister_mapping(const void* base) {
+  std::lock_guard<std::mutex> lock(g_mappings_mu);
+  for (auto& m : g_mappings)
+    if (m.begin.load() == reinterpret_cast<uintptr_t>(base)) {
+      m.begin.store(0);
+      m.end.store(0);
+      return;
+    }
+}
+
 }  // namespace
 
 Shard::~Shard() {
-  if (base_ != nullptr) ::munmap(const_cast<std::byte*>(base_), size_);
+  if (base_ == nullptr) return;
+  unregister_mapping(base_);
+  ::munmap(const_cast<std::byte*>(base_), size_);
 }
 
 std::shared_ptr<const Shard> Shard::open(const std::string& path, Verify verify) {
@@ -55,6 +113,7 @@ std::shared_ptr<const Shard> Shard::open(const std::string& path, Verify verify)
   ::close(fd);
   if (m == MAP_FAILED) fail(path, std::string("mmap failed: ") + std::strerror(errno));
   s->base_ = static_cast<const std::byte*>(m);
+  register_mapping(m, s->size_, path);
 
   const std::byte* h = s->base_;
   if (std::memcmp(h, shard::kMagic, sizeof shard::kMagic) != 0) fail(path, "not a trajrobust shard (bad magic)");

@@ -286,6 +286,8 @@ class Study {
     const std::string rel = "eval/" + name;
     steps_.run("eval." + name, recipe,
                {rel + "/summary.json", rel + "/per_trajectory.csv", rel + "/histograms.csv", rel + "/table.md"}, [&] {
+                 OutputDir dir(abs(rel), "sweep", is_run_output);
+                 dir.cache("external");
                  const auto t0 = std::chrono::steady_clock::now();
                  Reducer r = run_sweep(sc);
                  // Exported, predicted and scored under RUN/eval/<name>/external/NAME/<label>/.
@@ -294,7 +296,7 @@ class Study {
                       }))
                    r.add_models(ext);
                  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-                 write_sweep_outputs(sc, r, secs, abs(rel));
+                 write_sweep_folder(sc, r, secs, dir);
                });
   }
 

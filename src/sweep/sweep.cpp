@@ -33,23 +33,41 @@ struct Work {
 
 }  // namespace
 
-uint64_t verify_and_count_targets(const std::vector<std::string>& shards) {
+uint64_t verify_and_count_targets(const std::vector<std::string>& shards, std::vector<uint32_t>* fingerprints) {
   // Every shard fully verified up front, in parallel across shards, so the
   // streaming stage (which is serial) only maps and checks structure.
   std::vector<uint64_t> counts(shards.size(), 0);
+  std::vector<uint32_t> prints(shards.size(), 0);
   std::vector<std::string> errors(shards.size());
   tbb::parallel_for(std::size_t{0}, shards.size(), [&](std::size_t i) {
     try {
-      counts[i] = Shard::open(shards[i], Verify::kFull)->target_agents().size();
+      const auto shard = Shard::open(shards[i], Verify::kFull);
+      counts[i] = shard->target_agents().size();
+      prints[i] = shard_fingerprint(*shard);
     } catch (const Error& e) {
       errors[i] = e.what();
     }
   });
   for (const auto& e : errors)
     if (!e.empty()) throw Error(e);  // the first bad shard in list order, whatever finished first
+  if (fingerprints) *fingerprints = std::move(prints);
   uint64_t n = 0;
   for (uint64_t c : counts) n += c;
   return n;
+}
+
+void check_unchanged(const std::vector<std::string>& shards, const std::vector<uint32_t>& fingerprints) {
+  std::vector<std::string> errors(shards.size());
+  tbb::parallel_for(std::size_t{0}, shards.size(), [&](std::size_t i) {
+    try {
+      if (shard_fingerprint(*Shard::open(shards[i], Verify::kFull)) != fingerprints[i])
+        errors[i] = shards[i] + ": replaced while the run read the data: its checksums differ from the ones verified at the start";
+    } catch (const Error& e) {
+      errors[i] = std::string(e.what()) + " (changed while the run read the data)";
+    }
+  });
+  for (const auto& e : errors)
+    if (!e.empty()) throw Error(e + "; no outputs were written");
 }
 
 Reducer run_sweep(const SweepConfig& cfg) {
@@ -71,9 +89,11 @@ Reducer run_sweep(const SweepConfig& cfg) {
   for (const auto& p : perts) pert_cols.push_back({p.label, p.touches()});
   Reducer reducer(model_cols, pert_cols, cfg.reducer);
 
-  const uint64_t total = verify_and_count_targets(cfg.shards);
+  std::vector<uint32_t> fingerprints;
+  const uint64_t total = verify_and_count_targets(cfg.shards, &fingerprints);
   if (total == 0) throw Error(cfg.shards.front() + ": the data has no tracks to predict");
   BatchReader reader(cfg.shards, cfg.batch_size, Verify::kStructure);
+  reader.expect_fingerprints(fingerprints);
   const std::size_t n_models = models.size(), n_perts = perts.size();
   uint64_t done = 0;
   // Batches are read in order, processed in parallel and reduced in order, so
@@ -127,6 +147,7 @@ Reducer run_sweep(const SweepConfig& cfg) {
             done += w->keys.size();
             if (cfg.progress) cfg.progress(done, total);
           }));
+  check_unchanged(cfg.shards, fingerprints);  // a shard rewritten in place while mapped
   return reducer;
 }
 
@@ -158,27 +179,32 @@ std::string describe_sweep(const SweepConfig& cfg, const Reducer& reducer) {
   return config.dump();
 }
 
-RunOutputs write_sweep_outputs(const SweepConfig& cfg, const Reducer& reducer, double seconds, const std::string& out) {
-  return write_run_outputs(reducer, describe_sweep(cfg, reducer), seconds, out);
+RunOutputs write_sweep_outputs(const SweepConfig& cfg, const Reducer& reducer, const OutputDir& out) {
+  return write_run_outputs(reducer, describe_sweep(cfg, reducer), out);
 }
 
-RunOutputs write_run_outputs(const Reducer& reducer, const std::string& config_json, double seconds, const std::string& out) {
+RunOutputs write_run_outputs(const Reducer& reducer, const std::string& config_json, const OutputDir& out) {
   RunOutputs outputs = reducer.render(config_json);
-  std::error_code ec;
-  std::filesystem::create_directories(out, ec);
-  if (ec) throw Error(out + ": cannot create run folder: " + ec.message());
-  const std::filesystem::path dir(out);
-  write_file_atomic((dir / "summary.json").string(), outputs.summary_json);
-  write_file_atomic((dir / "per_trajectory.csv").string(), outputs.per_trajectory_csv);
-  write_file_atomic((dir / "histograms.csv").string(), outputs.histograms_csv);
-  write_file_atomic((dir / "table.md").string(), outputs.table_md);
+  write_file_atomic(out.file("summary.json"), outputs.summary_json);
+  write_file_atomic(out.file("per_trajectory.csv"), outputs.per_trajectory_csv);
+  write_file_atomic(out.file("histograms.csv"), outputs.histograms_csv);
+  write_file_atomic(out.file("table.md"), outputs.table_md);
+  return outputs;
+}
+
+nlohmann::ordered_json run_record(const Reducer& reducer, double seconds) {
   nlohmann::ordered_json run;
   run["threads"] = tbb::global_control::active_value(tbb::global_control::max_allowed_parallelism);
   run["isa"] = std::string(kernels::isa_name(kernels::active_isa()));
   run["seconds"] = seconds;
   run["trajectories"] = reducer.size();
   run["trajectories_per_second"] = seconds > 0 ? static_cast<double>(reducer.size()) / seconds : 0.0;
-  write_file_atomic((dir / "run.json").string(), run.dump(2) + "\n");
+  return run;
+}
+
+RunOutputs write_sweep_folder(const SweepConfig& cfg, const Reducer& reducer, double seconds, OutputDir& out) {
+  RunOutputs outputs = write_sweep_outputs(cfg, reducer, out);
+  out.commit(run_record(reducer, seconds));
   return outputs;
 }
 
