@@ -26,7 +26,8 @@ if(TRAJROBUST_FUZZ)
     message(FATAL_ERROR "TRAJROBUST_FUZZ needs clang (CXX=clang++)")
   endif()
   set(TRAJROBUST_WITH_TORCH OFF)
-  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer -g)
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer -g
+                      -DFUZZING_BUILD_MODE_UNSAFE_FOR_PRODUCTION)
   add_link_options(-fsanitize=address,undefined)
 endif()
 

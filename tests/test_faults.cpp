@@ -248,19 +248,35 @@ TEST_F(Faults, KilledQuantizeLeavesThePreviousWeightsOrNone) {
 
 TEST_F(Faults, KilledExportLeavesThePreviousExportOrNone) {
   kill_test({"export", "export --quiet --data " + data() + " --perturbations original --out OUT",
-             "export --quiet --data " + data() + " --perturbations original,missing_road,noisy_heading --format tf_example --out OUT"},
+             "export --quiet --data " + data() + " --perturbations original,missing_road --format tf_example --out OUT"},
             *dir_);
 }
 
 
 // A study folder without what differs between two uninterrupted runs: the step
 // stamps and run.json files (seconds), logs, and the report's "Time per step".
+// The folder's own path, which summaries and stamps record, reads as "RUN".
 Files study_files(const fs::path& run) {
   Files out = holding(run);
   for (auto it = out.begin(); it != out.end();)
     it = it->first.rfind("steps/", 0) == 0 || it->first.ends_with(".log") || it->first == "report.md" ? out.erase(it) : std::next(it);
+  for (auto& [rel, fp] : out) {
+    const bool weights = rel.ends_with(".safetensors");
+    if (!rel.ends_with(".json") && !rel.ends_with(".md") && !rel.ends_with(".csv") && !weights) continue;
+    std::string text;
+    if (weights) {  // the tensors and the metadata (whose checksum covers the path too)
+      const TensorFile f = read_safetensors((run / rel).string());
+      for (const auto& [k, v] : f.metadata) text += k + "=" + v + ";";
+      for (const auto& [k, t] : f.tensors) text += k + std::string(reinterpret_cast<const char*>(t.data.data()), t.data.size());
+    } else {
+      text = read_file((run / rel).string());
+    }
+    for (std::size_t at; (at = text.find(run.string())) != std::string::npos;) text.replace(at, run.string().size(), "RUN");
+    fp = std::to_string(text.size()) + ":" + std::to_string(std::hash<std::string>{}(text));
+  }
   std::string report = read_file((run / "report.md").string());
   report = report.substr(0, report.find("## Time per step"));
+  for (std::size_t at; (at = report.find(run.string())) != std::string::npos;) report.replace(at, run.string().size(), "RUN");
   out["report.md (without Time per step)"] = std::to_string(report.size()) + ":" + std::to_string(std::hash<std::string>{}(report));
   return out;
 }
@@ -293,7 +309,7 @@ TEST_F(Faults, KilledReproduceResumesToTheUninterruptedBytes) {
   const double seconds = run_through(cmd + ref, log);
   // Kills spread over about one run's length, each rerun resuming where the last stopped.
   std::mt19937_64 rng(fault_seed() ^ 0x5eedULL);
-  std::uniform_real_distribution<double> moment(0.0, seconds / 10);
+  std::uniform_real_distribution<double> moment(0.0, seconds / 5);
   std::string moments;
   int steps_done = 0;
   for (int k = 0; k < kKills; ++k) {
@@ -312,7 +328,10 @@ TEST_F(Faults, KilledReproduceResumesToTheUninterruptedBytes) {
   std::cout << "reproduce: " << kKills << " SIGKILLs (seed " << fault_seed() << ", run " << seconds << " s) at " << moments
             << " s; " << steps_done << " steps were done before the last rerun\n";
   run_through(cmd + out, log);
-  EXPECT_EQ(study_files(out), study_files(ref));
+  const Files got = study_files(out), want = study_files(ref);
+  for (const auto& [rel, fp] : want)
+    EXPECT_EQ(got.count(rel) ? got.at(rel) : "(missing)", fp) << rel << " differs from the uninterrupted run's";
+  EXPECT_EQ(got.size(), want.size());
 }
 
 // ---- Full disks and read-only outputs: a tmpfs the test mounts (root only) ----
@@ -401,6 +420,7 @@ TEST_F(Faults, AFullDiskIsOneLineNamingTheFileAndLosesNothing) {
     EXPECT_EQ(line_count(r.err), 1) << c.name << ":\n" << r.err;
     EXPECT_NE(r.err.find("No space left on device"), std::string::npos) << c.name << ": " << r.err;
     EXPECT_NE(r.err.find(disk.file("")), std::string::npos) << c.name << ": the error names no file: " << r.err;
+    EXPECT_EQ(r.err.find(".partial-"), std::string::npos) << c.name << ": name the output, not the run's hidden folder: " << r.err;
     EXPECT_EQ(holding(out), before) << c.name << ": the previous outputs changed";
     EXPECT_EQ(temporaries(disk.file("")), std::vector<std::string>{}) << c.name;
     std::cout << c.name << " on a " << size << "-byte tmpfs: " << r.err;

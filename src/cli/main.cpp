@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <regex>
 #include <string_view>
 
 #include "src/cli/args.h"
@@ -40,15 +41,16 @@ constexpr Command kCommands[] = {
 constexpr int kExitError = 1;
 constexpr int kExitUsage = 2;
 
-// Where the whole text of a multi-line error goes: the run folder (--out DIR),
-// beside an output file (--out FILE), or the temporary folder.
+// Where the whole text of a multi-line error goes: beside the output (--out OUT
+// gives OUT.error.log; never inside a run folder, whose previous outputs a
+// failed run leaves as they were), or the temporary folder.
 std::string error_log_path(int argc, char** argv) {
   namespace fs = std::filesystem;
   for (int i = 0; i + 1 < argc; ++i)
     if (std::string_view(argv[i]) == "--out") {
-      const fs::path out = argv[i + 1];
+      fs::path out = argv[i + 1];
       std::error_code ec;
-      if (fs::is_directory(out, ec)) return (out / "error.log").string();
+      while (out.has_filename() == false && out.has_parent_path() && out != out.parent_path()) out = out.parent_path();
       if (fs::is_directory(out.parent_path().empty() ? fs::path(".") : out.parent_path(), ec))
         return out.string() + ".error.log";
     }
@@ -58,7 +60,15 @@ std::string error_log_path(int argc, char** argv) {
 
 // Every error is one line. A longer text (libtorch's errors carry a backtrace)
 // keeps its first line; the rest goes to a log file the line names.
-std::string one_line(const std::string& what, int argc, char** argv) {
+// A file inside a run's partial folder (OutputDir) is named by the path it was
+// being written to: OUT/FILE, not PARENT/.OUT.partial-PID/FILE.
+std::string final_paths(const std::string& text) {
+  static const std::regex partial(R"((^|[/\s'"])\.([^/\s]+)\.partial-[0-9]+(?=/))");
+  return std::regex_replace(text, partial, "$1$2");
+}
+
+std::string one_line(const std::string& raw, int argc, char** argv) {
+  const std::string what = final_paths(raw);
   const auto nl = what.find('\n');
   if (nl == std::string::npos) return what;
   const std::string log = error_log_path(argc, argv);

@@ -203,7 +203,7 @@ void OutputDir::commit(nlohmann::ordered_json run) {
 
 bool is_run_output(const std::string& name, bool is_folder) {
   if (is_folder) return name == "external";
-  for (const char* n : {"summary.json", "per_trajectory.csv", "histograms.csv", "table.md", kPlotLog})
+  for (const char* n : {"summary.json", "per_trajectory.csv", "histograms.csv", "table.md", kPlotLog, "error.log"})
     if (name == n) return true;
   return name.size() > 4 && name.compare(name.size() - 4, 4, ".png") == 0;
 }

@@ -143,12 +143,14 @@ TensorFile read_safetensors(const std::string& path) {
     char want[16];
     if (at == std::string::npos) fail(path, "its checksum cannot be found in the header");
     std::snprintf(want, sizeof want, "%08x", content_crc(bytes, 8 + at));
+#ifndef FUZZING_BUILD_MODE_UNSAFE_FOR_PRODUCTION  // the fuzz build reads past it (docs/reliability.md)
     if (crc->second != want) fail(path, "checksum mismatch (the file is damaged): " + std::string(kCrcKey) + " says " + crc->second + ", the bytes give " + want);
+#endif
     out.metadata.erase(crc);
   } else if (out.metadata.count("provenance")) {
     // trajrobust writes both: one missing (a flipped bit in its key) is damage.
     fail(path, "has no " + std::string(kCrcKey) + " checksum though trajrobust wrote it (damaged, or written before "
-               "weights had checksums: train or quantize it again)");
+               "weights had checksums: tools/add_weights_checksum.py adds one)");
   }
   return out;
 }

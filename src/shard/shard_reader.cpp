@@ -26,6 +26,15 @@ using shard::kColumns;
 
 namespace {
 
+// The fuzz build (-DTRAJROBUST_FUZZ=ON defines libFuzzer's convention,
+// FUZZING_BUILD_MODE_UNSAFE_FOR_PRODUCTION) reads past checksum mismatches, so
+// mutated inputs reach the checks behind them (docs/reliability.md).
+#ifdef FUZZING_BUILD_MODE_UNSAFE_FOR_PRODUCTION
+constexpr bool kFuzzing = true;
+#else
+constexpr bool kFuzzing = false;
+#endif
+
 template <class T>
 T load(const std::byte* p) {
   T v;
@@ -133,7 +142,7 @@ std::shared_ptr<const Shard> Shard::open(const std::string& path, Verify verify)
   if (dir_offset < shard::kFixedHeaderBytes || dir_offset > s->size_ || dir_length > s->size_ - dir_offset)
     fail(path, "directory lies outside the file");
   const std::string_view dir(reinterpret_cast<const char*>(h + dir_offset), dir_length);
-  if (crc32(dir.data(), dir.size()) != dir_crc) fail(path, "directory checksum mismatch");
+  if (crc32(dir.data(), dir.size()) != dir_crc && !kFuzzing) fail(path, "directory checksum mismatch");
   s->parse_directory(dir);
   s->check_structure();
   if (verify == Verify::kFull) s->check_contents();
@@ -270,7 +279,7 @@ void Shard::check_contents() const {
         }
       });
   for (int c = 0; c < shard::kColumnCount; ++c)
-    if (bad[c]) fail(path_, "column '" + columns_[c].name + "': checksum mismatch (data corrupted)");
+    if (bad[c] && !kFuzzing) fail(path_, "column '" + columns_[c].name + "': checksum mismatch (data corrupted)");
   if (!value_error.empty()) throw Error(value_error);
 }
 
