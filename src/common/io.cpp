@@ -37,12 +37,17 @@ bool stale_sibling(const std::string& entry, const std::string& name) {
   return dead_pid_suffix(entry, "." + name + ".partial-") || dead_pid_suffix(entry, "." + name + ".old-");
 }
 
-// PATH.tmp.PID files of killed writers.
+// PATH.tmp.PID files of killed writers. An OutputDir's partial folder of this
+// process was made empty by it and holds none: it is not listed for every file.
 void remove_stale_temporaries(const std::string& path) {
   const fs::path p(path);
+  const fs::path parent = p.has_parent_path() ? p.parent_path() : fs::path(".");
+  const std::string folder = parent.filename().string(), own = ".partial-" + std::to_string(::getpid());
+  if (folder.size() > own.size() + 1 && folder[0] == '.' && folder.compare(folder.size() - own.size(), own.size(), own) == 0)
+    return;
   const std::string prefix = p.filename().string() + ".tmp.";
   std::error_code ec;
-  for (const auto& e : fs::directory_iterator(p.has_parent_path() ? p.parent_path() : fs::path("."), ec))
+  for (const auto& e : fs::directory_iterator(parent, ec))
     if (dead_pid_suffix(e.path().filename().string(), prefix)) {
       std::error_code ec2;
       fs::remove(e.path(), ec2);
@@ -142,20 +147,18 @@ void OutputDir::carry(const std::string& rel) {
   if (!fs::exists(from, ec)) return;
   const fs::path to = fs::path(partial_) / rel;
   fs::create_directories(to.parent_path(), ec);
-  if (fs::is_directory(from, ec)) {
-    for (auto it = fs::recursive_directory_iterator(from, ec); !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
-      const fs::path dst = to / fs::relative(it->path(), from);
-      std::error_code ec2;
-      if (it->is_directory(ec2)) fs::create_directories(dst, ec2);
-      else if (it->is_regular_file(ec2)) {
-        fs::create_hard_link(it->path(), dst, ec2);
-        if (ec2) fs::copy_file(it->path(), dst, fs::copy_options::overwrite_existing, ec2);
-        if (ec2) fail(dst.string(), "cannot carry over from the previous run: " + ec2.message());
-      }
-    }
-  } else {
-    fs::create_hard_link(from, to, ec);
-    if (ec) fs::copy_file(from, to, fs::copy_options::overwrite_existing, ec);
+  const auto link_or_copy = [](const fs::path& src, const fs::path& dst) {
+    std::error_code e;
+    fs::create_hard_link(src, dst, e);
+    if (e) fs::copy_file(src, dst, fs::copy_options::overwrite_existing, e);
+    if (e) fail(dst.string(), "cannot carry over from the previous run: " + e.message());
+  };
+  if (!fs::is_directory(from, ec)) return link_or_copy(from, to);
+  for (auto it = fs::recursive_directory_iterator(from, ec); !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
+    const fs::path dst = to / fs::relative(it->path(), from);
+    std::error_code ec2;
+    if (it->is_directory(ec2)) fs::create_directories(dst, ec2);
+    else if (it->is_regular_file(ec2)) link_or_copy(it->path(), dst);
   }
   if (ec) fail(to.string(), "cannot carry over from the previous run: " + ec.message());
 }

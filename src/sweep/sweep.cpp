@@ -31,6 +31,23 @@ struct Work {
   std::vector<TrajectoryMetrics> metrics;  // [slot][model][perturbation]
 };
 
+// Runs `check(i)` for every shard in parallel; it returns an error text or ""
+// (an Error it throws becomes its text and `thrown_note`). The error of the first
+// bad shard in list order is thrown, whatever finished first, with `note` after it.
+template <class Check>
+void check_each_shard(std::size_t n, const char* thrown_note, const char* note, Check check) {
+  std::vector<std::string> errors(n);
+  tbb::parallel_for(std::size_t{0}, n, [&](std::size_t i) {
+    try {
+      errors[i] = check(i);
+    } catch (const Error& e) {
+      errors[i] = e.what() + std::string(thrown_note);
+    }
+  });
+  for (const auto& e : errors)
+    if (!e.empty()) throw Error(e + note);
+}
+
 }  // namespace
 
 uint64_t verify_and_count_targets(const std::vector<std::string>& shards, std::vector<uint32_t>* fingerprints) {
@@ -38,18 +55,12 @@ uint64_t verify_and_count_targets(const std::vector<std::string>& shards, std::v
   // streaming stage (which is serial) only maps and checks structure.
   std::vector<uint64_t> counts(shards.size(), 0);
   std::vector<uint32_t> prints(shards.size(), 0);
-  std::vector<std::string> errors(shards.size());
-  tbb::parallel_for(std::size_t{0}, shards.size(), [&](std::size_t i) {
-    try {
-      const auto shard = Shard::open(shards[i], Verify::kFull);
-      counts[i] = shard->target_agents().size();
-      prints[i] = shard_fingerprint(*shard);
-    } catch (const Error& e) {
-      errors[i] = e.what();
-    }
+  check_each_shard(shards.size(), "", "", [&](std::size_t i) {
+    const auto shard = Shard::open(shards[i], Verify::kFull);
+    counts[i] = shard->target_agents().size();
+    prints[i] = shard_fingerprint(*shard);
+    return std::string();
   });
-  for (const auto& e : errors)
-    if (!e.empty()) throw Error(e);  // the first bad shard in list order, whatever finished first
   if (fingerprints) *fingerprints = std::move(prints);
   uint64_t n = 0;
   for (uint64_t c : counts) n += c;
@@ -57,17 +68,10 @@ uint64_t verify_and_count_targets(const std::vector<std::string>& shards, std::v
 }
 
 void check_unchanged(const std::vector<std::string>& shards, const std::vector<uint32_t>& fingerprints) {
-  std::vector<std::string> errors(shards.size());
-  tbb::parallel_for(std::size_t{0}, shards.size(), [&](std::size_t i) {
-    try {
-      if (shard_fingerprint(*Shard::open(shards[i], Verify::kFull)) != fingerprints[i])
-        errors[i] = shards[i] + ": replaced while the run read the data: its checksums differ from the ones verified at the start";
-    } catch (const Error& e) {
-      errors[i] = std::string(e.what()) + " (changed while the run read the data)";
-    }
+  check_each_shard(shards.size(), " (changed while the run read the data)", "; no outputs were written", [&](std::size_t i) {
+    if (shard_fingerprint(*Shard::open(shards[i], Verify::kFull)) == fingerprints[i]) return std::string();
+    return shards[i] + ": replaced while the run read the data: its checksums differ from the ones verified at the start";
   });
-  for (const auto& e : errors)
-    if (!e.empty()) throw Error(e + "; no outputs were written");
 }
 
 Reducer run_sweep(const SweepConfig& cfg) {
