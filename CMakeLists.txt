@@ -34,7 +34,11 @@ endif()
 # The sanitizer builds (make -f Makefile.ci test-asan / test-tsan; docs/reliability.md):
 # "address" is ASan with UBSan, any UB report fatal; "thread" is TSan. Only this
 # project's code is instrumented: libtorch, TBB and OpenBLAS come from Debian as they are.
+# They compile at -O1: quicker to build, and reports that follow the source.
 set(TRAJROBUST_SANITIZE "" CACHE STRING "Instrument the build: address (ASan+UBSan) or thread (TSan)")
+if(TRAJROBUST_SANITIZE MATCHES "^(address|thread)$")
+  set(CMAKE_CXX_FLAGS_RELEASE "-O1 -DNDEBUG")
+endif()
 if(TRAJROBUST_SANITIZE STREQUAL "address")
   add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer -g1)
   add_link_options(-fsanitize=address,undefined)
@@ -44,6 +48,10 @@ elseif(TRAJROBUST_SANITIZE STREQUAL "thread")
 elseif(NOT TRAJROBUST_SANITIZE STREQUAL "")
   message(FATAL_ERROR "TRAJROBUST_SANITIZE is address, thread or empty, not '${TRAJROBUST_SANITIZE}'")
 endif()
+# OFF leaves the libtorch training code (src/train/) and its tests
+# (tests/test_learned.cpp) uninstrumented: CI's ASan run leaves those tests out,
+# and their torch-heavy sources are most of the instrumented build's time.
+option(TRAJROBUST_SANITIZE_TRAINING "Instrument the training code too in a sanitizer build" ON)
 
 find_package(Threads REQUIRED)
 find_package(ZLIB REQUIRED)
@@ -98,6 +106,10 @@ if(TRAJROBUST_WITH_TORCH)
   find_package(Torch REQUIRED)
   file(GLOB TRAJROBUST_TRAIN_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/train/*.cpp)
   add_library(trajrobust_train STATIC ${TRAJROBUST_TRAIN_SOURCES})
+  if(TRAJROBUST_SANITIZE AND NOT TRAJROBUST_SANITIZE_TRAINING)
+    set_source_files_properties(${TRAJROBUST_TRAIN_SOURCES} ${CMAKE_SOURCE_DIR}/tests/test_learned.cpp
+      PROPERTIES COMPILE_OPTIONS -fno-sanitize=all)
+  endif()
   target_link_libraries(trajrobust_train PUBLIC trajrobust_core ${TORCH_LIBRARIES})
   target_compile_definitions(trajrobust_train PUBLIC TRAJROBUST_WITH_TORCH=1)
   set(TRAJROBUST_LIBS trajrobust_train)
@@ -154,6 +166,14 @@ if(TRAJROBUST_BUILD_TESTS)
   # The fuzz targets replay tests/fuzz/regressions/ in an ordinary build (tests/test_fuzz_regressions.cpp).
   add_executable(trajrobust_tests ${TEST_SOURCES} tests/fuzz/targets.cpp src/cli/args.cpp)
   target_link_libraries(trajrobust_tests PRIVATE trajrobust_train GTest::gtest)
+  # Precompiled headers: parsing GoogleTest, nlohmann::json and the standard
+  # library is half of a test source's compile time (test_sweep.cpp: 13.9 s
+  # without, 10.4 s with). Not for the engine: most of its sources include
+  # less, and loading the 100 MB header costs them more than it saves.
+  target_precompile_headers(trajrobust_tests PRIVATE <algorithm> <cstdint> <filesystem> <functional> <map> <memory>
+    <string> <vector> <nlohmann/json.hpp> <gtest/gtest.h>)
+  # Its flags differ in a sanitizer build that leaves training uninstrumented.
+  set_source_files_properties(${CMAKE_SOURCE_DIR}/tests/test_learned.cpp PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
   target_include_directories(trajrobust_tests PRIVATE ${OpenCV_INCLUDE_DIRS})
   target_link_libraries(trajrobust_tests PRIVATE embree ZLIB::ZLIB ${OPENCV_IMGPROC_LIB} ${OPENCV_CORE_LIB})
   target_compile_definitions(trajrobust_tests PRIVATE
