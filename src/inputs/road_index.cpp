@@ -2,6 +2,8 @@
 // chords in an Embree BVH of quads, each quad covering every point within the
 // line's coverage support of its segment. Built once per scene in world
 // coordinates, relative to the scene's first usable point.
+#include <tbb/task_arena.h>
+
 #include <cmath>
 
 #include "src/inputs/road_index_internal.h"
@@ -123,7 +125,15 @@ RoadScene::RoadScene(const Shard& sh, uint32_t scene_index) : impl_(std::make_un
   rtcAttachGeometry(impl_->scene, g);
   rtcReleaseGeometry(g);
   rtcSetSceneBuildQuality(impl_->scene, RTC_BUILD_QUALITY_MEDIUM);
+#if defined(__SANITIZE_THREAD__)
+  // The TSan build only (docs/reliability.md): Embree builds its BVH on TBB through
+  // TBB code compiled into the uninstrumented libembree3, whose hand-offs TSan
+  // cannot see, so there one thread builds it. The road raster does not depend on
+  // how the BVH was built (Raster.SameBytesWhateverTheOrderAndThreads).
+  tbb::task_arena(1).execute([&] { rtcCommitScene(impl_->scene); });
+#else
   rtcCommitScene(impl_->scene);
+#endif
   if (rtcGetDeviceError(dev) != RTC_ERROR_NONE) throw Error("Embree: cannot build the road scene of " + std::string(view.scenario_id()));
 }
 
