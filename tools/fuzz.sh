@@ -7,7 +7,9 @@
 # once by tools/fuzz_seeds.py); a crash, leak, hang (over 1 s per input) or
 # out-of-memory (2 GiB) leaves its input in FUZZ_BUILD/fuzz/artifacts/<target>:
 # copy it to tests/fuzz/regressions/<target>/ with the fix. Targets run two at
-# a time on two cores or more. Exit status 1 if any target failed.
+# a time on two cores or more (FUZZ_JOBS sets it). FUZZ_RUNS=N stops a target
+# after N executions (whichever of N and SECONDS comes first). Exit status 1
+# if any target failed.
 set -euo pipefail
 build=$(cd "$1" && pwd) seconds=$2
 shift 2
@@ -18,6 +20,11 @@ mkdir -p "$work/logs" "$work/artifacts"
 if [ ! -d "$work/corpus" ]; then
   python3 "$here/fuzz_seeds.py" --cli "$build/bin/trajrobust" --out "$work/corpus.tmp"
   mv "$work/corpus.tmp" "$work/corpus"
+  touch "$work/corpus/.seeded"
+elif [ "$here/fuzz_seeds.py" -nt "$work/corpus/.seeded" ]; then
+  # New seeds join a grown corpus; what the runs found stays.
+  python3 "$here/fuzz_seeds.py" --cli "$build/bin/trajrobust" --out "$work/corpus"
+  touch "$work/corpus/.seeded"
 fi
 declare -A dicts
 while read -r name dict; do dicts[$name]=$dict; done < <("$fuzz" -list_targets=1)
@@ -31,12 +38,13 @@ run_one() {
   mkdir -p "$work/corpus/$t" "$work/artifacts/$t"
   local args=(-max_total_time="$seconds" -timeout=1 -rss_limit_mb=2048 -malloc_limit_mb=2048 -print_final_stats=1
               -artifact_prefix="$work/artifacts/$t/" -close_fd_mask=1)
+  [ -z "${FUZZ_RUNS:-}" ] || args+=(-runs="$FUZZ_RUNS")
   [ -z "$dict" ] || args+=(-dict="$here/../tests/fuzz/dicts/$dict.dict")
   TRAJROBUST_FUZZ_TARGET=$t "$fuzz" "${args[@]}" "$work/corpus/$t" >"$work/logs/$t.log" 2>&1 && echo 0 >"$work/logs/$t.rc" ||
     echo $? >"$work/logs/$t.rc"
 }
 export -f run_one
-jobs=$(( $(nproc) >= 2 ? 2 : 1 ))
+jobs=${FUZZ_JOBS:-$(( $(nproc) >= 2 ? 2 : 1 ))}
 running=0
 for t in "${targets[@]}"; do
   run_one "$t" &

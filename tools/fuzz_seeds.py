@@ -4,12 +4,12 @@
     tools/fuzz_seeds.py --cli BUILD/bin/trajrobust --out CORPUS
 
 CORPUS/<target>/ gets:
-  shard          generated shards (trajrobust generate)
+  shard          generated shards (trajrobust generate), and a small one (import-sumo)
   tfrecord       the WOMD fixtures (../shared/fixtures/womd) and exported records, whole files
-  scenario       Scenario payloads of those records
+  scenario       Scenario payloads of those records (one of the small shard among them)
   example        tf.Example payloads (v1.0 and v1.2 exports, the fixture)
   submission     a MotionChallengeSubmission for the generated scenes
-  safetensors    the shipped weights, fp32 and int8
+  safetensors    the shipped weights, fp32 and int8, and two small files
   sumo_net       a SUMO network; sumo_fcd  an FCD trace on the target's built-in lane
   perturbations  perturbation lists; cli  NUL-separated argument vectors
 Where ../shared is absent the WOMD fixtures are left out and said so.
@@ -66,6 +66,18 @@ def submission(scenario_ids):
     return sub
 
 
+def safetensors(tensors, metadata):
+    """A safetensors file: u64 header length, the JSON header, the tensors' bytes."""
+    import json
+    header, offset, blob = {"__metadata__": metadata}, 0, b""
+    for name, (dtype, shape, data) in tensors.items():
+        header[name] = {"dtype": dtype, "shape": shape, "data_offsets": [offset, offset + len(data)]}
+        offset += len(data)
+        blob += data
+    text = json.dumps(header, separators=(",", ":")).encode()
+    return struct.pack("<Q", len(text)) + text + blob
+
+
 NET = b"""<?xml version="1.0"?>
 <net version="1.9">
   <location netOffset="0,0" convBoundary="0,0,200,20"/>
@@ -113,11 +125,28 @@ def main():
             if name.endswith(".trs"):
                 with open(os.path.join(data, name), "rb") as f:
                     put(corpus, "shard", name, f.read())
+        # Small seeds beside the large real ones: a two-agent scene on one lane
+        # (import-sumo of the built-in network and trace) is a shard and a
+        # Scenario record of a few kB, where a generated scene is hundreds of kB;
+        # each execution of the shard, tfrecord and scenario targets costs in
+        # proportion to its input.
+        small = os.path.join(tmp, "small")
+        with open(os.path.join(tmp, "one_lane.net.xml"), "wb") as f:
+            f.write(NET)
+        with open(os.path.join(tmp, "two_agents.fcd.xml"), "wb") as f:
+            f.write(fcd(100))
+        run("import-sumo", "--quiet", "--net", os.path.join(tmp, "one_lane.net.xml"), "--fcd",
+            os.path.join(tmp, "two_agents.fcd.xml"), "--stride", "1", "--out", small)
+        for name in sorted(os.listdir(small)):
+            if name.endswith(".trs"):
+                with open(os.path.join(small, name), "rb") as f:
+                    put(corpus, "shard", "small_" + name, f.read())
         records = []
-        for fmt, version in (("scenario", None), ("tf_example", "1.0"), ("tf_example", "1.2")):
-            out = os.path.join(tmp, "x_" + fmt + (version or ""))
+        exports = [(data, "scenario", None), (data, "tf_example", "1.0"), (data, "tf_example", "1.2"), (small, "scenario", None)]
+        for k, (source, fmt, version) in enumerate(exports):
+            out = os.path.join(tmp, "x%d_%s" % (k, fmt))
             extra = ["--tf-example-version", version] if version else []
-            run("export", "--quiet", "--data", data, "--out", out, "--format", fmt, "--perturbations", "original,late_detection", *extra)
+            run("export", "--quiet", "--data", source, "--out", out, "--format", fmt, "--perturbations", "original,late_detection", *extra)
             for folder in sorted(os.listdir(out)):
                 path = os.path.join(out, folder)
                 if not os.path.isdir(path):
@@ -142,6 +171,12 @@ def main():
             if name.endswith(".safetensors"):
                 with open(os.path.join(src, "models", name), "rb") as f:
                     put(corpus, "safetensors", name, f.read())
+        # Small safetensors files (a header and one or two tensors) for the header parser.
+        put(corpus, "safetensors", "small_f32.safetensors", safetensors(
+            {"w": ("F32", [2, 3], struct.pack("<6f", *range(6)))}, {"format": "pt"}))
+        put(corpus, "safetensors", "small_i8.safetensors", safetensors(
+            {"q": ("I8", [4], bytes([1, 255, 3, 128])), "s": ("F32", [1], struct.pack("<f", 0.5))},
+            {"provenance": "fuzz seed", "trajrobust_crc32": "00000000"}))
     put(corpus, "sumo_net", "one_lane.net.xml", NET)
     put(corpus, "sumo_fcd", "two_agents.fcd.xml", fcd(100))
     put(corpus, "sumo_fcd", "short.fcd.xml", fcd(5))
