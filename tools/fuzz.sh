@@ -8,7 +8,8 @@
 # out-of-memory (2 GiB) leaves its input in FUZZ_BUILD/fuzz/artifacts/<target>:
 # copy it to tests/fuzz/regressions/<target>/ with the fix. Targets run two at
 # a time on two cores or more (FUZZ_JOBS sets it). FUZZ_RUNS=N stops a target
-# after N executions (whichever of N and SECONDS comes first). Exit status 1
+# after N executions (whichever of N and SECONDS comes first); FUZZ_MAX_LEN=B
+# caps an input at B bytes (larger corpus inputs are read truncated). Exit status 1
 # if any target failed.
 set -euo pipefail
 build=$(cd "$1" && pwd) seconds=$2
@@ -39,6 +40,7 @@ run_one() {
   local args=(-max_total_time="$seconds" -timeout=1 -rss_limit_mb=2048 -malloc_limit_mb=2048 -print_final_stats=1
               -artifact_prefix="$work/artifacts/$t/" -close_fd_mask=1)
   [ -z "${FUZZ_RUNS:-}" ] || args+=(-runs="$FUZZ_RUNS")
+  [ -z "${FUZZ_MAX_LEN:-}" ] || args+=(-max_len="$FUZZ_MAX_LEN")
   [ -z "$dict" ] || args+=(-dict="$here/../tests/fuzz/dicts/$dict.dict")
   TRAJROBUST_FUZZ_TARGET=$t "$fuzz" "${args[@]}" "$work/corpus/$t" >"$work/logs/$t.log" 2>&1 && echo 0 >"$work/logs/$t.rc" ||
     echo $? >"$work/logs/$t.rc"
