@@ -15,6 +15,7 @@ CORPUS/<target>/ gets:
 Where ../shared is absent the WOMD fixtures are left out and said so.
 """
 import argparse
+import json
 import os
 import struct
 import subprocess
@@ -68,7 +69,6 @@ def submission(scenario_ids):
 
 def safetensors(tensors, metadata):
     """A safetensors file: u64 header length, the JSON header, the tensors' bytes."""
-    import json
     header, offset, blob = {"__metadata__": metadata}, 0, b""
     for name, (dtype, shape, data) in tensors.items():
         header[name] = {"dtype": dtype, "shape": shape, "data_offsets": [offset, offset + len(data)]}

@@ -32,9 +32,19 @@ bool dead_pid_suffix(const std::string& entry, const std::string& prefix) {
   return p != ::getpid() && ::kill(static_cast<pid_t>(p), 0) != 0 && errno == ESRCH;
 }
 
-// ".NAME.partial-PID" or ".NAME.old-PID" of a killed run.
+// An OutputDir's siblings while it is written and replaced: ".NAME.partial-PID"
+// holds the run being written, ".NAME.old-PID" the previous run being moved out.
+// The one place these names are spelled.
+const char* const kPartialTag = ".partial-";
+const char* const kOldTag = ".old-";
+std::string sibling_prefix(const std::string& name, const char* tag) { return "." + name + tag; }
+std::string own_sibling(const std::string& name, const char* tag) {
+  return sibling_prefix(name, tag) + std::to_string(::getpid());
+}
+
+// A sibling left by a killed run.
 bool stale_sibling(const std::string& entry, const std::string& name) {
-  return dead_pid_suffix(entry, "." + name + ".partial-") || dead_pid_suffix(entry, "." + name + ".old-");
+  return dead_pid_suffix(entry, sibling_prefix(name, kPartialTag)) || dead_pid_suffix(entry, sibling_prefix(name, kOldTag));
 }
 
 // PATH.tmp.PID files of killed writers. An OutputDir's partial folder of this
@@ -42,7 +52,7 @@ bool stale_sibling(const std::string& entry, const std::string& name) {
 void remove_stale_temporaries(const std::string& path) {
   const fs::path p(path);
   const fs::path parent = p.has_parent_path() ? p.parent_path() : fs::path(".");
-  const std::string folder = parent.filename().string(), own = ".partial-" + std::to_string(::getpid());
+  const std::string folder = parent.filename().string(), own = kPartialTag + std::to_string(::getpid());
   if (folder.size() > own.size() + 1 && folder[0] == '.' && folder.compare(folder.size() - own.size(), own.size(), own) == 0)
     return;
   const std::string prefix = p.filename().string() + ".tmp.";
@@ -129,7 +139,7 @@ OutputDir::OutputDir(std::string out, std::string command, Owned owned)
       std::error_code ec2;
       fs::remove_all(e.path(), ec2);
     }
-  partial_ = (parent / ("." + name + ".partial-" + std::to_string(::getpid()))).string();
+  partial_ = (parent / own_sibling(name, kPartialTag)).string();
   fs::remove_all(partial_, ec);
   if (!fs::create_directory(partial_, ec) || ec)
     fail(partial_, "cannot create the run's folder: " + (ec ? ec.message() : std::string("exists")));
@@ -192,8 +202,8 @@ void OutputDir::commit(nlohmann::ordered_json run) {
       const int err2 = errno;
       if (err2 != EINVAL && err2 != ENOSYS && err2 != ENOTSUP)
         fail(out_, std::string("cannot put the run's folder in place: ") + std::strerror(err2));
-      const std::string old = (fs::path(partial_).parent_path() / ("." + fs::path(out_).filename().string() + ".old-" +
-                                                                   std::to_string(::getpid()))).string();
+      const std::string old =
+          (fs::path(partial_).parent_path() / own_sibling(fs::path(out_).filename().string(), kOldTag)).string();
       if (::rename(out_.c_str(), old.c_str()) != 0 || ::rename(partial_.c_str(), out_.c_str()) != 0)
         fail(out_, std::string("cannot put the run's folder in place: ") + std::strerror(errno));
       fs::remove_all(old, ec);
