@@ -39,14 +39,21 @@ class EngineLstm final : public Predictor {
     const int F = c_.num_features();
     std::vector<float> feat(static_cast<std::size_t>(B) * kHistorySteps * F);
     for (int s = 0; s < B; ++s) lstm_features(in, s, c_, &feat[static_cast<std::size_t>(s) * kHistorySteps * F]);
-    std::vector<Mat> h(c_.layers, Mat::Zero(c_.hidden, B)), cs(c_.layers, Mat::Zero(c_.hidden, B));
-    Mat x(F, B);
+    // Eigen computes a product's last columns, past a multiple of its register
+    // block, in another order than the others, so a track's forecast would
+    // depend on how many tracks share its batch (and a distributed sweep's bytes
+    // on the ranks). On a multiple of kColumnBlock columns, the extra ones zero,
+    // every track gets the same arithmetic wherever it sits.
+    constexpr int kColumnBlock = 8;
+    const int N = (B + kColumnBlock - 1) / kColumnBlock * kColumnBlock;
+    std::vector<Mat> h(c_.layers, Mat::Zero(c_.hidden, N)), cs(c_.layers, Mat::Zero(c_.hidden, N));
+    Mat x = Mat::Zero(F, N);
     for (int t = 0; t < kHistorySteps; ++t) {
       for (int s = 0; s < B; ++s)
         for (int k = 0; k < F; ++k) x(k, s) = feat[(static_cast<std::size_t>(s) * kHistorySteps + t) * F + k];
       lstm_step(enc_, x, h, cs);
     }
-    Mat p(2, B);
+    Mat p = Mat::Zero(2, N);
     for (int s = 0; s < B; ++s) {
       float px = 0, py = 0;
       last_position(in, s, px, py);
