@@ -1,6 +1,8 @@
 // Metrics against hand-computed cases, and the reducer's statistics and merge.
 #include <gtest/gtest.h>
 
+#include <cstring>
+
 #include <cmath>
 #include <nlohmann/json.hpp>
 
@@ -187,6 +189,41 @@ TEST(Reducer, MergeOfPartsEqualsOneRunInAnyOrder) {
   EXPECT_EQ(x.table_md, y.table_md);
   Reducer other({{"lstm", 0}}, {{"original", 0}}, {});
   EXPECT_THROW(one.merge(other), Error);
+}
+
+TEST(Reducer, BytesCarryAPartialReductionWholeAndBadBytesAreNamed) {
+  Reducer a = make_reducer(), b = make_reducer();
+  for (int i = 0; i < 30; ++i) {
+    const TrajectoryMetrics m[2] = {ade(0.3f * i), ade(0.2f * i + 1)};
+    (i % 2 ? a : b).add({"scene" + std::to_string(i % 4), i, static_cast<uint8_t>(1 + i % 3), static_cast<uint8_t>(i % 8)}, m);
+  }
+  const std::string bytes = a.to_bytes();
+  Reducer merged = make_reducer();
+  merged.merge(b);
+  merged.merge(Reducer::from_bytes(bytes, "rank 1"));
+  Reducer direct = make_reducer();
+  direct.merge(b);
+  direct.merge(a);
+  EXPECT_EQ(merged.render("{}").summary_json, direct.render("{}").summary_json);
+  EXPECT_EQ(merged.render("{}").per_trajectory_csv, direct.render("{}").per_trajectory_csv);
+  EXPECT_EQ(Reducer::from_bytes(bytes, "x").to_bytes(), bytes);
+  // Cut short anywhere, another magic, a byte too many, a hostile count: one line naming the source.
+  for (std::size_t cut : {std::size_t{0}, std::size_t{3}, std::size_t{17}, bytes.size() / 2, bytes.size() - 1}) {
+    try {
+      (void)Reducer::from_bytes(bytes.substr(0, cut), "rank 3");
+      ADD_FAILURE() << "accepted " << cut << " bytes";
+    } catch (const Error& e) {
+      EXPECT_EQ(std::string(e.what()).rfind("rank 3: ", 0), 0u) << e.what();
+    }
+  }
+  std::string wrong = bytes;
+  wrong[0] = 'X';
+  EXPECT_THROW((void)Reducer::from_bytes(wrong, "r"), Error);
+  EXPECT_THROW((void)Reducer::from_bytes(bytes + "z", "r"), Error);
+  std::string hostile = make_reducer().to_bytes();
+  const uint64_t huge = uint64_t{1} << 60;
+  std::memcpy(hostile.data() + hostile.size() - sizeof huge, &huge, sizeof huge);
+  EXPECT_THROW((void)Reducer::from_bytes(hostile, "r"), Error);
 }
 
 }  // namespace

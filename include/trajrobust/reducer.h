@@ -69,6 +69,11 @@ class Reducer {
   void add(TrajectoryKey key, std::span<const TrajectoryMetrics> metrics);
   // Appends another reducer's trajectories (same models, perturbations and options).
   void merge(const Reducer& other);
+  // A partial reduction as bytes, for another process of the same build to
+  // merge (a distributed sweep's ranks send theirs to rank 0), and back.
+  // from_bytes throws Error naming `where` when the bytes are not one.
+  std::string to_bytes() const;
+  static Reducer from_bytes(const std::string& bytes, const std::string& where);
   // Adds another reducer's models, for the same trajectories and perturbations
   // (an external model's scores beside the built-in models'), joined by
   // (scenario, agent). Throws Error when the trajectories or columns differ.

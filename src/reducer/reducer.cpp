@@ -4,6 +4,8 @@
 #include <map>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
+#include <type_traits>
 #include <nlohmann/json.hpp>
 #include <numeric>
 #include <sstream>
@@ -188,6 +190,125 @@ void Reducer::merge(const Reducer& other) {
     throw Error("cannot merge reductions of different models, perturbations or histogram bins");
   keys_.insert(keys_.end(), other.keys_.begin(), other.keys_.end());
   metrics_.insert(metrics_.end(), other.metrics_.begin(), other.metrics_.end());
+}
+
+namespace {
+
+// to_bytes' layout: "TRRD", a version, the columns and options, then the keys
+// and the metrics as the structs they are (both ends run the same build, which
+// a distributed command checks before any work).
+constexpr char kReducerMagic[4] = {'T', 'R', 'R', 'D'};
+constexpr uint32_t kReducerVersion = 1;
+static_assert(std::is_trivially_copyable_v<TrajectoryMetrics>);
+
+struct ByteWriter {
+  std::string out;
+  template <class T>
+  void put(const T& v) {
+    static_assert(std::is_trivially_copyable_v<T>);
+    out.append(reinterpret_cast<const char*>(&v), sizeof v);
+  }
+  void put_string(const std::string& s) {
+    put(static_cast<uint32_t>(s.size()));
+    out += s;
+  }
+};
+
+struct ByteReader {
+  const std::string& in;
+  const std::string& where;
+  std::size_t at = 0;
+  void need(std::size_t n) const {
+    if (n > in.size() - at) throw Error(where + ": a partial reduction cut short at byte " + std::to_string(at));
+  }
+  template <class T>
+  T get() {
+    need(sizeof(T));
+    T v;
+    std::memcpy(&v, in.data() + at, sizeof v);
+    at += sizeof v;
+    return v;
+  }
+  std::string get_string() {
+    const auto n = get<uint32_t>();
+    need(n);
+    std::string s = in.substr(at, n);
+    at += n;
+    return s;
+  }
+};
+
+}  // namespace
+
+std::string Reducer::to_bytes() const {
+  ByteWriter w;
+  w.out.append(kReducerMagic, sizeof kReducerMagic);
+  w.put(kReducerVersion);
+  w.put(static_cast<uint32_t>(sizeof(TrajectoryMetrics)));
+  for (const auto* cols : {&models_, &perts_}) {
+    w.put(static_cast<uint32_t>(cols->size()));
+    for (const auto& c : *cols) {
+      w.put_string(c.name);
+      w.put(c.bits);
+    }
+  }
+  w.put(options_.bin_width);
+  w.put(options_.hist_lo);
+  w.put(options_.hist_hi);
+  w.put(static_cast<uint64_t>(keys_.size()));
+  w.out.reserve(w.out.size() + keys_.size() * 32 + metrics_.size() * sizeof(TrajectoryMetrics));
+  for (const auto& k : keys_) {
+    w.put_string(k.scenario_id);
+    w.put(k.agent_id);
+    w.put(k.type);
+    w.put(k.trajectory_type);
+  }
+  w.out.append(reinterpret_cast<const char*>(metrics_.data()), metrics_.size() * sizeof(TrajectoryMetrics));
+  return std::move(w.out);
+}
+
+Reducer Reducer::from_bytes(const std::string& bytes, const std::string& where) {
+  ByteReader r{bytes, where};
+  r.need(sizeof kReducerMagic);
+  if (std::memcmp(bytes.data(), kReducerMagic, sizeof kReducerMagic) != 0) throw Error(where + ": not a partial reduction");
+  r.at = sizeof kReducerMagic;
+  if (r.get<uint32_t>() != kReducerVersion || r.get<uint32_t>() != sizeof(TrajectoryMetrics))
+    throw Error(where + ": a partial reduction of another version of trajrobust");
+  std::vector<ReducerColumn> cols[2];
+  for (auto& c : cols) {
+    const auto n = r.get<uint32_t>();
+    r.need(n);  // at least a byte each: a hostile count cannot allocate
+    for (uint32_t i = 0; i < n; ++i) {
+      ReducerColumn col;
+      col.name = r.get_string();
+      col.bits = r.get<uint32_t>();
+      c.push_back(std::move(col));
+    }
+  }
+  ReducerOptions o;
+  o.bin_width = r.get<double>();
+  o.hist_lo = r.get<double>();
+  o.hist_hi = r.get<double>();
+  Reducer out(std::move(cols[0]), std::move(cols[1]), o);
+  const auto n = r.get<uint64_t>();
+  const std::size_t per = out.models_.size() * out.perts_.size();
+  const std::size_t key_bytes = sizeof(uint32_t) + sizeof(int32_t) + 2;
+  if (n > (bytes.size() - r.at) / (key_bytes + per * sizeof(TrajectoryMetrics)))
+    throw Error(where + ": a partial reduction cut short (" + std::to_string(n) + " trajectories announced)");
+  out.keys_.resize(static_cast<std::size_t>(n));
+  for (auto& k : out.keys_) {
+    k.scenario_id = r.get_string();
+    k.agent_id = r.get<int32_t>();
+    k.type = r.get<uint8_t>();
+    k.trajectory_type = r.get<uint8_t>();
+  }
+  const std::size_t m = static_cast<std::size_t>(n) * per;
+  r.need(m * sizeof(TrajectoryMetrics));
+  out.metrics_.resize(m);
+  std::memcpy(static_cast<void*>(out.metrics_.data()), bytes.data() + r.at, m * sizeof(TrajectoryMetrics));
+  r.at += m * sizeof(TrajectoryMetrics);
+  if (r.at != bytes.size()) throw Error(where + ": " + std::to_string(bytes.size() - r.at) + " bytes after a partial reduction");
+  return out;
 }
 
 void Reducer::add_models(const Reducer& other) {
