@@ -103,6 +103,18 @@ TEST_F(SweepCli, OneAndTwoThreadsGiveTheSameBytes) {
     EXPECT_EQ(slurp(tmp.file("a") + "/" + f), slurp(tmp.file("b") + "/" + f)) << f;
 }
 
+// What else shares a track's batch never changes its forecast: the bytes of a
+// distributed sweep, whose ranks batch their own shares, rest on it.
+TEST_F(SweepCli, ATracksForecastDoesNotDependOnItsBatch) {
+  TempDir tmp;
+  const std::string common = "sweep --data " + data() + " --models lstm,motioncnn,multipath --perturbations original,position_noise "
+                             "--no-plots --quiet --threads 1 --seed 2 --out ";
+  ASSERT_EQ(run_cli(common + tmp.file("a") + " --batch 2").exit_code, 0);
+  ASSERT_EQ(run_cli(common + tmp.file("b") + " --batch 16").exit_code, 0);
+  for (const char* f : {"per_trajectory.csv", "histograms.csv", "table.md"})  // summary.json's config names the batch
+    EXPECT_TRUE(slurp(tmp.file("a") + "/" + f) == slurp(tmp.file("b") + "/" + f)) << f;
+}
+
 TEST_F(SweepCli, PartialReductionsMergeIntoTheSingleRun) {
   const auto shards = list_shards({data()});
   ASSERT_EQ(shards.size(), 3u);
