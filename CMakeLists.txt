@@ -81,6 +81,7 @@ file(GLOB TRAJROBUST_CORE_SOURCES CONFIGURE_DEPENDS
   ${CMAKE_SOURCE_DIR}/src/metrics/*.cpp
   ${CMAKE_SOURCE_DIR}/src/reducer/*.cpp
   ${CMAKE_SOURCE_DIR}/src/sweep/*.cpp
+  ${CMAKE_SOURCE_DIR}/src/cluster/*.cpp
   ${CMAKE_SOURCE_DIR}/src/export/*.cpp
   ${CMAKE_SOURCE_DIR}/src/score/*.cpp
   ${CMAKE_SOURCE_DIR}/src/external/*.cpp
@@ -121,6 +122,29 @@ file(GLOB TRAJROBUST_CLI_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/cli/*
 add_executable(trajrobust_cli ${TRAJROBUST_CLI_SOURCES})
 set_target_properties(trajrobust_cli PROPERTIES OUTPUT_NAME trajrobust)
 target_link_libraries(trajrobust_cli PRIVATE ${TRAJROBUST_LIBS})
+
+# MPI (docs/distributed.md): with Open MPI installed (libopenmpi-dev) the
+# program runs sweep on the ranks of an MPI job; without it, or with
+# -DTRAJROBUST_WITH_MPI=OFF, it is the same program in one process. Only the
+# program links MPI: the core sees the job through include/trajrobust/cluster.h.
+option(TRAJROBUST_WITH_MPI "Run commands across the ranks of an MPI job when MPI is installed" ON)
+set(TRAJROBUST_HAS_MPI OFF)
+if(TRAJROBUST_WITH_MPI AND NOT TRAJROBUST_FUZZ)
+  # The C API from C++ (the project is CXX only), without the deprecated C++ bindings.
+  set(MPI_CXX_SKIP_MPICXX ON)
+  find_package(MPI COMPONENTS CXX QUIET)
+  if(MPI_CXX_FOUND)
+    set(TRAJROBUST_HAS_MPI ON)
+    add_library(trajrobust_mpi STATIC ${CMAKE_SOURCE_DIR}/src/cluster/mpi/mpi_cluster.cpp)
+    target_link_libraries(trajrobust_mpi PUBLIC trajrobust_core PRIVATE MPI::MPI_CXX)
+    target_link_libraries(trajrobust_cli PRIVATE trajrobust_mpi)
+    # Only main.cpp starts and ends the MPI job.
+    set_source_files_properties(${CMAKE_SOURCE_DIR}/src/cli/main.cpp PROPERTIES COMPILE_DEFINITIONS TRAJROBUST_WITH_MPI=1)
+    message(STATUS "trajrobust: MPI ${MPI_CXX_VERSION} found: sweep runs under mpirun and srun")
+  else()
+    message(STATUS "trajrobust: no MPI (libopenmpi-dev): the program runs in one process")
+  endif()
+endif()
 
 # cmake --install BUILD --prefix P: P/bin/trajrobust, the shipped weights and
 # architectures.json in P/share/trajrobust/models, the plot scripts in
@@ -180,15 +204,21 @@ if(TRAJROBUST_BUILD_TESTS)
     TRAJROBUST_CLI_PATH="$<TARGET_FILE:trajrobust_cli>"
     TRAJROBUST_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
     TRAJROBUST_CORE_LIBRARY="$<TARGET_FILE:trajrobust_core>")
+  # Whether the program it runs under mpirun is an MPI program (tests/test_mpi.cpp only).
+  set_source_files_properties(${CMAKE_SOURCE_DIR}/tests/test_mpi.cpp PROPERTIES
+    COMPILE_DEFINITIONS TRAJROBUST_CLI_HAS_MPI=$<BOOL:${TRAJROBUST_HAS_MPI}>)
   add_dependencies(trajrobust_tests trajrobust_cli)
   # Tests whose name has "Slow" go to the slow tier (ctest -L slow), the Faults
   # suite to the fault tier (ctest -L faults), the rest to default.
-  gtest_discover_tests(trajrobust_tests DISCOVERY_TIMEOUT 60 TEST_FILTER "-*Slow*:Faults.*"
+  gtest_discover_tests(trajrobust_tests DISCOVERY_TIMEOUT 60 TEST_FILTER "-*Slow*:Faults.*:Mpi.*"
     PROPERTIES LABELS default)
   gtest_discover_tests(trajrobust_tests DISCOVERY_TIMEOUT 60 TEST_FILTER "*Slow*"
     PROPERTIES LABELS slow)
   gtest_discover_tests(trajrobust_tests DISCOVERY_TIMEOUT 60 TEST_FILTER "Faults.*"
     PROPERTIES LABELS faults)
+  # The MPI tier (ctest -L mpi, make -f Makefile.ci test-mpi): mpirun on localhost.
+  gtest_discover_tests(trajrobust_tests DISCOVERY_TIMEOUT 60 TEST_FILTER "Mpi.*"
+    PROPERTIES LABELS mpi)
 endif()
 
 if(TRAJROBUST_BUILD_BENCH)

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The installed program is not tied to its source tree (make -f Makefile.ci test-install):
-# builds trajrobust without libtorch from a copy of the sources, installs it into a
+# builds trajrobust without libtorch and without MPI from a copy of the sources, installs it into a
 # temporary prefix and packs a .deb, moves the copy's source and build folders out
 # of reach, then runs the installed program (tools/check_notorch.sh, a sweep of the
 # learned models with its figures) and the packaged one.
@@ -19,7 +19,7 @@ else
 fi
 log="$work/build.log"
 echo "install: building without libtorch, installing, packing (log: $log while it runs)"
-if ! { cmake -S "$work/src" -B "$work/build" -DCMAKE_BUILD_TYPE=Release -DTRAJROBUST_WITH_TORCH=OFF &&
+if ! { cmake -S "$work/src" -B "$work/build" -DCMAKE_BUILD_TYPE=Release -DTRAJROBUST_WITH_TORCH=OFF -DTRAJROBUST_WITH_MPI=OFF &&
        cmake --build "$work/build" -j "$jobs" &&
        cmake --install "$work/build" --prefix "$work/prefix" &&
        (cd "$work/build" && cpack -G DEB); } >"$log" 2>&1; then

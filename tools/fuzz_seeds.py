@@ -188,7 +188,7 @@ def main():
                               ["--external", "a=python3 p.py --in {in} --out '{out}'", "--data", "d"], ["--help"],
                               ["--seed", "18446744073709551615", "--mode", "b", "--data", "d"]]):
         put(corpus, "cli", "%02d.argv" % i, b"\0".join(a.encode() for a in argv))
-    print("fuzz_seeds: wrote %s" % ", ".join("%s %d" % (t, len(os.listdir(os.path.join(corpus, t)))) for t in sorted(os.listdir(corpus))))
+    print("fuzz_seeds: wrote %s" % ", ".join("%s %d" % (t, len(os.listdir(os.path.join(corpus, t)))) for t in sorted(os.listdir(corpus)) if os.path.isdir(os.path.join(corpus, t))))
 
 
 if __name__ == "__main__":

@@ -38,6 +38,9 @@ struct SweepConfig {
   std::vector<ExternalModel> external;
   std::string external_format = "scenario";  // what their commands read: scenario or tf_example
   double external_timeout_seconds = 0;       // per command run; 0: none
+  // One rank's share of a distributed sweep (docs/distributed.md): no shards,
+  // or none with a track to predict, is an empty reduction, not an error.
+  bool share_of_job = false;
 };
 
 // Runs on the threads TBB may use (tbb::global_control limits them). The result

@@ -14,7 +14,9 @@
 #include "src/cli/commands.h"
 #include "trajrobust/process.h"
 #include "src/cli/progress.h"
+#include "trajrobust/cluster.h"
 #include "trajrobust/data_dir.h"
+#include "trajrobust/distributed.h"
 #include "trajrobust/error.h"
 #include "trajrobust/external.h"
 #include "trajrobust/io.h"
@@ -102,15 +104,48 @@ int cmd_sweep(int argc, char** argv) {
   cfg.shards = list_shards(split_commas(data));
   cfg.data_labels = split_commas(data);
 
-  OutputDir dir(out, "sweep", is_run_output);  // a folder that is not a run's is refused before any work
-  dir.cache("external");
+  // Under MPI (docs/distributed.md) every rank counts the shards and agrees
+  // with the others on the inputs, then reduces its share; rank 0 alone owns
+  // the run folder and writes every output, the same bytes for any number of ranks.
+  Cluster& job = cluster();
+  std::optional<OutputDir> dir;
+  if (job.root()) {
+    dir.emplace(out, "sweep", is_run_output);  // a folder that is not a run's is refused before any work
+    dir->cache("external");
+  }
+  std::optional<ShardCensus> census;
+  std::optional<ShardShare> share;
+  SweepConfig mine = cfg;
+  if (job.distributed()) {
+    census = census_shards(cfg.shards);
+    uint64_t targets = 0;
+    for (uint64_t t : census->targets) targets += t;
+    if (targets == 0) throw Error(cfg.shards.front() + ": the data has no tracks to predict");
+    agree_on_inputs("", false, {build_digest(), census->digest, weights_digest(cfg.models, cfg.model_options),
+                                command_digest(argc, argv)});
+    share = share_shards(*census);
+    mine.shards = share->mine;
+    mine.share_of_job = true;
+  }
   const ThreadLimit limit(static_cast<int>(threads));
-  Progress progress("sweep", "targets", !args->has("quiet"));
-  cfg.progress = [&](uint64_t done, uint64_t total) { progress.update(done, total); };
+  Progress progress("sweep", "targets", !args->has("quiet") && job.root());
+  mine.progress = [&](uint64_t done, uint64_t total) { progress.update(done, total); };
 
   const auto start = std::chrono::steady_clock::now();
   std::optional<Reducer> reducer;
-  if (!cfg.models.empty()) reducer.emplace(run_sweep(cfg));
+  MergeRecord merge;
+  if (!cfg.models.empty()) {
+    Reducer local = run_sweep(mine);
+    if (job.distributed()) {
+      const double own = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+      local = merge_at_root(std::move(local), own, &merge);
+    }
+    reducer.emplace(std::move(local));
+  }
+  if (!job.root()) {  // rank 0 writes; the others wait until it has
+    job.barrier();
+    return 0;
+  }
   for (auto& ext : run_external_models(cfg, out, [&](const std::string& line) {
          if (!args->has("quiet")) std::cerr << "sweep: " << line << "\n";
        }))
@@ -118,12 +153,15 @@ int cmd_sweep(int argc, char** argv) {
     else reducer.emplace(std::move(ext));
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 
-  const RunOutputs outputs = write_sweep_outputs(cfg, *reducer, dir);
+  const RunOutputs outputs = write_sweep_outputs(cfg, *reducer, *dir);
   // The plots show the change under a perturbation: with only the original data there is none to show.
   bool perturbed = false;
   for (const auto& p : cfg.perturbations) perturbed = perturbed || p.kind != PerturbationKind::kOriginal;
   const bool plots = !args->has("no-plots") && perturbed;
-  commit_with_plots(dir, run_record(*reducer, seconds), plots ? tools_dir() + "/plot_density.py" : "");
+  auto run = run_record(*reducer, seconds);
+  if (job.distributed()) run["mpi"] = describe_job(*census, *share, merge);
+  commit_with_plots(*dir, std::move(run), plots ? tools_dir() + "/plot_density.py" : "");
+  job.barrier();
   std::cout << outputs.table_md << "\nwrote " << out << "/{summary.json,per_trajectory.csv,histograms.csv,table.md,run.json"
             << (plots ? ",density_delta.png" : "") << "} (" << reducer->size() << " trajectories, " << seconds
             << " s)\n";

@@ -12,7 +12,11 @@
 
 #include "src/cli/args.h"
 #include "src/cli/commands.h"
+#include "trajrobust/cluster.h"
 #include "trajrobust/error.h"
+#ifdef TRAJROBUST_WITH_MPI
+#include "trajrobust/mpi_cluster.h"
+#endif
 #include "trajrobust/startup.h"
 
 namespace {
@@ -21,13 +25,14 @@ struct Command {
   std::string_view name;
   int (*run)(int, char**);
   std::string_view summary;
+  bool distributed = false;  // runs on the ranks of an MPI job (docs/distributed.md)
 };
 
 constexpr Command kCommands[] = {
     {"generate", trajrobust::cli::cmd_generate, "generate synthetic driving scenes into shards"},
     {"info", trajrobust::cli::cmd_info, "summarise shards: scenes, agents, targets, map features"},
     {"validate", trajrobust::cli::cmd_validate, "check shards completely (structure, checksums, values)"},
-    {"sweep", trajrobust::cli::cmd_sweep, "run models on original and perturbed inputs, write metrics and plots"},
+    {"sweep", trajrobust::cli::cmd_sweep, "run models on original and perturbed inputs, write metrics and plots", true},
     {"perturbations", trajrobust::cli::cmd_perturbations, "list the perturbations and their parameters"},
     {"train", trajrobust::cli::cmd_train, "train a learned model with libtorch"},
     {"quantize", trajrobust::cli::cmd_quantize, "calibrate and quantise a learned model to int8"},
@@ -83,10 +88,72 @@ void print_usage(std::ostream& os) {
   os << "  version        print the version\n";
 }
 
+// Under MPI, what the job prints and how each rank ends (docs/distributed.md).
+// A failure every rank knows of (JobError, or one before the ranks agreed on
+// their inputs, which agree_on_inputs makes one) is reported once, by rank 0,
+// and every rank exits with its code. A failure of one rank after that is its
+// own: it prints one line naming itself and ends the whole job.
+int report(std::string_view name, const std::string& message, int code) {
+  trajrobust::Cluster& job = trajrobust::cluster();
+  const std::string head = "trajrobust " + std::string(name) + ": " + (code == kExitUsage ? "" : "error: ");
+  if (!job.distributed()) {
+    std::cerr << head << message << "\n";
+    return code;
+  }
+  if (!job.agreed()) {
+    try {
+      trajrobust::agree_on_inputs(message, code == kExitUsage, {});
+    } catch (const trajrobust::JobError& e) {
+      if (job.root()) std::cerr << head << e.what() << "\n";
+      return e.exit_code();
+    }
+  }
+  std::cerr << head << "rank " << job.rank() << " of " << job.size() << ": " << message << std::endl;
+  job.abort(code);
+}
+
+struct Job {
+  Job(int* argc, char*** argv) {
+#ifdef TRAJROBUST_WITH_MPI
+    mpi = trajrobust::start_mpi_if_launched(argc, argv);
+#else
+    (void)argc, (void)argv;
+#endif
+  }
+  ~Job() {
+#ifdef TRAJROBUST_WITH_MPI
+    if (mpi) trajrobust::finish_mpi();
+#endif
+  }
+  bool mpi = false;
+};
+
+int run_command(const Command& c, int argc, char** argv) {
+  const std::string_view name = c.name;
+  trajrobust::Cluster& job = trajrobust::cluster();
+  if (job.distributed() && !c.distributed) {
+    if (job.root())
+      std::cerr << "trajrobust " << name << ": runs in one process, not on the " << job.size()
+                << " ranks of an MPI job (start it alone, or with mpirun -n 1); docs/distributed.md lists the commands that do\n";
+    return kExitUsage;
+  }
+  try {
+    return c.run(argc - 2, argv + 2);
+  } catch (const trajrobust::JobError& e) {
+    if (job.root()) std::cerr << "trajrobust " << name << ": " << (e.exit_code() == kExitUsage ? "" : "error: ") << e.what() << "\n";
+    return e.exit_code();
+  } catch (const trajrobust::cli::UsageError& e) {
+    return report(name, e.what(), kExitUsage);
+  } catch (const std::exception& e) {  // trajrobust::Error and anything a library throws
+    return report(name, one_line(e.what(), argc, argv), kExitError);
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   trajrobust::start_program();
+  const Job job(&argc, &argv);
   if (argc < 2) {
     print_usage(std::cerr);
     return kExitUsage;
@@ -100,18 +167,8 @@ int main(int argc, char** argv) {
     std::cout << "trajrobust " << TRAJROBUST_VERSION << "\n";
     return 0;
   }
-  for (const auto& c : kCommands) {
-    if (c.name != name) continue;
-    try {
-      return c.run(argc - 2, argv + 2);
-    } catch (const trajrobust::cli::UsageError& e) {
-      std::cerr << "trajrobust " << name << ": " << e.what() << "\n";
-      return kExitUsage;
-    } catch (const std::exception& e) {  // trajrobust::Error and anything a library throws
-      std::cerr << "trajrobust " << name << ": error: " << one_line(e.what(), argc, argv) << "\n";
-      return kExitError;
-    }
-  }
+  for (const auto& c : kCommands)
+    if (c.name == name) return run_command(c, argc, argv);
   std::cerr << "trajrobust: unknown command '" << name << "' (trajrobust --help lists them)\n";
   return kExitUsage;
 }

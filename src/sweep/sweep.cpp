@@ -95,6 +95,7 @@ Reducer run_sweep(const SweepConfig& cfg) {
 
   std::vector<uint32_t> fingerprints;
   const uint64_t total = verify_and_count_targets(cfg.shards, &fingerprints);
+  if (total == 0 && cfg.share_of_job) return reducer;
   if (total == 0) throw Error(cfg.shards.front() + ": the data has no tracks to predict");
   BatchReader reader(cfg.shards, cfg.batch_size, Verify::kStructure);
   reader.expect_fingerprints(fingerprints);

@@ -1,0 +1,254 @@
+// The MPI tier (ctest -L mpi; make -f Makefile.ci test-mpi): the program under
+// mpirun on localhost, oversubscribed. A distributed sweep writes the bytes of
+// one process for any number of ranks; one rank failing (killed, or a bad
+// shard) ends the job with a line naming it and no half-written output; ranks
+// started on different inputs are refused before any work.
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/types.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <set>
+#include <thread>
+
+#include "tests/test_util.h"
+
+namespace trajrobust {
+namespace {
+
+namespace fs = std::filesystem;
+using testing::run_cli;
+using testing::run_command;
+using testing::TempDir;
+
+const char* const kOutputs[] = {"summary.json", "per_trajectory.csv", "histograms.csv", "table.md"};
+const std::string kCli = TRAJROBUST_CLI_PATH;
+
+// mpirun on this machine: as many ranks as asked on two cores, as root in CI.
+std::string mpirun(int ranks) {
+  return "mpirun --oversubscribe" + std::string(::geteuid() == 0 ? " --allow-run-as-root" : "") +
+         " --mca btl_vader_single_copy_mechanism none -n " + std::to_string(ranks) + " ";
+}
+
+bool have_mpirun() { return std::system("command -v mpirun >/dev/null 2>&1") == 0; }
+
+// The lines of the program's own (not mpirun's) on stderr.
+std::vector<std::string> own_lines(const std::string& err) {
+  std::vector<std::string> lines;
+  std::istringstream in(err);
+  for (std::string l; std::getline(in, l);)
+    if (l.rfind("trajrobust", 0) == 0) lines.push_back(l);
+  return lines;
+}
+
+class Mpi : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = new TempDir();
+    // Five shards of uneven sizes (5, 5, 5, 5, 1 scenes), so plans differ with the ranks.
+    ASSERT_EQ(run_cli("generate --out " + data() + " --scenes 21 --seed 12 --scenes-per-shard 5 --quiet").exit_code, 0);
+    const auto r = run_cli(sweep_flags(data(), reference()));
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+  }
+  static void TearDownTestSuite() {
+    delete dir_;
+    dir_ = nullptr;
+  }
+  void SetUp() override {
+    if (!TRAJROBUST_CLI_HAS_MPI) GTEST_SKIP() << "this build has no MPI (install libopenmpi-dev and reconfigure)";
+    if (!have_mpirun()) GTEST_SKIP() << "mpirun is not installed (openmpi-bin)";
+  }
+  static std::string data() { return dir_->file("data"); }
+  static std::string reference() { return dir_->file("reference"); }
+  // The shipped int8 models, the study's perturbations and a random one.
+  static std::string sweep_flags(const std::string& data, const std::string& out) {
+    return "sweep --data " + data + " --models cv,lstm,motioncnn,multipath --perturbations "
+           "original,missing_road,late_detection,noisy_heading,position_noise --seed 3 --batch 16 --no-plots --quiet --threads 1 --out " +
+           out;
+  }
+  static void expect_same_outputs(const std::string& a, const std::string& b, const std::string& what) {
+    for (const char* f : kOutputs) {
+      const std::string x = testing::read_file(a + "/" + f), y = testing::read_file(b + "/" + f);
+      EXPECT_FALSE(x.empty()) << what << ": " << f;
+      EXPECT_TRUE(x == y) << what << ": " << f << " differs from one process's";
+    }
+  }
+  static TempDir* dir_;
+};
+TempDir* Mpi::dir_ = nullptr;
+
+TEST_F(Mpi, SweepWritesOneProcesssBytesOnOneToFourRanks) {
+  TempDir tmp;
+  for (int k = 1; k <= 4; ++k) {
+    const std::string out = tmp.file("run" + std::to_string(k));
+    const auto r = run_command(mpirun(k) + kCli + " " + sweep_flags(data(), out));
+    ASSERT_EQ(r.exit_code, 0) << k << " ranks: " << r.err;
+    expect_same_outputs(reference(), out, std::to_string(k) + " ranks");
+    // run.json's plan: every shard once, balanced by targets.
+    const auto run = nlohmann::json::parse(testing::read_file(out + "/run.json"));
+    if (k == 1) {
+      EXPECT_FALSE(run.contains("mpi")) << "one rank is a single process";
+      continue;
+    }
+    ASSERT_TRUE(run.contains("mpi")) << k;
+    EXPECT_EQ(run["mpi"]["ranks"], k);
+    std::multiset<std::string> shards;
+    uint64_t targets = 0;
+    for (const auto& p : run["mpi"]["plan"]) {
+      for (const auto& s : p["shards"]) shards.insert(s.get<std::string>());
+      targets += p["targets"].get<uint64_t>();
+      EXPECT_GT(p["bytes_sent"].get<uint64_t>(), 0u);
+    }
+    EXPECT_EQ(shards.size(), 5u) << k;
+    EXPECT_EQ(std::set<std::string>(shards.begin(), shards.end()).size(), 5u) << k << ": a shard in two shares";
+    EXPECT_EQ(targets, run["trajectories"].get<uint64_t>());
+  }
+}
+
+TEST_F(Mpi, MoreRanksThanShardsLeavesSomeRanksWithoutWork) {
+  TempDir tmp;
+  const std::string small = tmp.file("small"), ref = tmp.file("ref"), out = tmp.file("out");
+  ASSERT_EQ(run_cli("generate --out " + small + " --scenes 6 --seed 5 --scenes-per-shard 3 --quiet").exit_code, 0);
+  ASSERT_EQ(run_cli(sweep_flags(small, ref)).exit_code, 0);
+  const auto r = run_command(mpirun(4) + kCli + " " + sweep_flags(small, out));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  expect_same_outputs(ref, out, "4 ranks, 2 shards");
+  const auto run = nlohmann::json::parse(testing::read_file(out + "/run.json"));
+  int idle = 0;
+  for (const auto& p : run["mpi"]["plan"]) idle += p["shards"].empty();
+  EXPECT_EQ(idle, 2);
+}
+
+// A process of this job (its command line names `marker`) with the given rank.
+pid_t find_rank(const std::string& marker, int rank) {
+  for (const auto& e : fs::directory_iterator("/proc")) {
+    const std::string pid = e.path().filename().string();
+    if (pid.find_first_not_of("0123456789") != std::string::npos) continue;
+    std::string cmd = testing::read_file("/proc/" + pid + "/cmdline");
+    if (cmd.rfind(kCli, 0) != 0 || cmd.find(marker) == std::string::npos) continue;
+    const std::string env = testing::read_file("/proc/" + pid + "/environ");
+    if (env.find(std::string("OMPI_COMM_WORLD_RANK=") + std::to_string(rank) + '\0') != std::string::npos)
+      return static_cast<pid_t>(std::stol(pid));
+  }
+  return 0;
+}
+
+TEST_F(Mpi, AKilledRankEndsTheJobAndTheRerunGivesTheSameBytes) {
+  TempDir tmp;
+  const std::string out = tmp.file("run"), err = tmp.file("err");
+  const std::string cmd = mpirun(3) + kCli + " " + sweep_flags(data(), out) + " 2>" + err + " >/dev/null";
+  const pid_t job = ::fork();
+  ASSERT_GE(job, 0);
+  if (job == 0) {
+    ::execl("/bin/sh", "sh", "-c", cmd.c_str(), static_cast<char*>(nullptr));
+    ::_exit(127);
+  }
+  pid_t victim = 0;
+  for (int i = 0; i < 600 && victim == 0; ++i) {  // up to a minute for the ranks to start
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    victim = find_rank(out, 1);
+  }
+  ASSERT_NE(victim, 0) << "rank 1 never started";
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  ::kill(victim, SIGKILL);
+  int status = 0;
+  ::waitpid(job, &status, 0);
+  const std::string text = testing::read_file(err);
+  EXPECT_FALSE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << "the job went on without rank 1: " << text;
+  // mpirun names the rank and the signal.
+  EXPECT_NE(text.find("rank 1"), std::string::npos) << text;
+  EXPECT_NE(text.find("signal 9"), std::string::npos) << text;
+  EXPECT_FALSE(fs::exists(out)) << "a killed job left an output folder";
+  const auto r = run_command(mpirun(3) + kCli + " " + sweep_flags(data(), out));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  expect_same_outputs(reference(), out, "the rerun after a kill");
+}
+
+TEST_F(Mpi, ABadShardOnOneRankIsOneLineNamingTheRankAndTheShard) {
+  TempDir tmp;
+  const std::string bad = tmp.file("bad"), out = tmp.file("run");
+  fs::copy(data(), bad, fs::copy_options::recursive);
+  // One byte of the last shard's last column: its checksum no longer matches,
+  // which only the full check of its rank's share finds.
+  std::vector<std::string> shards;
+  for (const auto& e : fs::directory_iterator(bad))
+    if (e.path().extension() == ".trs") shards.push_back(e.path().string());
+  std::sort(shards.begin(), shards.end());
+  ASSERT_EQ(shards.size(), 5u);
+  {
+    std::fstream f(shards.back(), std::ios::in | std::ios::out | std::ios::binary);
+    f.seekg(-100, std::ios::end);
+    char c = 0;
+    f.read(&c, 1);
+    c ^= 0x10;
+    f.seekp(-100, std::ios::end);
+    f.write(&c, 1);
+  }
+  const auto r = run_command(mpirun(3) + kCli + " " + sweep_flags(bad, out));
+  EXPECT_NE(r.exit_code, 0);
+  const auto lines = own_lines(r.err);
+  ASSERT_EQ(lines.size(), 1u) << r.err;
+  EXPECT_NE(lines[0].find("error: rank "), std::string::npos) << lines[0];
+  EXPECT_NE(lines[0].find(" of 3: "), std::string::npos) << lines[0];
+  EXPECT_NE(lines[0].find(shards.back()), std::string::npos) << lines[0];
+  EXPECT_FALSE(fs::exists(out));
+}
+
+TEST_F(Mpi, RanksOnDifferentInputsAreRefusedBeforeAnyWork) {
+  TempDir tmp;
+  const std::string other = tmp.file("other"), out = tmp.file("run");
+  ASSERT_EQ(run_cli("generate --out " + other + " --scenes 21 --seed 13 --scenes-per-shard 5 --quiet").exit_code, 0);
+  // Another build: the same program with one byte more.
+  const std::string exe = tmp.file("trajrobust");
+  fs::copy_file(kCli, exe);
+  std::ofstream(exe, std::ios::app | std::ios::binary) << '\0';
+  fs::permissions(exe, fs::perms::owner_all);
+  // Weights that differ: the multipath model in fp32 beside int8 is another file.
+  struct Case {
+    std::string second, expected;
+  };
+  const std::string flags = sweep_flags(data(), out);
+  const std::vector<Case> cases = {
+      {kCli + " " + sweep_flags(other, out), "rank 1 of 2 was started with a different dataset than rank 0"},
+      {exe + " " + flags, "rank 1 of 2 was started with a different build than rank 0"},
+      {kCli + " " + flags + " --precision fp32", "rank 1 of 2 was started with a different weights than rank 0"},
+      {kCli + " " + flags + " --bin-width 0.1", "rank 1 of 2 was started with a different command than rank 0"},
+  };
+  for (const auto& c : cases) {
+    const std::string mpmd = "mpirun --oversubscribe" + std::string(::geteuid() == 0 ? " --allow-run-as-root" : "") +
+                             " --mca btl_vader_single_copy_mechanism none -n 1 " + kCli + " " + flags + " : -n 1 " +
+                             c.second;
+    const auto r = run_command(mpmd);
+    EXPECT_NE(r.exit_code, 0) << c.expected;
+    const auto lines = own_lines(r.err);
+    ASSERT_EQ(lines.size(), 1u) << c.expected << ": " << r.err;
+    EXPECT_NE(lines[0].find(c.expected), std::string::npos) << lines[0];
+    EXPECT_FALSE(fs::exists(out)) << c.expected;
+  }
+}
+
+TEST_F(Mpi, ErrorsEveryRankMeetsAreReportedOnce) {
+  TempDir tmp;
+  const std::string out = tmp.file("run");
+  auto r = run_command(mpirun(3) + kCli + " sweep --data " + data() + " --batch 48 --out " + out);
+  EXPECT_EQ(r.exit_code, 2);
+  auto lines = own_lines(r.err);
+  ASSERT_EQ(lines.size(), 1u) << r.err;
+  EXPECT_EQ(lines[0], "trajrobust sweep: rank 0 of 3: --batch: 48 is not a power of two");
+  // A command that runs in one process only.
+  r = run_command(mpirun(2) + kCli + " generate --out " + tmp.file("gen") + " --scenes 2 --quiet");
+  EXPECT_EQ(r.exit_code, 2);
+  lines = own_lines(r.err);
+  ASSERT_EQ(lines.size(), 1u) << r.err;
+  EXPECT_NE(lines[0].find("trajrobust generate: runs in one process, not on the 2 ranks of an MPI job"), std::string::npos)
+      << lines[0];
+  EXPECT_FALSE(fs::exists(tmp.file("gen")));
+}
+
+}  // namespace
+}  // namespace trajrobust
