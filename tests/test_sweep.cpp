@@ -93,14 +93,18 @@ TEST_F(SweepCli, WritesEveryOutputAndCvIsUnaffectedByTheStudysPerturbations) {
   EXPECT_NE(table.find("missing_road"), std::string::npos);
 }
 
+// The named output files of two run folders hold the same bytes.
+void expect_same_files(const std::string& a, const std::string& b, std::initializer_list<const char*> files) {
+  for (const char* f : files) EXPECT_TRUE(slurp(a + "/" + f) == slurp(b + "/" + f)) << f;
+}
+
 TEST_F(SweepCli, OneAndTwoThreadsGiveTheSameBytes) {
   TempDir tmp;
   const std::string common = "sweep --data " + data() + " --models cv --no-plots --quiet --seed 4 --batch 16 "
                              "--perturbations original,noisy_heading:sigma_deg=20,observation_dropout,position_noise,velocity_noise --out ";
   ASSERT_EQ(run_cli(common + tmp.file("a") + " --threads 1").exit_code, 0);
   ASSERT_EQ(run_cli(common + tmp.file("b") + " --threads 2").exit_code, 0);
-  for (const char* f : {"summary.json", "per_trajectory.csv", "histograms.csv", "table.md"})
-    EXPECT_EQ(slurp(tmp.file("a") + "/" + f), slurp(tmp.file("b") + "/" + f)) << f;
+  expect_same_files(tmp.file("a"), tmp.file("b"), {"summary.json", "per_trajectory.csv", "histograms.csv", "table.md"});
 }
 
 // What else shares a track's batch never changes its forecast: the bytes of a
@@ -111,8 +115,8 @@ TEST_F(SweepCli, ATracksForecastDoesNotDependOnItsBatch) {
                              "--no-plots --quiet --threads 1 --seed 2 --out ";
   ASSERT_EQ(run_cli(common + tmp.file("a") + " --batch 2").exit_code, 0);
   ASSERT_EQ(run_cli(common + tmp.file("b") + " --batch 16").exit_code, 0);
-  for (const char* f : {"per_trajectory.csv", "histograms.csv", "table.md"})  // summary.json's config names the batch
-    EXPECT_TRUE(slurp(tmp.file("a") + "/" + f) == slurp(tmp.file("b") + "/" + f)) << f;
+  // summary.json's config names the batch.
+  expect_same_files(tmp.file("a"), tmp.file("b"), {"per_trajectory.csv", "histograms.csv", "table.md"});
 }
 
 TEST_F(SweepCli, PartialReductionsMergeIntoTheSingleRun) {

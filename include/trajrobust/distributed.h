@@ -21,6 +21,7 @@ namespace trajrobust {
 struct ShardCensus {
   std::vector<std::string> shards;
   std::vector<uint64_t> targets;
+  uint64_t total_targets = 0;
   InputDigest digest;
 };
 ShardCensus census_shards(const std::vector<std::string>& shards);

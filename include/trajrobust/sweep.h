@@ -60,6 +60,11 @@ nlohmann::ordered_json run_record(const Reducer& reducer, double seconds);
 // A sweep's whole output folder: write_sweep_outputs, then commit with run_record.
 RunOutputs write_sweep_folder(const SweepConfig& config, const Reducer& reducer, double seconds, OutputDir& out);
 
+// Runs `check(i)` for every shard index in parallel; it returns an error text
+// or "" (an Error it throws becomes its text and `thrown_note`). The error of the
+// first bad shard in list order is thrown, whatever finished first, with `note` after it.
+void check_each_shard(std::size_t n, const char* thrown_note, const char* note,
+                      const std::function<std::string(std::size_t)>& check);
 // Fully verifies every shard (checksums and values) and counts its tracks to
 // predict; `fingerprints`, when given, gets each shard's shard_fingerprint.
 uint64_t verify_and_count_targets(const std::vector<std::string>& shards, std::vector<uint32_t>* fingerprints = nullptr);

@@ -118,9 +118,7 @@ int cmd_sweep(int argc, char** argv) {
   SweepConfig mine = cfg;
   if (job.distributed()) {
     census = census_shards(cfg.shards);
-    uint64_t targets = 0;
-    for (uint64_t t : census->targets) targets += t;
-    if (targets == 0) throw Error(cfg.shards.front() + ": the data has no tracks to predict");
+    if (census->total_targets == 0) throw Error(cfg.shards.front() + ": the data has no tracks to predict");
     agree_on_inputs("", false, {build_digest(), census->digest, weights_digest(cfg.models, cfg.model_options),
                                 command_digest(argc, argv)});
     share = share_shards(*census);

@@ -93,9 +93,14 @@ void print_usage(std::ostream& os) {
 // their inputs, which agree_on_inputs makes one) is reported once, by rank 0,
 // and every rank exits with its code. A failure of one rank after that is its
 // own: it prints one line naming itself and ends the whole job.
+// "trajrobust NAME: " before a usage error's text, "trajrobust NAME: error: " before any other.
+std::string error_head(std::string_view name, int code) {
+  return "trajrobust " + std::string(name) + ": " + (code == kExitUsage ? "" : "error: ");
+}
+
 int report(std::string_view name, const std::string& message, int code) {
   trajrobust::Cluster& job = trajrobust::cluster();
-  const std::string head = "trajrobust " + std::string(name) + ": " + (code == kExitUsage ? "" : "error: ");
+  const std::string head = error_head(name, code);
   if (!job.distributed()) {
     std::cerr << head << message << "\n";
     return code;
@@ -140,7 +145,7 @@ int run_command(const Command& c, int argc, char** argv) {
   try {
     return c.run(argc - 2, argv + 2);
   } catch (const trajrobust::JobError& e) {
-    if (job.root()) std::cerr << "trajrobust " << name << ": " << (e.exit_code() == kExitUsage ? "" : "error: ") << e.what() << "\n";
+    if (job.root()) std::cerr << error_head(name, e.exit_code()) << e.what() << "\n";
     return e.exit_code();
   } catch (const trajrobust::cli::UsageError& e) {
     return report(name, e.what(), kExitUsage);

@@ -1,8 +1,6 @@
 // A distributed command's shared steps (include/trajrobust/distributed.h).
 #include "trajrobust/distributed.h"
 
-#include <tbb/parallel_for.h>
-
 #include <chrono>
 #include <cstdio>
 #include <cstring>
@@ -11,6 +9,7 @@
 #include "trajrobust/checksum.h"
 #include "trajrobust/io.h"
 #include "trajrobust/shard.h"
+#include "trajrobust/sweep.h"
 
 namespace trajrobust {
 
@@ -31,31 +30,24 @@ ShardCensus census_shards(const std::vector<std::string>& shards) {
   c.shards = shards;
   c.targets.assign(shards.size(), 0);
   std::vector<uint32_t> prints(shards.size(), 0);
-  std::vector<std::string> errors(shards.size());
-  tbb::parallel_for(std::size_t{0}, shards.size(), [&](std::size_t i) {
-    try {
-      const auto s = Shard::open(shards[i], Verify::kStructure);
-      c.targets[i] = s->target_agents().size();
-      prints[i] = shard_fingerprint(*s);
-    } catch (const Error& e) {
-      errors[i] = e.what();
-    }
+  check_each_shard(shards.size(), "", "", [&](std::size_t i) {
+    const auto s = Shard::open(shards[i], Verify::kStructure);
+    c.targets[i] = s->target_agents().size();
+    prints[i] = shard_fingerprint(*s);
+    return std::string();
   });
-  for (const auto& e : errors)
-    if (!e.empty()) throw Error(e);
   // The shards' file names, target counts and stored checksums, in list order:
   // the same dataset wherever it is mounted.
   uint32_t h = 0;
-  uint64_t total = 0;
   for (std::size_t i = 0; i < shards.size(); ++i) {
     const std::string name = file_name(shards[i]);
     h = crc32(name.data(), name.size(), h);
     h = crc32(&c.targets[i], sizeof c.targets[i], h);
     h = crc32(&prints[i], sizeof prints[i], h);
-    total += c.targets[i];
+    c.total_targets += c.targets[i];
   }
   c.digest = {"dataset", hex(h),
-              std::to_string(shards.size()) + " shards, " + std::to_string(total) + " targets, fingerprint " + hex(h)};
+              std::to_string(shards.size()) + " shards, " + std::to_string(c.total_targets) + " targets, fingerprint " + hex(h)};
   return c;
 }
 

@@ -31,11 +31,10 @@ struct Work {
   std::vector<TrajectoryMetrics> metrics;  // [slot][model][perturbation]
 };
 
-// Runs `check(i)` for every shard in parallel; it returns an error text or ""
-// (an Error it throws becomes its text and `thrown_note`). The error of the first
-// bad shard in list order is thrown, whatever finished first, with `note` after it.
-template <class Check>
-void check_each_shard(std::size_t n, const char* thrown_note, const char* note, Check check) {
+}  // namespace
+
+void check_each_shard(std::size_t n, const char* thrown_note, const char* note,
+                      const std::function<std::string(std::size_t)>& check) {
   std::vector<std::string> errors(n);
   tbb::parallel_for(std::size_t{0}, n, [&](std::size_t i) {
     try {
@@ -47,8 +46,6 @@ void check_each_shard(std::size_t n, const char* thrown_note, const char* note, 
   for (const auto& e : errors)
     if (!e.empty()) throw Error(e + note);
 }
-
-}  // namespace
 
 uint64_t verify_and_count_targets(const std::vector<std::string>& shards, std::vector<uint32_t>* fingerprints) {
   // Every shard fully verified up front, in parallel across shards, so the
