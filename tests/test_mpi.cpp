@@ -1,6 +1,6 @@
 // The MPI tier (ctest -L mpi; make -f Makefile.ci test-mpi): the program under
-// mpirun on localhost, oversubscribed. A distributed sweep writes the bytes of
-// one process for any number of ranks; one rank failing (killed, or a bad
+// mpirun on localhost, oversubscribed. A distributed sweep or score writes the
+// bytes of one process for any number of ranks; one rank failing (killed, or a bad
 // shard) ends the job with a line naming it and no half-written output; ranks
 // started on different inputs are refused before any work.
 #include <gtest/gtest.h>
@@ -16,6 +16,7 @@
 #include <set>
 #include <thread>
 
+#include "tests/submission_util.h"
 #include "tests/test_util.h"
 
 namespace trajrobust {
@@ -122,6 +123,66 @@ TEST_F(Mpi, MoreRanksThanShardsLeavesSomeRanksWithoutWork) {
   int idle = 0;
   for (const auto& p : run["mpi"]["plan"]) idle += p["shards"].empty();
   EXPECT_EQ(idle, 2);
+}
+
+// Predictions of another model in Waymo's format, scored on 1 to 4 ranks: the
+// outputs, the --check listing and the refusal are one process's, though each
+// rank checks only its own shards.
+TEST_F(Mpi, ScoreWritesAndChecksAsOneProcessOnOneToFourRanks) {
+  TempDir tmp;
+  auto write = [](const std::string& path, const std::string& bytes) { std::ofstream(path, std::ios::binary) << bytes; };
+  const std::string orig = tmp.file("orig.bin"), late = tmp.file("late.bin"), part = tmp.file("part.bin"), bad = tmp.file("bad.bin");
+  write(orig, testing::encode_submission(testing::shifted_truth(data(), 0.4f, 16)));
+  write(late, testing::encode_submission(testing::shifted_truth(data(), 1.3f, 80)));
+  // Missing predictions in scenarios of different shards (--allow-missing scores the rest) ...
+  auto subs = testing::shifted_truth(data(), 0.7f, 16);
+  ASSERT_GE(subs.size(), 20u);
+  subs[3].objects.pop_back();
+  subs.erase(subs.begin() + 17);
+  subs.erase(subs.begin() + 8);
+  write(part, testing::encode_submission(subs));
+  // ... and problems --check lists: an object not to predict, and a scenario not in the data.
+  subs[11].objects.push_back(subs[11].objects.front());
+  subs[11].objects.back().object_id = 4242;
+  subs.push_back(subs[0]);
+  subs.back().scenario_id = "nowhere";
+  write(bad, testing::encode_submission(subs));
+  const std::string base = "score --no-plots --quiet --batch 8 --data " + data() + " --model theirs";
+  const std::string both = base + " --predictions original=" + orig + ",late_detection=" + late + " --out ";
+  const std::string missing = base + " --allow-missing --predictions original=" + part + ",late_detection=" + late + " --out ";
+  const std::string check = base + " --check --predictions original=" + bad + ",late_detection=" + late;
+  for (const std::string& one : {both + tmp.file("ref"), missing + tmp.file("ref_missing")}) {
+    const auto r = run_cli(one);
+    ASSERT_EQ(r.exit_code, 0) << one << ": " << r.err;
+  }
+  const auto checked = run_cli(check);
+  ASSERT_EQ(checked.exit_code, 1) << checked.err;
+  EXPECT_NE(checked.out.find("object 4242: not in tracks_to_predict"), std::string::npos) << checked.out;
+  EXPECT_NE(checked.out.find("scenario nowhere: not in the data"), std::string::npos) << checked.out;
+  for (int k = 2; k <= 4; ++k) {
+    const std::string ks = std::to_string(k) + " ranks";
+    const std::string out = tmp.file("run" + std::to_string(k)), out_missing = tmp.file("missing" + std::to_string(k));
+    auto r = run_command(mpirun(k) + kCli + " " + both + out);
+    ASSERT_EQ(r.exit_code, 0) << ks << ": " << r.err;
+    expect_same_outputs(tmp.file("ref"), out, ks);
+    const auto run = nlohmann::json::parse(testing::read_file(out + "/run.json"));
+    ASSERT_TRUE(run.contains("mpi")) << ks;
+    EXPECT_EQ(run["mpi"]["ranks"], k);
+    r = run_command(mpirun(k) + kCli + " " + missing + out_missing);
+    ASSERT_EQ(r.exit_code, 0) << ks << ": " << r.err;
+    expect_same_outputs(tmp.file("ref_missing"), out_missing, ks + ", --allow-missing");
+    r = run_command(mpirun(k) + kCli + " " + check);
+    EXPECT_EQ(r.exit_code, 1) << ks << ": " << r.err;
+    EXPECT_EQ(r.out, checked.out) << ks << ": --check lists other problems, or in another order";
+    // Without --check the first problem is one line, said once, and nothing is written.
+    const std::string refused = tmp.file("refused" + std::to_string(k));
+    r = run_command(mpirun(k) + kCli + " " + base + " --predictions original=" + bad + " --out " + refused);
+    EXPECT_EQ(r.exit_code, 1) << ks;
+    const auto lines = own_lines(r.err);
+    ASSERT_EQ(lines.size(), 1u) << ks << ": " << r.err;
+    EXPECT_EQ(lines[0].find("trajrobust score: error: " + bad + ": scenario "), 0u) << lines[0];
+    EXPECT_FALSE(fs::exists(refused + "/summary.json")) << ks;
+  }
 }
 
 // A process of this job (its command line names `marker`) with the given rank.

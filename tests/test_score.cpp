@@ -16,6 +16,7 @@
 #include "datasets/synthetic/generator.h"
 #include "datasets/womd/protowire.h"
 #include "datasets/womd/submission.h"
+#include "tests/submission_util.h"
 #include "tests/test_util.h"
 #include "trajrobust/csv.h"
 #include "trajrobust/dataset_writer.h"
@@ -27,82 +28,14 @@ namespace trajrobust {
 namespace {
 
 namespace fs = std::filesystem;
+using testing::encode_submission;
+using testing::shifted_truth;
+using testing::truths;
 using womd::ObjectPrediction;
 using womd::PredictedTrajectory;
 using womd::ScenarioPrediction;
 
-// A MotionChallengeSubmission's bytes (motion_submission.proto's field numbers).
-std::string encode_submission(const std::vector<ScenarioPrediction>& scenarios) {
-  womd::pb::Writer sub;
-  sub.int_field(2, 1);  // submission_type: MOTION_PREDICTION
-  for (const auto& s : scenarios) {
-    womd::pb::Writer sp, set;
-    sp.string_field(1, s.scenario_id);
-    for (const auto& o : s.objects) {
-      womd::pb::Writer obj;
-      obj.int_field(1, o.object_id);
-      for (const auto& t : o.trajectories) {
-        womd::pb::Writer scored, traj;
-        traj.packed_floats(2, t.x.data(), t.x.size());
-        traj.packed_floats(3, t.y.data(), t.y.size());
-        scored.message(1, traj);
-        scored.float_field(2, t.confidence);
-        obj.message(2, scored);
-      }
-      set.message(1, obj);
-    }
-    sp.message(2, set);
-    sub.message(1, sp);
-  }
-  return {sub.bytes.begin(), sub.bytes.end()};
-}
-
 void write(const std::string& path, const std::string& bytes) { std::ofstream(path, std::ios::binary) << bytes; }
-
-// The ground truth of every track to predict, by (scenario, id).
-struct Truth {
-  std::array<float, kSteps> x, y;
-  std::array<uint8_t, kSteps> valid;
-};
-std::map<std::pair<std::string, int>, Truth> truths(const std::string& data) {
-  std::map<std::pair<std::string, int>, Truth> out;
-  for (const auto& path : list_shards({data})) {
-    const auto sh = Shard::open(path);
-    for (uint32_t s = 0; s < sh->num_scenes(); ++s) {
-      const Scene scene = sh->materialize(s);
-      for (const auto& t : scene.agents)
-        if (t.predict) out[{scene.scenario_id, t.id}] = {t.x, t.y, t.valid};
-    }
-  }
-  return out;
-}
-
-// Predictions that are the ground truth shifted by `offset` metres in x (16 or 80 points).
-std::vector<ScenarioPrediction> shifted_truth(const std::string& data, float offset, std::size_t points) {
-  std::map<std::string, ScenarioPrediction> by_scenario;
-  for (const auto& [key, t] : truths(data)) {
-    auto& sp = by_scenario[key.first];
-    sp.scenario_id = key.first;
-    ObjectPrediction o;
-    o.object_id = key.second;
-    PredictedTrajectory tr;
-    tr.confidence = 0.9f;
-    for (std::size_t i = 0; i < points; ++i) {
-      const int step = points == 16 ? 15 + 5 * static_cast<int>(i) : kCurrentStep + 1 + static_cast<int>(i);
-      tr.x.push_back(t.x[step] + offset);
-      tr.y.push_back(t.y[step]);
-    }
-    o.trajectories.push_back(tr);
-    // A worse, less confident second mode: minADE keeps the better one.
-    for (auto& v : tr.x) v += 5.f;
-    tr.confidence = 0.1f;
-    o.trajectories.push_back(tr);
-    sp.objects.push_back(o);
-  }
-  std::vector<ScenarioPrediction> out;
-  for (auto& [id, sp] : by_scenario) out.push_back(sp);
-  return out;
-}
 
 // per_trajectory.csv's min_ade of the scored rows of (model, perturbation), by (scenario, agent).
 std::map<std::pair<std::string, int>, double> min_ades(const std::string& run, const std::string& model, const std::string& pert,

@@ -10,6 +10,7 @@
 #include <string>
 #include <vector>
 
+#include "trajrobust/cluster.h"
 #include "trajrobust/metrics.h"
 #include "trajrobust/perturbation.h"
 #include "trajrobust/reducer.h"
@@ -49,10 +50,24 @@ struct ScoreCheck {
 // Every source read, indexed and checked against the data (what --check reports).
 class LoadedPredictions {
  public:
-  explicit LoadedPredictions(const ScoreConfig& config);  // throws Error naming a file that cannot be read
+  // Reads every source and checks it against all of config.shards. Throws
+  // Error naming a file that cannot be read.
+  explicit LoadedPredictions(const ScoreConfig& config);
+  // Reads every source only: check_share() checks them.
+  enum class ReadOnly { kReadOnly };
+  LoadedPredictions(const ScoreConfig& config, ReadOnly);
   ~LoadedPredictions();
   LoadedPredictions(const LoadedPredictions&) = delete;
   LoadedPredictions& operator=(const LoadedPredictions&) = delete;
+
+  // A distributed score's check (docs/distributed.md), on every rank
+  // together: this rank checks `share` (indices into config.shards), rank 0
+  // puts every rank's findings in the data's order, and every rank receives
+  // the whole check, the same as one process's. score_predictions then
+  // scores only `share`.
+  void check_share(const ScoreConfig& config, const std::vector<std::size_t>& share);
+  // What was read, as a digest the ranks of a distributed score agree on.
+  InputDigest digest() const;
   const ScoreCheck& check() const;
   struct Impl;
 
@@ -66,9 +81,11 @@ struct ScoreResult {
   ScoreCheck check;
 };
 
-// Scores loaded predictions (the same `config`). A problem other than a
-// missing prediction, or a missing one without allow_missing, is an Error
-// naming the first (and how many more).
+// Throws Error naming the check's first problem (and how many more) other
+// than a missing prediction, or a missing one too without allow_missing.
+void refuse_problems(const ScoreConfig& config, const ScoreCheck& check);
+// Scores loaded predictions (the same `config`) on the shards they were
+// checked against, after refuse_problems.
 ScoreResult score_predictions(const ScoreConfig& config, const LoadedPredictions& loaded);
 // Both steps.
 ScoreResult run_score(const ScoreConfig& config);

@@ -1,9 +1,12 @@
 #include <chrono>
 #include <iostream>
+#include <optional>
 
 #include "src/cli/args.h"
 #include "src/cli/commands.h"
+#include "trajrobust/cluster.h"
 #include "trajrobust/data_dir.h"
+#include "trajrobust/distributed.h"
 #include "trajrobust/error.h"
 #include "trajrobust/io.h"
 #include "trajrobust/score.h"
@@ -75,21 +78,57 @@ int cmd_score(int argc, char** argv) {
   cfg.data_labels = split_commas(data);
   cfg.shards = list_shards(cfg.data_labels);
 
+  // Under MPI (docs/distributed.md) every rank reads the predictions and
+  // agrees with the others on the inputs, checks and scores its share of the
+  // shards; rank 0 assembles the check, merges the scores and alone writes.
+  Cluster& job = cluster();
+  std::optional<OutputDir> dir;
+  if (!check_only && job.root()) dir.emplace(out, "score", is_run_output);  // a folder that is not a run's is refused before any work
+  const auto start = std::chrono::steady_clock::now();
+  std::optional<LoadedPredictions> loaded;
+  std::optional<ShardCensus> census;
+  std::optional<ShardShare> share;
+  if (job.distributed()) {
+    census = census_shards(cfg.shards);
+    loaded.emplace(cfg, LoadedPredictions::ReadOnly::kReadOnly);
+    agree_on_inputs("", false, {build_digest(), census->digest, loaded->digest(), command_digest(argc, argv)});
+    share = share_shards(*census);
+    loaded->check_share(cfg, share->plan[static_cast<std::size_t>(job.rank())]);
+  } else {
+    loaded.emplace(cfg);
+  }
+  const ScoreCheck& check = loaded->check();
   if (check_only) {
-    const LoadedPredictions loaded(cfg);
-    const ScoreCheck& check = loaded.check();
-    for (const auto& p : check.problems) std::cout << p.text << "\n";
-    std::cout << check.problems.size() << " problems; " << check.predicted << " of " << check.targets
-              << " tracks to predict have a prediction\n";
+    if (job.root()) {
+      for (const auto& p : check.problems) std::cout << p.text << "\n";
+      std::cout << check.problems.size() << " problems; " << check.predicted << " of " << check.targets
+                << " tracks to predict have a prediction\n";
+    }
     return check.problems.empty() ? 0 : 1;
   }
-  OutputDir dir(out, "score", is_run_output);  // a folder that is not a run's is refused before any work
-  const auto start = std::chrono::steady_clock::now();
-  const ScoreResult r = run_score(cfg);
+  try {
+    refuse_problems(cfg, check);
+  } catch (const Error& e) {
+    if (job.distributed()) throw JobError(e.what(), 1);  // every rank holds the same check: rank 0 says it once
+    throw;
+  }
+  ScoreResult r = score_predictions(cfg, *loaded);
+  MergeRecord merge;
+  if (job.distributed()) {
+    const double own = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    r.reducer = merge_at_root(std::move(r.reducer), own, &merge);
+  }
+  if (!job.root()) {  // rank 0 writes; the others wait until it has
+    job.barrier();
+    return 0;
+  }
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  const RunOutputs outputs = write_run_outputs(r.reducer, describe_score(cfg), dir);
+  const RunOutputs outputs = write_run_outputs(r.reducer, describe_score(cfg), *dir);
   const bool plots = !args->has("no-plots") && cfg.predictions.size() > 1;
-  commit_with_plots(dir, run_record(r.reducer, seconds), plots ? tools_dir() + "/plot_density.py" : "");
+  auto run = run_record(r.reducer, seconds);
+  if (job.distributed()) run["mpi"] = describe_job(*census, *share, merge);
+  commit_with_plots(*dir, std::move(run), plots ? tools_dir() + "/plot_density.py" : "");
+  job.barrier();
   if (!args->has("quiet")) {
     std::cout << outputs.table_md << "\nscored " << r.check.predicted << " of " << r.check.targets << " tracks to predict";
     if (r.check.missing > 0) std::cout << " (" << r.check.missing << " without a prediction, left out: --allow-missing)";

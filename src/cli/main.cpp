@@ -40,7 +40,7 @@ constexpr Command kCommands[] = {
     {"import-womd", trajrobust::cli::cmd_import_womd, "import Waymo Open Motion Dataset TFRecords (Scenario or tf.Example) into shards"},
     {"import-sumo", trajrobust::cli::cmd_import_sumo, "convert a SUMO network and floating-car data into shards"},
     {"export", trajrobust::cli::cmd_export, "write perturbed scenes as Waymo Open Motion Dataset records for other models"},
-    {"score", trajrobust::cli::cmd_score, "score another model's predictions (Waymo's submission format) like the built-in models"},
+    {"score", trajrobust::cli::cmd_score, "score another model's predictions (Waymo's submission format) like the built-in models", true},
 };
 
 constexpr int kExitError = 1;

@@ -10,6 +10,7 @@
 #include <numeric>
 #include <sstream>
 
+#include "trajrobust/bytes.h"
 #include "trajrobust/csv.h"
 #include "trajrobust/error.h"
 #include "trajrobust/types.h"
@@ -201,43 +202,6 @@ constexpr char kReducerMagic[4] = {'T', 'R', 'R', 'D'};
 constexpr uint32_t kReducerVersion = 1;
 static_assert(std::is_trivially_copyable_v<TrajectoryMetrics>);
 
-struct ByteWriter {
-  std::string out;
-  template <class T>
-  void put(const T& v) {
-    static_assert(std::is_trivially_copyable_v<T>);
-    out.append(reinterpret_cast<const char*>(&v), sizeof v);
-  }
-  void put_string(const std::string& s) {
-    put(static_cast<uint32_t>(s.size()));
-    out += s;
-  }
-};
-
-struct ByteReader {
-  const std::string& in;
-  const std::string& where;
-  std::size_t at = 0;
-  void need(std::size_t n) const {
-    if (n > in.size() - at) throw Error(where + ": a partial reduction cut short at byte " + std::to_string(at));
-  }
-  template <class T>
-  T get() {
-    need(sizeof(T));
-    T v;
-    std::memcpy(&v, in.data() + at, sizeof v);
-    at += sizeof v;
-    return v;
-  }
-  std::string get_string() {
-    const auto n = get<uint32_t>();
-    need(n);
-    std::string s = in.substr(at, n);
-    at += n;
-    return s;
-  }
-};
-
 }  // namespace
 
 std::string Reducer::to_bytes() const {
@@ -268,7 +232,7 @@ std::string Reducer::to_bytes() const {
 }
 
 Reducer Reducer::from_bytes(const std::string& bytes, const std::string& where) {
-  ByteReader r{bytes, where};
+  ByteReader r{bytes, where, "a partial reduction"};
   r.need(sizeof kReducerMagic);
   if (std::memcmp(bytes.data(), kReducerMagic, sizeof kReducerMagic) != 0) throw Error(where + ": not a partial reduction");
   r.at = sizeof kReducerMagic;

@@ -5,12 +5,15 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <unordered_map>
 
 #include "datasets/womd/submission.h"
 #include "trajrobust/batch.h"
+#include "trajrobust/bytes.h"
+#include "trajrobust/checksum.h"
 #include "trajrobust/error.h"
 #include "trajrobust/model_input.h"
 #include "trajrobust/shard.h"
@@ -33,7 +36,6 @@ struct Source {
   std::unordered_map<std::string, std::size_t> by_scenario;
   std::map<std::pair<std::size_t, int32_t>, std::size_t> by_object;  // (scenario, object id) -> object
   std::vector<uint8_t> scenario_in_data;
-  std::map<std::pair<std::size_t, int32_t>, bool> object_is_target;
 
   const ObjectPrediction* find(const std::string& scenario, int32_t object) const {
     const auto s = by_scenario.find(scenario);
@@ -94,47 +96,51 @@ Source read_source(const PredictionSource& spec, ScoreCheck& check) {
   return src;
 }
 
-// Walks the data's tracks to predict against every source: missing scenarios
-// and objects, and predicted objects that are not tracks to predict.
-void check_against_data(const ScoreConfig& cfg, std::vector<Source>& sources, ScoreCheck& check) {
-  for (const auto& path : cfg.shards) {
-    const auto sh = Shard::open(path);
-    const auto ids = sh->column<int32_t>(shard::kAgentId);
-    const auto predict = sh->column<uint8_t>(shard::kAgentPredict);
-    for (uint32_t s = 0; s < sh->num_scenes(); ++s) {
-      const SceneView v = sh->scene(s);
-      const std::string scenario(v.scenario_id());
-      std::vector<int32_t> targets;
-      for (uint32_t a = v.agent_begin; a < v.agent_end; ++a)
-        if (predict[a]) targets.push_back(ids[a]);
-      if (targets.empty()) continue;
-      for (Source& src : sources) {
-        check.targets += targets.size();
-        const auto it = src.by_scenario.find(scenario);
-        if (it == src.by_scenario.end()) {
-          check.problems.push_back({src.spec->path + ": scenario " + scenario + ": missing (" + std::to_string(targets.size()) +
-                                        " tracks to predict, from " + path + ")",
-                                    true});
-          check.missing += targets.size();
-          continue;
-        }
-        src.scenario_in_data[it->second] = 1;
-        const ScenarioPrediction& sp = src.scenarios[it->second];
-        for (int32_t id : targets) {
-          if (src.by_object.count({it->second, id})) {
-            src.object_is_target[{it->second, id}] = true;
-            ++check.predicted;
-          } else {
-            check.problems.push_back({where(sp) + " object " + std::to_string(id) + ": a track to predict with no prediction", true});
-            ++check.missing;
-          }
-        }
-        for (const auto& o : sp.objects)
-          if (!src.object_is_target.count({it->second, o.object_id}))
-            check.problems.push_back({where(sp) + " object " + std::to_string(o.object_id) + ": not in tracks_to_predict", false});
+// One shard's tracks to predict against every source: missing scenarios and
+// objects, and predicted objects that are not the scene's tracks to predict.
+// Marks the scenarios it saw.
+void check_shard(const std::string& path, std::vector<Source>& sources, ScoreCheck& check) {
+  const auto sh = Shard::open(path);
+  const auto ids = sh->column<int32_t>(shard::kAgentId);
+  const auto predict = sh->column<uint8_t>(shard::kAgentPredict);
+  for (uint32_t s = 0; s < sh->num_scenes(); ++s) {
+    const SceneView v = sh->scene(s);
+    const std::string scenario(v.scenario_id());
+    std::vector<int32_t> targets;
+    for (uint32_t a = v.agent_begin; a < v.agent_end; ++a)
+      if (predict[a]) targets.push_back(ids[a]);
+    if (targets.empty()) continue;
+    std::vector<int32_t> sorted = targets;
+    std::sort(sorted.begin(), sorted.end());
+    for (Source& src : sources) {
+      check.targets += targets.size();
+      const auto it = src.by_scenario.find(scenario);
+      if (it == src.by_scenario.end()) {
+        check.problems.push_back({src.spec->path + ": scenario " + scenario + ": missing (" + std::to_string(targets.size()) +
+                                      " tracks to predict, from " + path + ")",
+                                  true});
+        check.missing += targets.size();
+        continue;
       }
+      src.scenario_in_data[it->second] = 1;
+      const ScenarioPrediction& sp = src.scenarios[it->second];
+      for (int32_t id : targets) {
+        if (src.by_object.count({it->second, id})) {
+          ++check.predicted;
+        } else {
+          check.problems.push_back({where(sp) + " object " + std::to_string(id) + ": a track to predict with no prediction", true});
+          ++check.missing;
+        }
+      }
+      for (const auto& o : sp.objects)
+        if (!std::binary_search(sorted.begin(), sorted.end(), o.object_id))
+          check.problems.push_back({where(sp) + " object " + std::to_string(o.object_id) + ": not in tracks_to_predict", false});
     }
   }
+}
+
+// After every shard: the predicted scenarios none of them had.
+void check_unseen(const std::vector<Source>& sources, ScoreCheck& check) {
   for (const Source& src : sources)
     for (std::size_t i = 0; i < src.scenarios.size(); ++i)
       if (!src.scenario_in_data[i] && !src.scenarios[i].scenario_id.empty() &&
@@ -205,26 +211,146 @@ void fill(const Source& src, const AgentBatch& b, Prediction& pred, std::vector<
 struct LoadedPredictions::Impl {
   std::vector<Source> sources;
   ScoreCheck check;
+  std::vector<std::size_t> share;  // the shards checked and scored (indices into the config's shards)
 };
 struct ScoreAccess {
   static const LoadedPredictions::Impl& of(const LoadedPredictions& l) { return *l.impl_; }
 };
 
-LoadedPredictions::LoadedPredictions(const ScoreConfig& cfg) : impl_(std::make_unique<Impl>()) {
+LoadedPredictions::LoadedPredictions(const ScoreConfig& cfg, ReadOnly) : impl_(std::make_unique<Impl>()) {
   check_config(cfg);
   impl_->sources.reserve(cfg.predictions.size());
   for (const auto& p : cfg.predictions) impl_->sources.push_back(read_source(p, impl_->check));
-  check_against_data(cfg, impl_->sources, impl_->check);
+}
+
+LoadedPredictions::LoadedPredictions(const ScoreConfig& cfg) : LoadedPredictions(cfg, ReadOnly::kReadOnly) {
+  for (std::size_t i = 0; i < cfg.shards.size(); ++i) {
+    check_shard(cfg.shards[i], impl_->sources, impl_->check);
+    impl_->share.push_back(i);
+  }
+  check_unseen(impl_->sources, impl_->check);
 }
 LoadedPredictions::~LoadedPredictions() = default;
 const ScoreCheck& LoadedPredictions::check() const { return impl_->check; }
 
+namespace {
+
+void put_problems(ByteWriter& w, const std::vector<ScoreProblem>& problems, std::size_t from) {
+  w.put(static_cast<uint64_t>(problems.size() - from));
+  for (std::size_t i = from; i < problems.size(); ++i) {
+    w.put_string(problems[i].text);
+    w.put(static_cast<uint8_t>(problems[i].missing));
+  }
+}
+
+void get_problems(ByteReader& r, std::vector<ScoreProblem>& problems) {
+  const auto n = r.get<uint64_t>();
+  r.need(n);  // at least a byte each: a count cannot allocate beyond the message
+  for (uint64_t i = 0; i < n; ++i) {
+    ScoreProblem p;
+    p.text = r.get_string();
+    p.missing = r.get<uint8_t>() != 0;
+    problems.push_back(std::move(p));
+  }
+}
+
+}  // namespace
+
+void LoadedPredictions::check_share(const ScoreConfig& cfg, const std::vector<std::size_t>& share) {
+  Impl& m = *impl_;
+  Cluster& job = cluster();
+  // This rank's findings, shard by shard: (shard index, its problems), the
+  // counts, and the scenarios its shards had.
+  ByteWriter w;
+  ScoreCheck own;
+  w.put(static_cast<uint64_t>(share.size()));
+  for (const std::size_t i : share) {
+    if (i >= cfg.shards.size()) throw Error("score: a share beyond the data's " + std::to_string(cfg.shards.size()) + " shards");
+    const std::size_t from = own.problems.size();
+    check_shard(cfg.shards[i], m.sources, own);
+    w.put(static_cast<uint64_t>(i));
+    put_problems(w, own.problems, from);
+  }
+  w.put(own.targets);
+  w.put(own.predicted);
+  w.put(own.missing);
+  for (const Source& src : m.sources) w.out.append(src.scenario_in_data.begin(), src.scenario_in_data.end());
+  const std::vector<std::string> all = job.gather(w.out);
+
+  ByteWriter whole;  // rank 0's: the check as one process makes it
+  if (job.root()) {
+    std::vector<std::vector<ScoreProblem>> by_shard(cfg.shards.size());
+    for (std::size_t rank = 0; rank < all.size(); ++rank) {
+      const std::string where = "rank " + std::to_string(rank) + "'s check";
+      ByteReader r{all[rank], where, "a score check"};
+      const auto shards = r.get<uint64_t>();
+      for (uint64_t k = 0; k < shards; ++k) {
+        const auto i = r.get<uint64_t>();
+        if (i >= by_shard.size()) throw Error(where + ": shard " + std::to_string(i) + " is not in the data");
+        get_problems(r, by_shard[static_cast<std::size_t>(i)]);
+      }
+      m.check.targets += r.get<uint64_t>();
+      m.check.predicted += r.get<uint64_t>();
+      m.check.missing += r.get<uint64_t>();
+      for (Source& src : m.sources) {
+        r.need(src.scenario_in_data.size());
+        for (std::size_t s = 0; s < src.scenario_in_data.size(); ++s) src.scenario_in_data[s] |= static_cast<uint8_t>(all[rank][r.at + s]);
+        r.at += src.scenario_in_data.size();
+      }
+      if (r.at != all[rank].size()) throw Error(where + ": " + std::to_string(all[rank].size() - r.at) + " bytes too many");
+    }
+    for (auto& p : by_shard) m.check.problems.insert(m.check.problems.end(), std::make_move_iterator(p.begin()), std::make_move_iterator(p.end()));
+    check_unseen(m.sources, m.check);
+    put_problems(whole, m.check.problems, 0);
+    whole.put(m.check.targets);
+    whole.put(m.check.predicted);
+    whole.put(m.check.missing);
+  }
+  const std::string got = job.broadcast(whole.out);
+  if (!job.root()) {
+    const std::string where = "rank 0's check";
+    ByteReader r{got, where, "a score check"};
+    ScoreCheck c;
+    get_problems(r, c.problems);
+    c.targets = r.get<uint64_t>();
+    c.predicted = r.get<uint64_t>();
+    c.missing = r.get<uint64_t>();
+    m.check = std::move(c);
+  }
+  m.share = share;
+}
+
+InputDigest LoadedPredictions::digest() const {
+  uint32_t h = 0;
+  auto add = [&h](const void* p, std::size_t n) { h = crc32(p, n, h); };
+  uint64_t scenarios = 0, objects = 0;
+  for (const Source& src : impl_->sources) {
+    add(src.spec->perturbation.label.data(), src.spec->perturbation.label.size());
+    for (const auto& s : src.scenarios) {
+      ++scenarios;
+      add(s.scenario_id.data(), s.scenario_id.size() + 1);
+      for (const auto& o : s.objects) {
+        ++objects;
+        add(&o.object_id, sizeof o.object_id);
+        add(&o.trajectory_count, sizeof o.trajectory_count);
+        for (const auto& t : o.trajectories) {
+          add(&t.confidence, sizeof t.confidence);
+          add(t.x.data(), t.x.size() * sizeof(float));
+          add(t.y.data(), t.y.size() * sizeof(float));
+        }
+      }
+    }
+  }
+  char hex[16];
+  std::snprintf(hex, sizeof hex, "%08x", h);
+  return {"predictions", hex,
+          std::to_string(impl_->sources.size()) + " sources, " + std::to_string(scenarios) + " scenarios, " +
+              std::to_string(objects) + " objects, crc32 " + hex};
+}
+
 ScoreResult run_score(const ScoreConfig& cfg) { return score_predictions(cfg, LoadedPredictions(cfg)); }
 
-ScoreResult score_predictions(const ScoreConfig& cfg, const LoadedPredictions& loaded) {
-  const auto& sources = ScoreAccess::of(loaded).sources;
-  const ScoreCheck& check = loaded.check();
-  if (sources.size() != cfg.predictions.size()) throw Error("score: the predictions were loaded for another configuration");
+void refuse_problems(const ScoreConfig& cfg, const ScoreCheck& check) {
   const ScoreProblem* first = nullptr;
   for (const auto& p : check.problems)
     if (!cfg.allow_missing || !p.missing) {
@@ -235,6 +361,13 @@ ScoreResult score_predictions(const ScoreConfig& cfg, const LoadedPredictions& l
     throw Error(first->text + (check.problems.size() > 1 ? " (and " + std::to_string(check.problems.size() - 1) +
                                                                " more problems: trajrobust score --check lists them)"
                                                          : ""));
+}
+
+ScoreResult score_predictions(const ScoreConfig& cfg, const LoadedPredictions& loaded) {
+  const auto& sources = ScoreAccess::of(loaded).sources;
+  const ScoreCheck& check = loaded.check();
+  if (sources.size() != cfg.predictions.size()) throw Error("score: the predictions were loaded for another configuration");
+  refuse_problems(cfg, check);
   std::vector<const Source*> by_column;
   std::vector<ReducerColumn> perts;
   for (const std::size_t i : in_reducer_order(cfg)) {
@@ -245,7 +378,9 @@ ScoreResult score_predictions(const ScoreConfig& cfg, const LoadedPredictions& l
   ScoreResult result{Reducer({{cfg.model, kEverything}}, perts, cfg.reducer), check};
   if (cfg.batch_size < 1) throw Error("--batch: must be at least 1");
   const int cap = cfg.batch_size;
-  BatchReader reader(cfg.shards, cap, Verify::kStructure);
+  std::vector<std::string> shards;
+  for (const std::size_t i : ScoreAccess::of(loaded).share) shards.push_back(cfg.shards.at(i));
+  BatchReader reader(shards, cap, Verify::kStructure);
   AgentBatch batch(cap);
   ModelInput in(cap);
   const Perturbation original = parse_perturbation("original");
