@@ -105,7 +105,7 @@ Weights read_weights(const TensorFile& f, const std::string& weight) {
   q.n = static_cast<int>(t.shape.front());
   q.k = static_cast<int>(t.numel() / t.shape.front());
   q.q.resize(t.data.size());
-  std::memcpy(q.q.data(), t.data.data(), t.data.size());
+  if (!t.data.empty()) std::memcpy(q.q.data(), t.data.data(), t.data.size());
   const float* s = f.tensors.at(scale_name(weight)).f32_data();
   q.scale.assign(s, s + q.n);
   for (float v : q.scale)

@@ -129,7 +129,7 @@ TensorFile read_safetensors(const std::string& path) {
     if (b > e || e > data_size) fail(path, ctx + "data lies outside the file");
     if (e - b != elements * dtype_bytes(t.dtype)) fail(path, ctx + "byte size does not match its shape");
     t.data.resize(e - b);
-    std::memcpy(t.data.data(), bytes.data() + data_start + b, t.data.size());
+    if (!t.data.empty()) std::memcpy(t.data.data(), bytes.data() + data_start + b, t.data.size());  // a 0-element tensor has no data()
     if (t.dtype == "F32")
       for (int64_t i = 0; i < t.numel(); ++i)
         if (!std::isfinite(t.f32_data()[i])) fail(path, ctx + "non-finite value");
