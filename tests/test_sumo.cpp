@@ -120,6 +120,9 @@ TEST(Sumo, BadFilesAreNamed) {
   write_text(dir.file("slow.fcd.xml"), fcd(0.2));
   write_text(dir.file("broken.xml"), "<net><edge id=\"x\">");
   write_text(dir.file("routes.xml"), "<routes/>");
+  // Bytes the declared encoding cannot convert: libxml2 would print its own lines.
+  write_text(dir.file("badenc.fcd.xml"), "<?xml version=\"1.0\" encoding=\"EUC-JP\"?>\n<fcd-export><timestep time=\"0\">"
+                                         "<vehicle id=\"a\x81\xff\xfe\x80\" x=\"1\" y=\"0\" angle=\"0\"/></timestep></fcd-export>");
   write_text(dir.file("badnum.fcd.xml"), "<fcd-export><timestep time=\"0\"><vehicle id=\"a\" x=\"abc\" y=\"1\" angle=\"0\"/></timestep></fcd-export>");
   const std::string net = " --net " + dir.file("n.net.xml");
   struct Case {
@@ -131,6 +134,7 @@ TEST(Sumo, BadFilesAreNamed) {
       {" --net " + dir.file("routes.xml") + " --fcd " + dir.file("slow.fcd.xml"), "not a SUMO network"},
       {net + " --fcd " + dir.file("routes.xml"), "not SUMO floating-car data"},
       {net + " --fcd " + dir.file("badnum.fcd.xml"), "x=\"abc\" is not a number"},
+      {net + " --fcd " + dir.file("badenc.fcd.xml"), "badenc.fcd.xml: not well-formed XML near line 2 (input conversion failed"},
       {net + " --fcd " + dir.file("none.xml"), "none.xml: no such file"},
   };
   for (const auto& c : cases) {

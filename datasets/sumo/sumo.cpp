@@ -1,9 +1,11 @@
 // SUMO network and FCD reading, and windows of FCD into scenes.
 #include "datasets/sumo/sumo.h"
 
+#include <libxml/xmlerror.h>
 #include <libxml/xmlreader.h>
 
 #include <algorithm>
+#include <cctype>
 #include <deque>
 #include <filesystem>
 #include <map>
@@ -20,11 +22,26 @@ namespace trajrobust::sumo {
 
 namespace {
 
+// libxml2 prints some errors itself whatever the parser's options (bytes the
+// declared encoding cannot convert, as "encoding error : ..." and "I/O error :
+// encoder error"). They are kept here instead, per thread, and the first one
+// is said in the one-line error.
+thread_local std::string xml_first_error;
+void keep_xml_error(void*, xmlErrorPtr e) {
+  if (!xml_first_error.empty() || e == nullptr || e->message == nullptr) return;
+  xml_first_error = e->message;
+  while (!xml_first_error.empty() && std::isspace(static_cast<unsigned char>(xml_first_error.back()))) xml_first_error.pop_back();
+}
+void drop_xml_message(void*, const char*, ...) {}
+
 // A streaming XML reader over one file: elements in document order.
 class Xml {
  public:
   explicit Xml(const std::string& path) : path_(path) {
     if (!std::filesystem::is_regular_file(path)) throw Error(path + ": no such file");
+    xml_first_error.clear();
+    xmlSetStructuredErrorFunc(nullptr, keep_xml_error);
+    xmlSetGenericErrorFunc(nullptr, drop_xml_message);
     r_ = xmlReaderForFile(path.c_str(), nullptr, XML_PARSE_NONET | XML_PARSE_NOERROR | XML_PARSE_NOWARNING);
     if (!r_) throw Error(path + ": cannot open as XML");
   }
@@ -36,7 +53,9 @@ class Xml {
     while (true) {
       const int rc = xmlTextReaderRead(r_);
       if (rc == 0) return false;
-      if (rc < 0) throw Error(path_ + ": not well-formed XML near line " + std::to_string(xmlTextReaderGetParserLineNumber(r_)));
+      if (rc < 0)
+        throw Error(path_ + ": not well-formed XML near line " + std::to_string(xmlTextReaderGetParserLineNumber(r_)) +
+                    (xml_first_error.empty() ? "" : " (" + xml_first_error + ")"));
       if (xmlTextReaderNodeType(r_) == XML_READER_TYPE_ELEMENT) return true;
     }
   }
