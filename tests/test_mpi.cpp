@@ -185,6 +185,118 @@ TEST_F(Mpi, ScoreWritesAndChecksAsOneProcessOnOneToFourRanks) {
   }
 }
 
+// Two "hosts" on one machine (docs/distributed.md says what this proves and
+// what it does not): each a network namespace with its own hostname, /tmp and
+// /dev/shm, joined to the other by a veth pair on addresses no other network
+// has. mpirun on host A starts host B's rank through an rsh agent that enters
+// B, so the ranks meet over TCP across the veth interface. Only the source and
+// build folders are shared, as a cluster shares its file system; the data and
+// outputs are in the build folder.
+class NetnsHosts {
+ public:
+  NetnsHosts() : tag_("trh" + std::to_string(::getpid() % 100000)) {}
+  ~NetnsHosts() {
+    for (const char* h : {"a", "b"}) run("ip netns del " + tag_ + h);
+    run("rm -rf /run/" + tag_);  // the empty mount points host.sh made
+  }
+  // "" when the hosts are up, else why they cannot be made here.
+  std::string start(const std::string& shared) {
+    if (::geteuid() != 0) return "network namespaces need root";
+    if (std::system("command -v ip >/dev/null 2>&1 && command -v unshare >/dev/null 2>&1") != 0)
+      return "ip (iproute2) or unshare (util-linux) is not installed";
+    const std::string a = tag_ + "a", b = tag_ + "b";
+    if (!run("ip netns add " + a) || !run("ip netns add " + b)) return "cannot create network namespaces (ip netns add)";
+    if (!run("ip link add " + a + "0 type veth peer name " + b + "0") || !run("ip link set " + a + "0 netns " + a) ||
+        !run("ip link set " + b + "0 netns " + b))
+      return "cannot create a veth pair between the namespaces";
+    for (const auto& [ns, addr] : {std::pair{a, std::string(kAddrA)}, std::pair{b, std::string(kAddrB)}})
+      if (!run("ip netns exec " + ns + " ip addr add " + addr + "/30 dev " + ns + "0") || !run("ip netns exec " + ns + " ip link set lo up") ||
+          !run("ip netns exec " + ns + " ip link set " + ns + "0 up"))
+        return "cannot bring up the namespaces' interfaces";
+    // host.sh NS NAME CMD...: CMD as if on host NAME; SHARED is bound back over the private /tmp.
+    host_ = shared + "/host.sh";
+    std::ofstream(host_) << "#!/bin/sh\nns=$1 name=$2; shift 2\n"
+                            "exec ip netns exec \"$ns\" unshare -m -u sh -c '\n"
+                            "  set -e\n"
+                            "  i=0\n"
+                            "  for d in " << roots_ << "; do mkdir -p /run/" << tag_ << "/$i; mount --bind \"$d\" /run/" << tag_ << "/$i; i=$((i+1)); done\n"
+                            "  mount -t tmpfs tmpfs /tmp\n"
+                            "  mount -t tmpfs tmpfs /dev/shm\n"
+                            "  i=0\n"
+                            "  for d in " << roots_ << "; do mkdir -p \"$d\"; mount --move /run/" << tag_ << "/$i \"$d\"; i=$((i+1)); done\n"
+                            "  hostname \"$1\"; shift\n"
+                            "  exec sh -c \"$*\"' sh \"$name\" \"$@\"\n";
+    agent_ = shared + "/agent.sh";  // Open MPI's plm_rsh_agent: "agent HOST CMD..."
+    std::ofstream(agent_) << "#!/bin/sh\nhost=$1; shift\ncase $host in\n  " << kAddrA << ") exec " << host_ << " " << a
+                          << " hosta \"$@\";;\n  " << kAddrB << ") exec " << host_ << " " << b << " hostb \"$@\";;\nesac\n"
+                          << "echo \"agent.sh: no host $host\" >&2; exit 1\n";
+    fs::permissions(host_, fs::perms::owner_all);
+    fs::permissions(agent_, fs::perms::owner_all);
+    std::ofstream(shared + "/hosts") << kAddrA << " slots=1\n" << kAddrB << " slots=1\n";
+    hostfile_ = shared + "/hosts";
+    if (!run(on_b("test \"$(hostname)\" = hostb"))) return "cannot enter a namespace with its own mounts and hostname (unshare -m -u)";
+    return "";
+  }
+  void share(const std::string& root) { roots_ += " " + root; }
+  std::string on_a(const std::string& cmd) const { return host_ + " " + tag_ + "a hosta '" + cmd + "'"; }
+  std::string on_b(const std::string& cmd) const { return host_ + " " + tag_ + "b hostb '" + cmd + "'"; }
+  // mpirun on host A, one rank per host, MPI's traffic on the veth pair only.
+  std::string mpirun() const {
+    return on_a("mpirun --allow-run-as-root --hostfile " + hostfile_ + " -n 2 --map-by node --mca plm_rsh_agent " + agent_ +
+                " --mca btl tcp,self --mca btl_tcp_if_include 10.213.0.0/30 --mca oob_tcp_if_include 10.213.0.0/30 ");
+  }
+  // Bytes host B has sent on its side of the pair.
+  uint64_t b_tx_bytes() const {
+    const auto r = run_command("ip netns exec " + tag_ + "b cat /sys/class/net/" + tag_ + "b0/statistics/tx_bytes");
+    return r.exit_code == 0 ? std::stoull(r.out) : 0;
+  }
+
+ private:
+  static bool run(const std::string& cmd) { return std::system((cmd + " >/dev/null 2>&1").c_str()) == 0; }
+  static constexpr const char* kAddrA = "10.213.0.1";
+  static constexpr const char* kAddrB = "10.213.0.2";
+  std::string tag_, roots_, host_, agent_, hostfile_;
+};
+
+TEST_F(Mpi, TwoHostsInNetworkNamespacesShareNoTmpAndGiveTheSameBytes) {
+  const fs::path build = fs::path(kCli).parent_path().parent_path();
+  const std::string shared = (build / ("mpi-hosts-" + std::to_string(::getpid()))).string();
+  fs::remove_all(shared);
+  fs::create_directories(shared);
+  struct Cleanup {
+    std::string dir;
+    ~Cleanup() { fs::remove_all(dir); }
+  } cleanup{shared};
+  NetnsHosts hosts;
+  hosts.share(TRAJROBUST_SOURCE_DIR);
+  if (build.string().rfind(std::string(TRAJROBUST_SOURCE_DIR) + "/", 0) != 0) hosts.share(build.string());
+  if (const std::string why = hosts.start(shared); !why.empty()) GTEST_SKIP() << "two hosts in network namespaces: " << why;
+
+  // Host B sees neither this process's /tmp nor host A's.
+  TempDir here;
+  std::ofstream(here.file("marker")) << "x";
+  EXPECT_EQ(run_command(hosts.on_b("test ! -e " + here.file("marker"))).exit_code, 0) << "host B shares this machine's /tmp";
+  ASSERT_EQ(run_command(hosts.on_a("touch /tmp/on-a")).exit_code, 0);
+  EXPECT_EQ(run_command(hosts.on_b("test ! -e /tmp/on-a")).exit_code, 0);
+
+  const std::string data = shared + "/data", ref = shared + "/ref", out = shared + "/run";
+  ASSERT_EQ(run_cli("generate --out " + data + " --scenes 21 --seed 12 --scenes-per-shard 5 --quiet").exit_code, 0);
+  const std::string flags = "sweep --data " + data + " --models cv,multipath --perturbations original,missing_road,noisy_heading "
+                            "--seed 3 --batch 16 --no-plots --quiet --threads 1 --out ";
+  ASSERT_EQ(run_cli(flags + ref).exit_code, 0);
+  const uint64_t before = hosts.b_tx_bytes();
+  const auto r = run_command(hosts.mpirun() + kCli + " " + flags + out);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  expect_same_outputs(ref, out, "two hosts");
+  const auto run = nlohmann::json::parse(testing::read_file(out + "/run.json"));
+  ASSERT_EQ(run["mpi"]["plan"].size(), 2u);
+  EXPECT_EQ(run["mpi"]["plan"][0]["host"], "hosta");
+  EXPECT_EQ(run["mpi"]["plan"][1]["host"], "hostb");
+  const uint64_t sent = run["mpi"]["plan"][1]["bytes_sent"].get<uint64_t>();
+  EXPECT_GT(sent, 1000u);
+  EXPECT_GE(hosts.b_tx_bytes() - before, sent) << "host B's rank sent less over the veth pair than its partial reduction";
+}
+
 // A process of this job (its command line names `marker`) with the given rank.
 pid_t find_rank(const std::string& marker, int rank) {
   for (const auto& e : fs::directory_iterator("/proc")) {
