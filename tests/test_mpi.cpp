@@ -12,6 +12,7 @@
 #include <chrono>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <set>
 #include <thread>
@@ -185,6 +186,37 @@ TEST_F(Mpi, ScoreWritesAndChecksAsOneProcessOnOneToFourRanks) {
   }
 }
 
+// Export's files and manifest on 1 to 4 ranks: the bytes of one process, each
+// shard's files written by one rank into rank 0's folder.
+TEST_F(Mpi, ExportWritesOneProcesssFilesOnOneToFourRanks) {
+  TempDir tmp;
+  const std::string flags = "export --quiet --data " + data() + " --perturbations original,noisy_heading,position_noise --seed 5 --out ";
+  const std::string ref = tmp.file("ref");
+  ASSERT_EQ(run_cli(flags + ref).exit_code, 0);
+  // Every file of a folder, by its path inside it.
+  auto files = [](const std::string& root) {
+    std::map<std::string, std::string> out;
+    for (const auto& e : fs::recursive_directory_iterator(root))
+      if (e.is_regular_file() && e.path().filename() != "run.json")
+        out[fs::relative(e.path(), root).string()] = testing::read_file(e.path().string());
+    return out;
+  };
+  const auto expected = files(ref);
+  ASSERT_EQ(expected.size(), 1u + 3 * 5) << "a manifest and a file per perturbation and shard";
+  for (int k = 2; k <= 4; ++k) {
+    const std::string out = tmp.file("run" + std::to_string(k));
+    const auto r = run_command(mpirun(k) + kCli + " " + flags + out);
+    ASSERT_EQ(r.exit_code, 0) << k << " ranks: " << r.err;
+    const auto got = files(out);
+    EXPECT_EQ(got.size(), expected.size()) << k << " ranks";
+    for (const auto& [name, bytes] : expected) {
+      const auto it = got.find(name);
+      ASSERT_NE(it, got.end()) << k << " ranks: no " << name;
+      EXPECT_TRUE(it->second == bytes) << k << " ranks: " << name << " differs from one process's";
+    }
+  }
+}
+
 // Two "hosts" on one machine (docs/distributed.md says what this proves and
 // what it does not): each a network namespace with its own hostname, /tmp and
 // /dev/shm, joined to the other by a veth pair on addresses no other network
@@ -342,7 +374,7 @@ TEST_F(Mpi, AKilledRankEndsTheJobAndTheRerunGivesTheSameBytes) {
   expect_same_outputs(reference(), out, "the rerun after a kill");
 }
 
-TEST_F(Mpi, ABadShardOnOneRankIsOneLineNamingTheRankAndTheShard) {
+TEST_F(Mpi, ABadShardOnOneRankIsOneLineNamingTheRankAndTheShardInASweepOrAnExport) {
   TempDir tmp;
   const std::string bad = tmp.file("bad"), out = tmp.file("run");
   fs::copy(data(), bad, fs::copy_options::recursive);
@@ -362,13 +394,21 @@ TEST_F(Mpi, ABadShardOnOneRankIsOneLineNamingTheRankAndTheShard) {
     f.seekp(-100, std::ios::end);
     f.write(&c, 1);
   }
-  const auto r = run_command(mpirun(3) + kCli + " " + sweep_flags(bad, out));
-  EXPECT_NE(r.exit_code, 0);
-  const auto lines = own_lines(r.err);
-  ASSERT_EQ(lines.size(), 1u) << r.err;
-  EXPECT_NE(lines[0].find("error: rank "), std::string::npos) << lines[0];
-  EXPECT_NE(lines[0].find(" of 3: "), std::string::npos) << lines[0];
-  EXPECT_NE(lines[0].find(shards.back()), std::string::npos) << lines[0];
+  for (const std::string& command : {sweep_flags(bad, out), "export --quiet --data " + bad + " --out " + out}) {
+    const auto r = run_command(mpirun(3) + kCli + " " + command);
+    EXPECT_NE(r.exit_code, 0) << command;
+    const auto lines = own_lines(r.err);
+    ASSERT_EQ(lines.size(), 1u) << command << ": " << r.err;
+    EXPECT_NE(lines[0].find("error: rank "), std::string::npos) << lines[0];
+    EXPECT_NE(lines[0].find(" of 3: "), std::string::npos) << lines[0];
+    EXPECT_NE(lines[0].find(shards.back()), std::string::npos) << lines[0];
+    EXPECT_FALSE(fs::exists(out)) << command;
+  }
+  // One process refuses the shard too, by name.
+  const auto one = run_cli("export --quiet --data " + bad + " --out " + out);
+  EXPECT_EQ(one.exit_code, 1);
+  EXPECT_EQ(testing::count_lines(one.err), 1) << one.err;
+  EXPECT_NE(one.err.find(shards.back()), std::string::npos) << one.err;
   EXPECT_FALSE(fs::exists(out));
 }
 

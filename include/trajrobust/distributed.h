@@ -20,7 +20,7 @@ namespace trajrobust {
 // its own share).
 struct ShardCensus {
   std::vector<std::string> shards;
-  std::vector<uint64_t> targets;
+  std::vector<uint64_t> targets, scenes;
   uint64_t total_targets = 0;
   InputDigest digest;
 };
@@ -37,8 +37,11 @@ struct ShardShare {
   std::vector<std::string> mine;               // this rank's shards, in list order
   std::vector<std::string> hosts;              // [rank] -> its host's name
 };
-// On every rank together (it exchanges the host names).
+// On every rank together (it exchanges the host names). The plan balances
+// `weights` (one per shard; the census's targets unless given: an export
+// balances scenes).
 ShardShare share_shards(const ShardCensus& census);
+ShardShare share_shards(const ShardCensus& census, const std::vector<uint64_t>& weights);
 
 // What rank 0 learnt merging: for run.json.
 struct MergeRecord {

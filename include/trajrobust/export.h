@@ -37,6 +37,11 @@ struct ExportOptions {
   // out is an OutputDir (replaced whole, with run.json) unless false: the external
   // models' step folders, which their own stamps guard, write in place.
   bool whole_folder = true;
+  // Under MPI (docs/distributed.md): called on every rank once rank 0 has made
+  // the output folder and before any work; agrees on the inputs and returns
+  // the indices into `shards` this rank exports. Rank 0 then writes the
+  // manifest of every rank's files. Unset: one process exports every shard.
+  std::function<std::vector<std::size_t>()> share;
 };
 
 struct ExportResult {

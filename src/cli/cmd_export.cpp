@@ -2,6 +2,8 @@
 
 #include "src/cli/args.h"
 #include "src/cli/commands.h"
+#include "trajrobust/cluster.h"
+#include "trajrobust/distributed.h"
 #include "src/cli/progress.h"
 #include "trajrobust/error.h"
 #include "trajrobust/export.h"
@@ -43,11 +45,20 @@ int cmd_export(int argc, char** argv) {
   o.seed = args->seed("seed");
   const auto threads = args->integer("threads", 0, 1024);
   o.shards = list_shards(split_commas(o.data));
+  // Under MPI (docs/distributed.md) every rank counts the shards and agrees on
+  // the inputs, then exports its share (balanced by scenes) into rank 0's folder.
+  Cluster& job = cluster();
+  if (job.distributed())
+    o.share = [&] {
+      const ShardCensus census = census_shards(o.shards);
+      agree_on_inputs("", false, {build_digest(), census.digest, command_digest(argc, argv)});
+      return share_shards(census, census.scenes).plan[static_cast<std::size_t>(job.rank())];
+    };
   const ThreadLimit limit(static_cast<int>(threads));
-  Progress progress("export", "files", !args->has("quiet"));
+  Progress progress("export", "files", !args->has("quiet") && job.root());
   o.progress = [&](uint64_t done, uint64_t total) { progress.update(done, total); };
   const ExportResult r = export_dataset(o);
-  if (!args->has("quiet"))
+  if (!args->has("quiet") && job.root())
     std::cout << "exported " << r.scenes << " scenes under " << o.perturbations.size() << " perturbations: " << r.records
               << " records in " << r.files << " files (" << r.bytes << " bytes) into " << o.out << "\n";
   return 0;

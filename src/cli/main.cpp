@@ -39,7 +39,7 @@ constexpr Command kCommands[] = {
     {"reproduce", trajrobust::cli::cmd_reproduce, "the robustness study end to end: tables, figures, report"},
     {"import-womd", trajrobust::cli::cmd_import_womd, "import Waymo Open Motion Dataset TFRecords (Scenario or tf.Example) into shards"},
     {"import-sumo", trajrobust::cli::cmd_import_sumo, "convert a SUMO network and floating-car data into shards"},
-    {"export", trajrobust::cli::cmd_export, "write perturbed scenes as Waymo Open Motion Dataset records for other models"},
+    {"export", trajrobust::cli::cmd_export, "write perturbed scenes as Waymo Open Motion Dataset records for other models", true},
     {"score", trajrobust::cli::cmd_score, "score another model's predictions (Waymo's submission format) like the built-in models", true},
 };
 
@@ -115,6 +115,7 @@ int report(std::string_view name, const std::string& message, int code) {
   }
   std::cerr << head << "rank " << job.rank() << " of " << job.size() << ": " << message << std::endl;
   job.abort(code);
+  return code;  // not reached: abort ends the job
 }
 
 struct Job {

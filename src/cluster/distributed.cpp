@@ -29,10 +29,12 @@ ShardCensus census_shards(const std::vector<std::string>& shards) {
   ShardCensus c;
   c.shards = shards;
   c.targets.assign(shards.size(), 0);
+  c.scenes.assign(shards.size(), 0);
   std::vector<uint32_t> prints(shards.size(), 0);
   check_each_shard(shards.size(), "", "", [&](std::size_t i) {
     const auto s = Shard::open(shards[i], Verify::kStructure);
     c.targets[i] = s->target_agents().size();
+    c.scenes[i] = s->num_scenes();
     prints[i] = shard_fingerprint(*s);
     return std::string();
   });
@@ -70,9 +72,11 @@ InputDigest command_digest(int argc, char** argv) {
   return {"command", line, "flags with crc32 " + h};
 }
 
-ShardShare share_shards(const ShardCensus& census) {
+ShardShare share_shards(const ShardCensus& census) { return share_shards(census, census.targets); }
+
+ShardShare share_shards(const ShardCensus& census, const std::vector<uint64_t>& weights) {
   ShardShare s;
-  s.plan = plan_shards(census.targets, cluster().size());
+  s.plan = plan_shards(weights, cluster().size());
   s.hosts = cluster().all_gather(cluster().host());
   for (std::size_t i : s.plan[static_cast<std::size_t>(cluster().rank())]) s.mine.push_back(census.shards[i]);
   return s;

@@ -11,6 +11,8 @@
 
 #include "datasets/womd/tfrecord.h"
 #include "datasets/womd/womd.h"
+#include "trajrobust/bytes.h"
+#include "trajrobust/cluster.h"
 #include "trajrobust/error.h"
 #include "trajrobust/io.h"
 #include "trajrobust/sha256.h"
@@ -89,8 +91,18 @@ ExportResult export_dataset(const ExportOptions& o) {
     for (std::size_t j = 0; j < i; ++j)
       if (o.perturbations[i].label == o.perturbations[j].label)
         throw Error("--perturbations: '" + o.perturbations[i].label + "' listed twice");
-  std::vector<std::shared_ptr<const Shard>> shards;
-  for (const auto& path : o.shards) shards.push_back(Shard::open(path));
+  // Under MPI (docs/distributed.md) rank 0 alone owns the output folder; after
+  // o.share (the agreement) every rank exports its shards into it and rank 0
+  // writes the manifest. One process exports every shard.
+  Cluster& job = cluster();
+  const bool distributed = o.share && job.distributed();
+  const std::size_t n = o.shards.size();
+  std::vector<std::shared_ptr<const Shard>> shards(n);
+  // Each shard's every checksum and value is checked before it is exported,
+  // as the sweep checks its own: a damaged shard is refused by name, never
+  // exported as other scenes.
+  if (!distributed)
+    for (std::size_t i = 0; i < n; ++i) shards[i] = Shard::open(o.shards[i], Verify::kFull);
   namespace fs = std::filesystem;
   std::error_code ec;
   if (!o.folders.empty() && o.folders.size() != o.perturbations.size())
@@ -101,32 +113,76 @@ ExportResult export_dataset(const ExportOptions& o) {
     if (!is_folder) return name == kExportManifest;
     std::error_code e;
     for (const auto& f : fs::directory_iterator(fs::path(o.out) / name, e)) {
-      const std::string n = f.path().filename().string();
-      if (n.find(".tfrecord-") == std::string::npos || !f.is_regular_file(e)) return false;
+      const std::string entry = f.path().filename().string();
+      if (entry.find(".tfrecord-") == std::string::npos || !f.is_regular_file(e)) return false;
     }
     return !e;
   };
   std::optional<OutputDir> whole;
-  if (o.whole_folder) whole.emplace(o.out, "export", owned);
-  else fs::remove(fs::path(o.out) / kExportManifest, ec);  // the new one is written only when every file is complete
-  const std::string dir = whole ? whole->path() : o.out;
-  for (std::size_t j = 0; j < o.perturbations.size(); ++j) {
-    fs::create_directories(fs::path(dir) / folder(j), ec);
-    if (ec) throw Error((fs::path(o.out) / folder(j)).string() + ": cannot create: " + ec.message());
+  if (job.root()) {
+    if (o.whole_folder) whole.emplace(o.out, "export", owned);
+    else fs::remove(fs::path(o.out) / kExportManifest, ec);  // the new one is written only when every file is complete
   }
-  const std::size_t n = shards.size(), units = n * o.perturbations.size();
-  std::vector<FileRecord> files(units);
+  std::vector<std::size_t> mine;
+  if (o.share) mine = o.share();
+  else for (std::size_t i = 0; i < n; ++i) mine.push_back(i);
+  std::string dir = whole ? whole->path() : o.out;
+  if (job.root())
+    for (std::size_t j = 0; j < o.perturbations.size(); ++j) {
+      fs::create_directories(fs::path(dir) / folder(j), ec);
+      if (ec) throw Error((fs::path(o.out) / folder(j)).string() + ": cannot create: " + ec.message());
+    }
+  if (distributed) {
+    dir = job.broadcast(dir);  // rank 0's partial folder, its subfolders made
+    for (const std::size_t i : mine) shards[i] = Shard::open(o.shards[i], Verify::kFull);
+    if (job.root())  // the manifest describes every shard
+      for (std::size_t i = 0; i < n; ++i)
+        if (!shards[i]) shards[i] = Shard::open(o.shards[i], Verify::kStructure);
+  }
+  const std::size_t units = mine.size() * o.perturbations.size();
+  std::vector<FileRecord> files(n * o.perturbations.size());  // [perturbation * n + shard]
   std::mutex progress_mu;
   uint64_t done = 0;
   tbb::parallel_for(std::size_t{0}, units, [&](std::size_t u) {
-    const Perturbation& p = o.perturbations[u / n];
-    const std::size_t i = u % n;
-    files[u] = export_file(*shards[i], p, o, dir, export_file_name(folder(u / n), o.format, i, n), samples);
+    const std::size_t j = u / mine.size(), i = mine[u % mine.size()];
+    files[j * n + i] = export_file(*shards[i], o.perturbations[j], o, dir, export_file_name(folder(j), o.format, i, n), samples);
     if (o.progress) {
       std::lock_guard<std::mutex> lock(progress_mu);
       o.progress(++done, units);
     }
   });
+  if (distributed) {  // every rank's file records to rank 0, in their places
+    ByteWriter w;
+    for (std::size_t j = 0; j < o.perturbations.size(); ++j)
+      for (const std::size_t i : mine) {
+        const FileRecord& f = files[j * n + i];
+        w.put(static_cast<uint64_t>(j * n + i));
+        w.put_string(f.path);
+        w.put_string(f.sha256);
+        w.put(f.records);
+        w.put(f.bytes);
+      }
+    const auto all = job.gather(w.out);
+    if (!job.root()) {
+      job.barrier();  // until rank 0 has written the manifest and put the folder in place
+      ExportResult mine_only;
+      for (const auto& f : files) mine_only.records += f.records, mine_only.bytes += f.bytes;
+      return mine_only;
+    }
+    for (std::size_t r = 1; r < all.size(); ++r) {
+      const std::string where = "rank " + std::to_string(r) + "'s exported files";
+      ByteReader rd{all[r], where, "a list of exported files"};
+      while (rd.at < all[r].size()) {
+        const auto u = rd.get<uint64_t>();
+        if (u >= files.size()) throw Error(where + ": file " + std::to_string(u) + " is not one of the export's");
+        FileRecord& f = files[static_cast<std::size_t>(u)];
+        f.path = rd.get_string();
+        f.sha256 = rd.get_string();
+        f.records = rd.get<uint64_t>();
+        f.bytes = rd.get<uint64_t>();
+      }
+    }
+  }
 
   ExportResult result;
   nlohmann::ordered_json m;
@@ -164,6 +220,7 @@ ExportResult export_dataset(const ExportOptions& o) {
   result.files = files.size();
   write_file_atomic(dir + "/" + kExportManifest, m.dump(2) + "\n");
   if (whole) whole->commit({{"scenes", result.scenes}, {"records", result.records}});
+  if (distributed) job.barrier();
   return result;
 }
 
