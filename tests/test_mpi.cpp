@@ -237,6 +237,8 @@ class NetnsHosts {
     if (std::system("command -v ip >/dev/null 2>&1 && command -v unshare >/dev/null 2>&1") != 0)
       return "ip (iproute2) or unshare (util-linux) is not installed";
     const std::string a = tag_ + "a", b = tag_ + "b";
+    for (const std::string& ns : {a, b}) run("ip netns del " + ns);  // a killed run's, under a reused pid
+    run("rm -rf /run/" + tag_);
     if (!run("ip netns add " + a) || !run("ip netns add " + b)) return "cannot create network namespaces (ip netns add)";
     if (!run("ip link add " + a + "0 type veth peer name " + b + "0") || !run("ip link set " + a + "0 netns " + a) ||
         !run("ip link set " + b + "0 netns " + b))
@@ -251,7 +253,7 @@ class NetnsHosts {
                             "exec ip netns exec \"$ns\" unshare -m -u sh -c '\n"
                             "  set -e\n"
                             "  i=0\n"
-                            "  for d in " << roots_ << "; do mkdir -p /run/" << tag_ << "/$i; mount --bind \"$d\" /run/" << tag_ << "/$i; i=$((i+1)); done\n"
+                            "  for d in " << roots_ << "; do mkdir -p /run/" << tag_ << "/$i; mount --rbind \"$d\" /run/" << tag_ << "/$i; i=$((i+1)); done\n"
                             "  mount -t tmpfs tmpfs /tmp\n"
                             "  mount -t tmpfs tmpfs /dev/shm\n"
                             "  i=0\n"
@@ -453,6 +455,11 @@ TEST_F(Mpi, ErrorsEveryRankMeetsAreReportedOnce) {
   auto lines = own_lines(r.err);
   ASSERT_EQ(lines.size(), 1u) << r.err;
   EXPECT_EQ(lines[0], "trajrobust sweep: rank 0 of 3: --batch: 48 is not a power of two");
+  r = run_command(mpirun(3) + kCli + " score --data " + data() + " --model m --predictions original=x --batch 3 --out " + out);
+  EXPECT_EQ(r.exit_code, 2);
+  lines = own_lines(r.err);
+  ASSERT_EQ(lines.size(), 1u) << r.err;
+  EXPECT_EQ(lines[0], "trajrobust score: rank 0 of 3: --batch: 3 is not a power of two");
   // A command that runs in one process only.
   r = run_command(mpirun(2) + kCli + " generate --out " + tmp.file("gen") + " --scenes 2 --quiet");
   EXPECT_EQ(r.exit_code, 2);

@@ -28,7 +28,7 @@ namespace {
 // is said in the one-line error.
 thread_local std::string xml_first_error;
 void keep_xml_error(void*, xmlErrorPtr e) {
-  if (!xml_first_error.empty() || e == nullptr || e->message == nullptr) return;
+  if (!xml_first_error.empty() || e == nullptr || e->message == nullptr || e->level < XML_ERR_ERROR) return;  // not warnings
   xml_first_error = e->message;
   while (!xml_first_error.empty() && std::isspace(static_cast<unsigned char>(xml_first_error.back()))) xml_first_error.pop_back();
 }

@@ -32,7 +32,7 @@ const CommandSpec kSpec{
      {"out", "RUN", "run folder (created if missing); not needed with --check", ""},
      {"metric-compat", "MODE", "standard, or ifac23 for the reference implementation's minADE", "standard"},
      {"allow-missing", "", "score what is there, and report how much was missing, instead of failing", ""},
-     {"batch", "N", "targets per batch (no output depends on it)", "64"},
+     {"batch", "N", "targets per batch, a power of two (no output depends on it)", "64"},
      {"check", "", "only validate the predictions: list every problem, write nothing", ""},
      {"no-plots", "", "skip the density figure (it needs python3-matplotlib)", ""},
      {"quiet", "", "no summary line", ""}}};
@@ -73,6 +73,7 @@ int cmd_score(int argc, char** argv) {
   cfg.compat = args->choice("metric-compat", {"standard", "ifac23"}) == "ifac23" ? MetricCompat::kIfac23 : MetricCompat::kStandard;
   cfg.allow_missing = args->has("allow-missing");
   cfg.batch_size = static_cast<int>(args->integer("batch", 1, 1 << 16));
+  if ((cfg.batch_size & (cfg.batch_size - 1)) != 0) throw UsageError("--batch: " + args->str("batch") + " is not a power of two");
   const bool check_only = args->has("check");
   const std::string out = check_only ? args->str("out") : args->required("out");
   cfg.data_labels = split_commas(data);

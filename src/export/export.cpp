@@ -182,6 +182,8 @@ ExportResult export_dataset(const ExportOptions& o) {
         f.bytes = rd.get<uint64_t>();
       }
     }
+    for (std::size_t u = 0; u < files.size(); ++u)
+      if (files[u].path.empty()) throw Error("export: " + export_file_name(folder(u / n), o.format, u % n, n) + " was written by no rank");
   }
 
   ExportResult result;

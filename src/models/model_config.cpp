@@ -76,7 +76,9 @@ MotionCnnConfig MotionCnnConfig::from_json(const nlohmann::json& j) {
   } catch (const std::exception& e) {
     throw Error(std::string("motioncnn architecture: ") + e.what());
   }
-  if (c.stages.empty() || c.modes <= 0 || c.modes > 6 || c.stem_channels <= 0) throw Error("motioncnn architecture: bad sizes");
+  bool positive = c.stem_channels > 0 && c.stem_kernel > 0;
+  for (const auto& s : c.stages) positive = positive && s.channels > 0 && s.blocks > 0 && s.stride > 0;
+  if (c.stages.empty() || c.modes <= 0 || c.modes > 6 || !positive) throw Error("motioncnn architecture: bad sizes");
   if (c.stem_kernel != c.stem_stride || raster::kSize % c.stem_kernel != 0)
     throw Error("motioncnn architecture: the stem is a patchify convolution: stem_kernel = stem_stride, dividing " +
                 std::to_string(raster::kSize));

@@ -101,6 +101,7 @@ Mat weights_fp32(const TensorFile& f, const std::string& weight) {
 Weights read_weights(const TensorFile& f, const std::string& weight) {
   const Tensor& t = f.tensors.at(weight);
   if (t.dtype != "I8") throw Error("internal: '" + weight + "' is not I8");
+  if (t.shape.empty() || t.shape.front() <= 0) throw Error("weights '" + weight + "' have no rows");
   Weights q;
   q.n = static_cast<int>(t.shape.front());
   q.k = static_cast<int>(t.numel() / t.shape.front());
@@ -173,6 +174,7 @@ Dense::Dense(const TensorFile& f, const std::string& weight, const std::string& 
              const std::string& group)
     : point_(std::move(point)), digits_(digits) {
   const Tensor& t = f.tensors.at(weight);
+  if (t.shape.empty() || t.shape.front() <= 0) throw Error("weights '" + weight + "' have no rows");
   n_ = static_cast<int>(t.shape.front());
   k_ = static_cast<int>(t.numel() / t.shape.front());
   has_bias_ = !bias.empty();
