@@ -1,6 +1,10 @@
 #include "trajrobust/model_config.h"
 
+#include <cmath>
+#include <cstdint>
 #include <cstdlib>
+#include <limits>
+#include <stdexcept>
 #include <fstream>
 
 #include "trajrobust/data_dir.h"
@@ -41,17 +45,36 @@ LstmConfig::Input parse_lstm_feature(const std::string& name) {
   throw Error("lstm architecture: unknown feature '" + name + "' (x, y, heading, vx, vy, width, length, valid, type_<agent type>)");
 }
 
+// An architecture's numbers come from a weights file's header, which may be
+// anything: a whole number must be one and fit an int, a real one must fit a
+// float (converting one that does not is undefined behaviour).
+int whole(const nlohmann::json& j, const char* key) {
+  const auto& v = j.at(key);
+  const bool fits = v.is_number_unsigned() ? v.get<uint64_t>() <= static_cast<uint64_t>(std::numeric_limits<int>::max())
+                    : v.is_number_integer() && v.get<int64_t>() >= std::numeric_limits<int>::min() &&
+                          v.get<int64_t>() <= std::numeric_limits<int>::max();
+  if (!fits) throw std::invalid_argument(std::string(key) + ": not a whole number that fits an int");
+  return static_cast<int>(v.get<int64_t>());
+}
+
+float real(const nlohmann::json& j, const char* key) {
+  const auto& v = j.at(key);
+  if (!v.is_number() || !(std::fabs(v.get<double>()) <= std::numeric_limits<float>::max()))
+    throw std::invalid_argument(std::string(key) + ": not a finite number that fits a float");
+  return static_cast<float>(v.get<double>());
+}
+
 }  // namespace
 
 LstmConfig LstmConfig::from_json(const nlohmann::json& j) {
   LstmConfig c;
   try {
-    c.hidden = j.at("hidden").get<int>();
-    c.layers = j.at("layers").get<int>();
+    c.hidden = whole(j, "hidden");
+    c.layers = whole(j, "layers");
     for (const auto& f : j.at("features")) c.features.push_back(parse_lstm_feature(f.get<std::string>()));
-    c.position_scale = j.at("position_scale").get<float>();
-    c.velocity_scale = j.at("velocity_scale").get<float>();
-    c.size_scale = j.at("size_scale").get<float>();
+    c.position_scale = real(j, "position_scale");
+    c.velocity_scale = real(j, "velocity_scale");
+    c.size_scale = real(j, "size_scale");
   } catch (const std::exception& e) {
     throw Error(std::string("lstm architecture: ") + e.what());
   }
@@ -64,12 +87,12 @@ int MotionCnnConfig::head_outputs() const { return modes * 80 * 2 + modes; }
 MotionCnnConfig MotionCnnConfig::from_json(const nlohmann::json& j) {
   MotionCnnConfig c;
   try {
-    c.stem_channels = j.at("stem_channels").get<int>();
-    c.stem_kernel = j.at("stem_kernel").get<int>();
-    c.stem_stride = j.at("stem_stride").get<int>();
-    c.modes = j.at("modes").get<int>();
-    c.output_scale = j.at("output_scale").get<float>();
-    for (const auto& s : j.at("stages")) c.stages.push_back({s.at("channels").get<int>(), s.at("blocks").get<int>(), s.at("stride").get<int>()});
+    c.stem_channels = whole(j, "stem_channels");
+    c.stem_kernel = whole(j, "stem_kernel");
+    c.stem_stride = whole(j, "stem_stride");
+    c.modes = whole(j, "modes");
+    c.output_scale = real(j, "output_scale");
+    for (const auto& s : j.at("stages")) c.stages.push_back({whole(s, "channels"), whole(s, "blocks"), whole(s, "stride")});
     c.raster = parse_raster_backend(j.at("raster").get<std::string>(), "motioncnn architecture: raster");
   } catch (const Error&) {
     throw;
@@ -88,20 +111,20 @@ MotionCnnConfig MotionCnnConfig::from_json(const nlohmann::json& j) {
 MultipathConfig MultipathConfig::from_json(const nlohmann::json& j) {
   MultipathConfig c;
   try {
-    c.hidden = j.at("hidden").get<int>();
-    c.mcg_blocks = j.at("mcg_blocks").get<int>();
-    c.max_agents = j.at("max_agents").get<int>();
-    c.max_segments = j.at("max_segments").get<int>();
-    c.modes = j.at("modes").get<int>();
-    c.decoders = j.at("decoders").get<int>();
-    c.attention_heads = j.at("attention_heads").get<int>();
-    c.road_radius_m = j.at("road_radius_m").get<float>();
-    c.position_scale = j.at("position_scale").get<float>();
-    c.velocity_scale = j.at("velocity_scale").get<float>();
-    c.size_scale = j.at("size_scale").get<float>();
-    c.output_scale = j.at("output_scale").get<float>();
-    c.log_sigma_min = j.at("log_sigma_min").get<float>();
-    c.log_sigma_max = j.at("log_sigma_max").get<float>();
+    c.hidden = whole(j, "hidden");
+    c.mcg_blocks = whole(j, "mcg_blocks");
+    c.max_agents = whole(j, "max_agents");
+    c.max_segments = whole(j, "max_segments");
+    c.modes = whole(j, "modes");
+    c.decoders = whole(j, "decoders");
+    c.attention_heads = whole(j, "attention_heads");
+    c.road_radius_m = real(j, "road_radius_m");
+    c.position_scale = real(j, "position_scale");
+    c.velocity_scale = real(j, "velocity_scale");
+    c.size_scale = real(j, "size_scale");
+    c.output_scale = real(j, "output_scale");
+    c.log_sigma_min = real(j, "log_sigma_min");
+    c.log_sigma_max = real(j, "log_sigma_max");
   } catch (const std::exception& e) {
     throw Error(std::string("multipath architecture: ") + e.what());
   }
