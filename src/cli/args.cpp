@@ -122,6 +122,12 @@ int64_t Args::integer(const std::string& flag, int64_t min, int64_t max) const {
   return *v;
 }
 
+int64_t Args::power_of_two(const std::string& flag, int64_t max) const {
+  const int64_t v = integer(flag, 1, max);
+  if ((v & (v - 1)) != 0) throw UsageError("--" + flag + ": " + str(flag) + " is not a power of two");
+  return v;
+}
+
 double Args::number(const std::string& flag, bool positive) const {
   const std::string s = str(flag);
   const auto v = parse_number<double>(s);

@@ -42,6 +42,8 @@ class Args {
   std::string str(const std::string& flag) const;  // the value or the declared default
   std::string required(const std::string& flag) const;
   int64_t integer(const std::string& flag, int64_t min, int64_t max) const;
+  // An integer in [1, max] that is a power of two (a batch size).
+  int64_t power_of_two(const std::string& flag, int64_t max) const;
   uint64_t seed(const std::string& flag) const;
   // A finite number >= 0 (> 0 with `positive`), the value or the declared default.
   double number(const std::string& flag, bool positive) const;

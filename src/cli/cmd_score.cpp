@@ -72,8 +72,7 @@ int cmd_score(int argc, char** argv) {
   cfg.predictions = parse_predictions(args->required("predictions"));
   cfg.compat = args->choice("metric-compat", {"standard", "ifac23"}) == "ifac23" ? MetricCompat::kIfac23 : MetricCompat::kStandard;
   cfg.allow_missing = args->has("allow-missing");
-  cfg.batch_size = static_cast<int>(args->integer("batch", 1, 1 << 16));
-  if ((cfg.batch_size & (cfg.batch_size - 1)) != 0) throw UsageError("--batch: " + args->str("batch") + " is not a power of two");
+  cfg.batch_size = static_cast<int>(args->power_of_two("batch", 1 << 16));
   const bool check_only = args->has("check");
   const std::string out = check_only ? args->str("out") : args->required("out");
   cfg.data_labels = split_commas(data);

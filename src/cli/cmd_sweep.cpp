@@ -84,8 +84,7 @@ int cmd_sweep(int argc, char** argv) {
   cfg.perturbations = parse_perturbation_list(args->str("perturbations"));
   const auto threads = args->integer("threads", 0, 1024);
   cfg.seed = args->seed("seed");
-  cfg.batch_size = static_cast<int>(args->integer("batch", 1, 1 << 16));
-  if ((cfg.batch_size & (cfg.batch_size - 1)) != 0) throw UsageError("--batch: " + args->str("batch") + " is not a power of two");
+  cfg.batch_size = static_cast<int>(args->power_of_two("batch", 1 << 16));
   cfg.compat = args->choice("metric-compat", {"standard", "ifac23"}) == "ifac23" ? MetricCompat::kIfac23 : MetricCompat::kStandard;
   cfg.reducer.bin_width = args->number("bin-width", true);
   if (cfg.reducer.bin_width > 4) throw UsageError("--bin-width: at most 4 (the histogram spans [-2, 2] m)");
