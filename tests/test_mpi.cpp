@@ -17,6 +17,9 @@
 #include <set>
 #include <thread>
 
+#include "datasets/synthetic/generator.h"
+#include "datasets/womd/tfrecord.h"
+#include "datasets/womd/womd.h"
 #include "tests/submission_util.h"
 #include "tests/test_util.h"
 
@@ -224,6 +227,121 @@ TEST_F(Mpi, ExportWritesOneProcesssFilesOnOneToFourRanks) {
 // B, so the ranks meet over TCP across the veth interface. Only the source and
 // build folders are shared, as a cluster shares its file system; the data and
 // outputs are in the build folder.
+// The shard files of a dataset folder, name -> bytes.
+std::map<std::string, std::string> shard_bytes(const std::string& dir) {
+  std::map<std::string, std::string> out;
+  for (const auto& e : fs::directory_iterator(dir))
+    if (e.path().extension() == ".trs") out[e.path().filename().string()] = testing::read_file(e.path().string());
+  return out;
+}
+
+std::vector<std::string> skipped_lines(const std::string& err) {
+  std::vector<std::string> lines;
+  std::istringstream in(err);
+  for (std::string l; std::getline(in, l);)
+    if (l.rfind("skipped: ", 0) == 0) lines.push_back(l);
+  return lines;
+}
+
+// TFRecord files imported by one process and by 2 to 4 ranks give the same
+// shards, the same summary and the same list of skipped records, though each
+// rank frames only some of the files and decodes only some of the shards: a
+// bad record in one rank's share moves every later shard's boundary.
+TEST_F(Mpi, ImportWomdWritesOneProcesssShardsOnOneToFourRanks) {
+  TempDir tmp;
+  uint64_t next = 0;
+  auto good = [&] { return womd::encode_scenario(synth::generate_scene(77, next++)); };
+  auto write = [&](const std::string& name, const std::vector<std::vector<uint8_t>>& records, std::size_t keep = SIZE_MAX) {
+    std::vector<uint8_t> bytes;
+    for (const auto& r : records) womd::append_tfrecord(bytes, r);
+    bytes.resize(std::min(keep, bytes.size()));
+    const std::string dir = tmp.file(name.substr(0, name.find('/')));
+    fs::create_directories(dir);
+    std::ofstream(tmp.file(name), std::ios::binary).write(reinterpret_cast<const char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
+    return bytes;
+  };
+  // Clean files of uneven sizes, one of them empty.
+  write("clean/a.tfrecord", {good(), good(), good(), good(), good()});
+  write("clean/b.tfrecord", {});
+  write("clean/c.tfrecord", {good(), good()});
+  write("clean/d.tfrecord", {good(), good(), good(), good(), good(), good(), good()});
+  // Bad records of every kind, in files different ranks frame.
+  std::vector<uint8_t> junk(300);
+  for (std::size_t i = 0; i < junk.size(); ++i) junk[i] = static_cast<uint8_t>(i * 37 + 11);
+  write("bad/a.tfrecord", {good(), good(), good()});
+  write("bad/b.tfrecord", {good(), junk, good(), good()});  // record 1 does not decode
+  {
+    const std::vector<std::vector<uint8_t>> recs = {good(), good(), good(), good(), good()};
+    std::vector<uint8_t> bytes = write("bad/c.tfrecord", recs);  // record 2's payload CRC fails: records 2-4 go
+    const std::size_t at = 16 + recs[0].size() + 16 + recs[1].size() + 12 + 40;
+    bytes[at] ^= 0x5A;
+    std::ofstream(tmp.file("bad/c.tfrecord"), std::ios::binary).write(reinterpret_cast<const char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
+  }
+  write("bad/d.tfrecord", {good(), good(), good(), good()}, SIZE_MAX);
+  {
+    std::vector<uint8_t> bytes = write("bad/e.tfrecord", {good(), good(), good()});
+    bytes.resize(bytes.size() + 5, 0x33);  // a header cut short after record 2
+    std::ofstream(tmp.file("bad/e.tfrecord"), std::ios::binary).write(reinterpret_cast<const char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
+  }
+  write("bad/f.tfrecord", {good(), junk, good(), good(), good(), good()});  // record 1 again
+
+  struct Case {
+    std::string inputs, flags;
+    std::vector<int> ranks;
+  };
+  // The bad files on 2 to 4 ranks; the clean ones on 3; more ranks than files or shards.
+  for (const Case& c : {Case{tmp.file("bad"), "--scenes-per-shard 3 --skip-bad", {2, 3, 4}}, Case{tmp.file("clean"), "--scenes-per-shard 3", {3}},
+                        Case{tmp.file("clean/c.tfrecord"), "--scenes-per-shard 1", {4}}}) {
+    const std::string one = tmp.file("one");
+    fs::remove_all(one);
+    const auto ref = run_cli("import-womd " + c.inputs + " " + c.flags + " --out " + one);
+    ASSERT_EQ(ref.exit_code, 0) << ref.err;
+    const auto expected = shard_bytes(one);
+    ASSERT_FALSE(expected.empty());
+    for (const int k : c.ranks) {
+      const std::string out = tmp.file("k" + std::to_string(k));
+      fs::remove_all(out);
+      const auto r = run_command(mpirun(k) + kCli + " import-womd " + c.inputs + " " + c.flags + " --out " + out);
+      ASSERT_EQ(r.exit_code, 0) << c.flags << ", " << k << " ranks: " << r.err;
+      const std::string what = c.inputs + " " + c.flags + ", " + std::to_string(k) + " ranks";
+      EXPECT_TRUE(shard_bytes(out) == expected) << what << ": the shards differ from one process's";
+      std::string summary = ref.out;
+      summary.replace(summary.find(" in " + one), 4 + one.size(), " in " + out);
+      EXPECT_EQ(r.out, summary) << what;
+      EXPECT_EQ(skipped_lines(r.err), skipped_lines(ref.err)) << what;
+      const auto run = nlohmann::json::parse(testing::read_file(out + "/run.json"));
+      const auto run_one = nlohmann::json::parse(testing::read_file(one + "/run.json"));
+      for (const char* key : {"input_files", "records", "skipped", "scenes", "shards"}) EXPECT_EQ(run[key], run_one[key]) << what << ": " << key;
+      ASSERT_TRUE(run.contains("mpi")) << what;
+      // The bad records move later shards' boundaries: a second round writes them again.
+      EXPECT_EQ(run["mpi"]["rounds"], c.flags.find("skip-bad") != std::string::npos ? 2 : 1) << what;
+    }
+  }
+  // The bad files list every kind of bad record; without --skip-bad the first
+  // (in record order) ends the job as it ends one process, and nothing is written.
+  const auto ref = run_cli("import-womd " + tmp.file("bad") + " --scenes-per-shard 3 --out " + tmp.file("none"));
+  ASSERT_EQ(ref.exit_code, 1);
+  EXPECT_NE(ref.err.find("b.tfrecord: record 1: not a valid Scenario"), std::string::npos) << ref.err;
+  for (const int k : {3}) {
+    const auto r = run_command(mpirun(k) + kCli + " import-womd " + tmp.file("bad") + " --scenes-per-shard 3 --out " + tmp.file("none"));
+    EXPECT_EQ(r.exit_code, 1) << r.err;
+    const auto lines = own_lines(r.err);
+    ASSERT_EQ(lines.size(), 1u) << r.err;
+    EXPECT_EQ(lines[0] + "\n", ref.err) << k << " ranks";
+    EXPECT_FALSE(fs::exists(tmp.file("none")));
+  }
+  // Ranks given different files are refused before any work.
+  const std::string mpmd = "mpirun --oversubscribe" + std::string(::geteuid() == 0 ? " --allow-run-as-root" : "") +
+                           " --mca btl_vader_single_copy_mechanism none -n 1 " + kCli + " import-womd " + tmp.file("clean") +
+                           " --out " + tmp.file("none") + " : -n 1 " + kCli + " import-womd " + tmp.file("bad") + " --out " + tmp.file("none");
+  const auto r = run_command(mpmd);
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+  const auto lines = own_lines(r.err);
+  ASSERT_EQ(lines.size(), 1u) << r.err;
+  EXPECT_NE(lines[0].find("rank 1 of 2 was started with a different input than rank 0"), std::string::npos) << lines[0];
+  EXPECT_FALSE(fs::exists(tmp.file("none")));
+}
+
 class NetnsHosts {
  public:
   NetnsHosts() : tag_("trh" + std::to_string(::getpid() % 100000)) {}

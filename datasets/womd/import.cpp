@@ -6,9 +6,11 @@
 #include <memory>
 #include <optional>
 
+#include "datasets/womd/import_internal.h"
 #include "datasets/womd/protowire.h"
 #include "datasets/womd/tfrecord.h"
 #include "datasets/womd/womd.h"
+#include "trajrobust/cluster.h"
 #include "trajrobust/dataset_writer.h"
 #include "trajrobust/shard.h"
 
@@ -18,6 +20,11 @@ Scene decode_record(const uint8_t* data, std::size_t size) {
   ExampleFeatures ex;
   if (is_example(data, size, ex)) return example_to_scene(ex);
   return decode_scenario(data, size);
+}
+
+std::string decode_error(const std::string& file, uint64_t record, const std::exception& e) {
+  return RecordError(file, record, std::string(dynamic_cast<const pb::DecodeError*>(&e) ? "not a valid Scenario: " : "") + e.what())
+      .what();
 }
 
 namespace {
@@ -36,6 +43,7 @@ struct Item {
 }  // namespace
 
 ImportResult import_scenarios(const std::vector<std::string>& files, const ImportOptions& opt) {
+  if (opt.agree && cluster().distributed()) return import_on_ranks(files, opt);
   ImportResult res;
   ShardSink sink(opt.out, opt.scenes_per_shard, opt.producer, "import-womd");
 
@@ -89,9 +97,7 @@ ImportResult import_scenarios(const std::vector<std::string>& files, const Impor
         try {
           item->scene = decode_record(item->payload.data(), item->payload.size());
         } catch (const std::exception& e) {
-          item->error = RecordError(item->file, item->record,
-                                    std::string(dynamic_cast<const pb::DecodeError*>(&e) ? "not a valid Scenario: " : "") + e.what())
-                            .what();
+          item->error = decode_error(item->file, item->record, e);
           item->fatal = !opt.skip_bad;
         }
         item->payload = {};
@@ -101,7 +107,7 @@ ImportResult import_scenarios(const std::vector<std::string>& files, const Impor
         if (fatal) return;  // after the first fatal record nothing more is imported
         if (!item->framing.empty()) {
           if (item->fatal) fatal = item->framing;
-          else res.skipped.push_back(item->framing + " (the rest of the file is skipped)");
+          else res.skipped.push_back(item->framing + kRestSkipped);
           return;
         }
         ++res.records;

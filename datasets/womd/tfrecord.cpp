@@ -62,10 +62,7 @@ TfRecordReader::TfRecordReader(const std::string& path) : path_(path), in_(path,
   if (ec) throw Error(path + ": cannot read its size: " + ec.message());
 }
 
-bool TfRecordReader::next(std::vector<uint8_t>& payload) {
-  if (started_) ++index_;
-  started_ = true;
-  if (offset_ == size_) return false;
+uint64_t TfRecordReader::header() {
   const auto fail = [&](const std::string& what) { throw RecordError(path_, index_, what); };
   uint8_t head[12];
   if (size_ - offset_ < sizeof head) fail("truncated: " + std::to_string(size_ - offset_) + " bytes where a 12-byte header belongs");
@@ -75,14 +72,50 @@ bool TfRecordReader::next(std::vector<uint8_t>& payload) {
   const uint64_t n = load_u64(head);
   if (n > size_ - offset_ - sizeof head || size_ - offset_ - sizeof head - n < 4)
     fail("length " + std::to_string(n) + " runs past the end of the file");
-  payload.resize(n);
-  in_.read(reinterpret_cast<char*>(payload.data()), static_cast<std::streamsize>(n));
+  return n;
+}
+
+bool TfRecordReader::payload(uint64_t n, uint64_t index, std::vector<uint8_t>& out) {
+  out.resize(n);
+  in_.read(reinterpret_cast<char*>(out.data()), static_cast<std::streamsize>(n));
   uint8_t tail[4];
   in_.read(reinterpret_cast<char*>(tail), 4);
-  if (!in_) fail("read error");
-  offset_ += sizeof head + n + 4;
-  if (load_u32(tail) != masked_crc32c(payload.data(), n)) fail("payload CRC mismatch");
+  if (!in_) throw RecordError(path_, index, "read error");
+  return load_u32(tail) == masked_crc32c(out.data(), n);
+}
+
+bool TfRecordReader::next(std::vector<uint8_t>& out) {
+  if (started_) ++index_;
+  started_ = true;
+  if (offset_ == size_) return false;
+  const uint64_t n = header();
+  const bool intact = payload(n, index_, out);
+  offset_ += 16 + n;  // a CRC mismatch leaves the reader after the record
+  if (!intact) throw RecordError(path_, index_, "payload CRC mismatch");
   return true;
+}
+
+bool TfRecordReader::skip(uint64_t& offset, uint64_t& length) {
+  if (started_) ++index_;
+  started_ = true;
+  if (offset_ == size_) return false;
+  length = header();
+  offset = offset_;
+  offset_ += 16 + length;
+  in_.seekg(static_cast<std::streamoff>(offset_));
+  if (!in_) throw RecordError(path_, index_, "read error");
+  return true;
+}
+
+void TfRecordReader::read_at(uint64_t offset, uint64_t length, uint64_t index, std::vector<uint8_t>& out) {
+  if (offset > size_ || length > size_ - offset || size_ - offset - length < 16)
+    throw RecordError(path_, index, "no longer where the file's index put it (did the file change?)");
+  in_.clear();
+  in_.seekg(static_cast<std::streamoff>(offset + 12));
+  const bool intact = payload(length, index, out);
+  in_.clear();
+  in_.seekg(static_cast<std::streamoff>(offset_));
+  if (!intact) throw RecordError(path_, index, "payload CRC mismatch");
 }
 
 }  // namespace trajrobust::womd

@@ -28,10 +28,19 @@ class TfRecordReader {
   // Throws RecordError (framing: truncated, bad length, CRC mismatch); after a
   // framing error the rest of the file cannot be trusted.
   bool next(std::vector<uint8_t>& payload);
+  // The next record's framing only, for an index of the file: its header is
+  // read and checked (the errors of next()), its payload skipped unread, so its
+  // CRC is read_at's to check. `offset` is where the record starts.
+  bool skip(uint64_t& offset, uint64_t& length);
+  // The record that skip() found at `offset` with `length` payload bytes; errors
+  // name it as record `index`. Leaves next() and skip() where they were.
+  void read_at(uint64_t offset, uint64_t length, uint64_t index, std::vector<uint8_t>& payload);
   uint64_t index() const { return index_; }          // of the record last returned (or failed)
   uint64_t bytes_read() const { return offset_; }
 
  private:
+  uint64_t header();  // the next record's checked length; throws RecordError
+  bool payload(uint64_t length, uint64_t index, std::vector<uint8_t>& out);  // false: CRC mismatch
   std::string path_;
   std::ifstream in_;
   uint64_t size_ = 0, offset_ = 0, index_ = 0;

@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "trajrobust/cluster.h"
 #include "trajrobust/error.h"
 #include "trajrobust/scene.h"
 
@@ -72,6 +73,10 @@ struct ImportOptions {
   bool skip_bad = false;            // skip (and list) bad records instead of stopping
   std::string producer;
   std::function<void(uint64_t records, uint64_t bytes)> progress;
+  // Under MPI (docs/distributed.md), the start-up agreement (agree_on_inputs
+  // over input_digest and the rest), called on every rank once rank 0 holds
+  // the output folder. Given, the import runs on the job's ranks.
+  std::function<void()> agree;
 };
 
 struct ImportResult {
@@ -85,6 +90,15 @@ struct ImportResult {
 // next file goes on). The shards hold the records in file order whatever the
 // thread count. On an error, the scenes before the bad record are written
 // (whole shards, temp file and rename) and the error is thrown.
+//
+// On the ranks of an MPI job (options.agree given) the ranks frame the files
+// (each a contiguous run of them) into one index of records, then decode and
+// write the shards by a plan balanced by bytes; the shards are one process's
+// whatever the number of ranks, and rank 0 writes run.json (with "mpi") last.
 ImportResult import_scenarios(const std::vector<std::string>& files, const ImportOptions& options);
+
+// The input files' names and sizes, in order: what every rank of a
+// distributed import must see alike.
+InputDigest input_digest(const std::vector<std::string>& files);
 
 }  // namespace trajrobust::womd

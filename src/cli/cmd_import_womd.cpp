@@ -5,6 +5,8 @@
 #include "datasets/womd/womd.h"
 #include "src/cli/args.h"
 #include "src/cli/commands.h"
+#include "trajrobust/cluster.h"
+#include "trajrobust/distributed.h"
 
 namespace trajrobust::cli {
 
@@ -52,7 +54,14 @@ int cmd_import_womd(int argc, char** argv) {
   opt.scenes_per_shard = static_cast<uint32_t>(args->integer("scenes-per-shard", 1, 1'000'000));
   opt.skip_bad = args->has("skip-bad");
   opt.producer = "trajrobust import-womd";
-  const auto res = womd::import_scenarios(record_files(args->positional()), opt);
+  const std::vector<std::string> files = record_files(args->positional());
+  // Under MPI (docs/distributed.md) the ranks agree on the files and the
+  // command, frame the files between them and write one process's shards.
+  Cluster& job = cluster();
+  if (job.distributed())
+    opt.agree = [&] { agree_on_inputs("", false, {build_digest(), womd::input_digest(files), command_digest(argc, argv)}); };
+  const auto res = womd::import_scenarios(files, opt);
+  if (!job.root()) return 0;
   for (const auto& s : res.skipped) std::cerr << "skipped: " << s << "\n";
   if (!args->has("quiet"))
     std::cout << "imported " << res.scenes << " scenes from " << res.records << " records in " << res.files << " files ("
