@@ -247,7 +247,7 @@ std::vector<std::string> skipped_lines(const std::string& err) {
 // shards, the same summary and the same list of skipped records, though each
 // rank frames only some of the files and decodes only some of the shards: a
 // bad record in one rank's share moves every later shard's boundary.
-TEST_F(Mpi, ImportWomdWritesOneProcesssShardsOnOneToFourRanks) {
+TEST_F(Mpi, ImportWomdWritesOneProcesssShardsOnTwoToFourRanks) {
   TempDir tmp;
   uint64_t next = 0;
   auto good = [&] { return womd::encode_scenario(synth::generate_scene(77, next++)); };
@@ -340,6 +340,39 @@ TEST_F(Mpi, ImportWomdWritesOneProcesssShardsOnOneToFourRanks) {
   ASSERT_EQ(lines.size(), 1u) << r.err;
   EXPECT_NE(lines[0].find("rank 1 of 2 was started with a different input than rank 0"), std::string::npos) << lines[0];
   EXPECT_FALSE(fs::exists(tmp.file("none")));
+}
+
+// tools/slurm/*.sbatch under a stand-in srun that hands the command to
+// mpirun: the scripts' variables and command lines, not Slurm itself.
+TEST_F(Mpi, SlurmScriptsRunWithAStandInSrun) {
+  TempDir tmp;
+  const std::string bin = tmp.file("bin");
+  fs::create_directories(bin);
+  {
+    std::ofstream srun(bin + "/srun");
+    srun << "#!/bin/sh\n# srun --mpi=pmix --cpu-bind=none CMD...: mpirun with the allocation's task count\n"
+         << "while [ \"${1#--}\" != \"$1\" ]; do shift; done\n"
+         << "exec " << mpirun(2).substr(0, mpirun(2).size() - 2) << "\"$SLURM_NTASKS\" \"$@\"\n";
+  }
+  fs::permissions(bin + "/srun", fs::perms::owner_all);
+  fs::create_symlink(kCli, bin + "/trajrobust");
+  const std::string env = "PATH=" + bin + ":$PATH SLURM_JOB_ID=7 SLURM_NTASKS=2 SLURM_CPUS_PER_TASK=1 ";
+  const std::string scripts = std::string(TRAJROBUST_SOURCE_DIR) + "/tools/slurm/";
+  auto r = run_command(env + "DATA=" + data() + " OUT=" + tmp.file("sweep") + " MODELS=cv,lstm bash " + scripts + "sweep.sbatch");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto run = nlohmann::json::parse(testing::read_file(tmp.file("sweep") + "/run.json"));
+  EXPECT_EQ(run["mpi"]["ranks"], 2);
+  EXPECT_TRUE(fs::exists(tmp.file("sweep") + "/summary.json"));
+  // An import of an export of the data: one process's shards.
+  r = run_cli("export --quiet --data " + data() + " --perturbations original --out " + tmp.file("womd"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const std::string in = tmp.file("womd") + "/original";
+  r = run_cli("import-womd " + in + " --out " + tmp.file("one") + " --scenes-per-shard 4 --quiet");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  r = run_command(env + "IN=" + in + " OUT=" + tmp.file("import") + " SCENES_PER_SHARD=4 bash " + scripts + "import.sbatch");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_TRUE(shard_bytes(tmp.file("import")) == shard_bytes(tmp.file("one")));
+  EXPECT_EQ(nlohmann::json::parse(testing::read_file(tmp.file("import") + "/run.json"))["mpi"]["ranks"], 2);
 }
 
 class NetnsHosts {
