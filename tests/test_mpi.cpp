@@ -16,6 +16,7 @@
 #include <nlohmann/json.hpp>
 #include <set>
 #include <thread>
+#include <tuple>
 
 #include "datasets/synthetic/generator.h"
 #include "datasets/womd/tfrecord.h"
@@ -373,6 +374,58 @@ TEST_F(Mpi, SlurmScriptsRunWithAStandInSrun) {
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_TRUE(shard_bytes(tmp.file("import")) == shard_bytes(tmp.file("one")));
   EXPECT_EQ(nlohmann::json::parse(testing::read_file(tmp.file("import") + "/run.json"))["mpi"]["ranks"], 2);
+}
+
+// reproduce under MPI: the evaluations run on every rank, training on rank 0
+// while the others wait. A one-process study's folder, its evaluations and one
+// retraining removed, is finished on 3 ranks: the same tables and evaluations.
+TEST_F(Mpi, ReproduceRunsItsEvaluationsOnEveryRankAndTrainsOnRankZero) {
+  TempDir tmp;
+  const std::string study = tmp.file("study");
+  for (auto [split, scenes, seed] : {std::tuple{"train", 12, 31}, {"val", 4, 32}, {"test", 5, 33}}) {
+    const auto r = run_cli("generate --quiet --out " + study + "/" + split + " --scenes " + std::to_string(scenes) +
+                           " --seed " + std::to_string(seed) + " --scenes-per-shard 2");
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+  }
+  const std::string flags = "reproduce --quiet --no-plots --scale small --weights " + std::string(TRAJROBUST_SOURCE_DIR) +
+                            "/models --data " + study + " --out ";
+  const std::string one = tmp.file("one"), many = tmp.file("many");
+  auto r = run_cli(flags + one);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  fs::copy(one, many, fs::copy_options::recursive);
+  fs::remove_all(many + "/eval");
+  int evaluations = 0;
+  std::vector<fs::path> stamps;
+  for (const auto& e : fs::directory_iterator(many + "/steps")) {
+    const std::string name = e.path().filename().string();
+    if (name.rfind("eval.", 0) != 0 && name != "train.noisy_heading.lstm.json") continue;
+    evaluations += name[0] == 'e';
+    stamps.push_back(e.path());
+  }
+  for (const auto& p : stamps) fs::remove(p);
+  ASSERT_GE(evaluations, 5);
+  fs::remove(many + "/table1.csv");
+  r = run_command(mpirun(3) + kCli + " " + flags + many);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  // The evaluations, the retraining and its quantisation (its weights came out
+  // the same, so the rest is up to date), the tables and the report.
+  EXPECT_NE(r.out.find("reproduce: " + std::to_string(evaluations + 4) + " steps run"), std::string::npos) << r.out;
+  for (const char* f : {"table1.csv", "table2.csv", "by_type.csv", "cross_perturbation.csv", "ratio_sweep.csv", "density_stats.csv",
+                        "densities.csv", "severity_heading_offset.csv", "example.json", "models/noisy_heading/lstm.int8.safetensors"})
+    EXPECT_TRUE(testing::read_file(one + "/" + f) == testing::read_file(many + "/" + f)) << f;
+  for (const auto& e : fs::directory_iterator(one + "/eval")) {
+    const std::string name = e.path().filename().string();
+    for (const char* f : {"per_trajectory.csv", "histograms.csv", "table.md"})
+      EXPECT_TRUE(testing::read_file(e.path().string() + "/" + f) == testing::read_file(many + "/eval/" + name + "/" + f)) << name << "/" << f;
+    // summary.json names the weights folder, which is under each run's own folder.
+    std::string b = testing::read_file(many + "/eval/" + name + "/summary.json");
+    for (std::size_t at; (at = b.find(many)) != std::string::npos;) b.replace(at, many.size(), one);
+    EXPECT_EQ(testing::read_file(e.path().string() + "/summary.json"), b) << name;
+    const auto run = nlohmann::json::parse(testing::read_file(many + "/eval/" + name + "/run.json"));
+    ASSERT_TRUE(run.contains("mpi")) << name;
+    EXPECT_EQ(run["mpi"]["ranks"], 3);
+    for (const auto& p : run["mpi"]["plan"]) EXPECT_EQ(p["shards"].size(), 1u) << name << ": three test shards on three ranks";
+  }
 }
 
 class NetnsHosts {

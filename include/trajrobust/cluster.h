@@ -30,6 +30,9 @@ class Cluster {
   virtual std::vector<std::string> gather(const std::string& mine) = 0;
   // Rank 0's `value`, on every rank.
   virtual std::string broadcast(const std::string& value) = 0;
+  // The same, but the other ranks wait for it asleep (polling a few times a
+  // second) rather than spinning on a core: for waits as long as training.
+  virtual std::string broadcast_idle(const std::string& value) = 0;
   virtual void barrier() = 0;
   // Ends every rank of the job now, with `code` (after this rank printed why).
   [[noreturn]] virtual void abort(int code) = 0;

@@ -17,6 +17,7 @@
 #include <tuple>
 #include <vector>
 
+#include "trajrobust/cluster.h"
 #include "trajrobust/perturbation.h"
 #include "trajrobust/predictor.h"
 #include "trajrobust/sweep.h"
@@ -71,6 +72,10 @@ struct StudyConfig {
   std::vector<ExternalModel> external;
   std::string external_format = "scenario";
   double external_timeout_seconds = 0;
+  // Under MPI (docs/distributed.md): what every rank must share beside the
+  // test split (the build, the command). Rank 0 runs the study; the
+  // evaluations run on every rank; the other ranks wait while rank 0 trains.
+  std::vector<InputDigest> job_inputs;
 };
 
 struct StudyResult {

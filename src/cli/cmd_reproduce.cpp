@@ -6,7 +6,9 @@
 
 #include "src/cli/args.h"
 #include "src/cli/commands.h"
+#include "trajrobust/cluster.h"
 #include "trajrobust/data_dir.h"
+#include "trajrobust/distributed.h"
 #include "trajrobust/error.h"
 #include "trajrobust/study.h"
 
@@ -69,9 +71,14 @@ int cmd_reproduce(int argc, char** argv) {
   cfg.tools_dir = tools_dir();
   const bool quiet = args->has("quiet");
   cfg.log = [quiet](const std::string& line) {
-    if (!quiet) std::fprintf(stderr, "%s\n", line.c_str());
+    if (!quiet && cluster().root()) std::fprintf(stderr, "%s\n", line.c_str());
   };
+  // Under MPI (docs/distributed.md) the evaluations run on every rank; the
+  // rest, training included, on rank 0 while the others wait.
+  Cluster& job = cluster();
+  if (job.distributed()) cfg.job_inputs = {build_digest(), command_digest(argc, argv)};
   const StudyResult r = run_study(cfg, make_study_plan(cfg.scale));
+  if (!job.root()) return 0;
   std::printf("reproduce: %d steps run, %d up to date, %.0f s; report in %s/report.md\n", r.steps_run, r.steps_skipped,
               r.seconds, cfg.out.c_str());
   return 0;

@@ -36,7 +36,7 @@ constexpr Command kCommands[] = {
     {"perturbations", trajrobust::cli::cmd_perturbations, "list the perturbations and their parameters"},
     {"train", trajrobust::cli::cmd_train, "train a learned model with libtorch"},
     {"quantize", trajrobust::cli::cmd_quantize, "calibrate and quantise a learned model to int8"},
-    {"reproduce", trajrobust::cli::cmd_reproduce, "the robustness study end to end: tables, figures, report"},
+    {"reproduce", trajrobust::cli::cmd_reproduce, "the robustness study end to end: tables, figures, report", true},
     {"import-womd", trajrobust::cli::cmd_import_womd, "import Waymo Open Motion Dataset TFRecords (Scenario or tf.Example) into shards", true},
     {"import-sumo", trajrobust::cli::cmd_import_sumo, "convert a SUMO network and floating-car data into shards"},
     {"export", trajrobust::cli::cmd_export, "write perturbed scenes as Waymo Open Motion Dataset records for other models", true},

@@ -26,6 +26,7 @@ class SingleProcess final : public Cluster {
   std::vector<std::string> all_gather(const std::string& mine) override { return {mine}; }
   std::vector<std::string> gather(const std::string& mine) override { return {mine}; }
   std::string broadcast(const std::string& value) override { return value; }
+  std::string broadcast_idle(const std::string& value) override { return value; }
   void barrier() override {}
   [[noreturn]] void abort(int code) override { std::_Exit(code); }
   uint64_t bytes_sent() const override { return 0; }

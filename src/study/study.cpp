@@ -9,6 +9,9 @@
 #include <filesystem>
 
 #include "src/study/study_internal.h"
+#include "trajrobust/bytes.h"
+#include "trajrobust/cluster.h"
+#include "trajrobust/distributed.h"
 #include "trajrobust/error.h"
 #include "trajrobust/external.h"
 #include "trajrobust/io.h"
@@ -62,6 +65,60 @@ using study::StudyLayout;
 // same bytes with any --threads (and on a machine with fewer cores, only slower).
 constexpr int kTrainThreads = 2;
 
+// The sweep of one evaluation, its built-in models only, alike on every rank:
+// under MPI the other ranks build it from rank 0's message (EvalMessage).
+SweepConfig eval_sweep(const StudyConfig& cfg, const std::vector<std::string>& test, const std::string& weights_dir,
+                       const std::vector<std::string>& models, const std::vector<Perturbation>& perts) {
+  SweepConfig sc;
+  sc.shards = test;
+  sc.data_labels = {cfg.data + "/test"};
+  sc.models = models;
+  sc.model_options.weights_dir = weights_dir;
+  sc.model_options.precision = cfg.precision;
+  sc.perturbations = perts;
+  sc.seed = cfg.seed;
+  return sc;
+}
+
+// What rank 0 tells the other ranks before an evaluation: the weights folder,
+// the models and the perturbations' labels. An empty message: the study is done.
+std::string encode_eval(const SweepConfig& sc) {
+  ByteWriter w;
+  w.put_string(sc.model_options.weights_dir);
+  w.put(static_cast<uint32_t>(sc.models.size()));
+  for (const auto& m : sc.models) w.put_string(m);
+  w.put(static_cast<uint32_t>(sc.perturbations.size()));
+  for (const auto& p : sc.perturbations) w.put_string(p.label);
+  return w.out;
+}
+
+SweepConfig decode_eval(const StudyConfig& cfg, const std::vector<std::string>& test, const std::string& msg) {
+  const std::string where = "rank 0's evaluation";
+  ByteReader rd{msg, where, "an evaluation"};
+  const std::string weights = rd.get_string();
+  std::vector<std::string> models(rd.get<uint32_t>());
+  for (auto& m : models) m = rd.get_string();
+  std::vector<Perturbation> perts(rd.get<uint32_t>());
+  for (auto& p : perts) p = parse_perturbation(rd.get_string(), where);
+  return eval_sweep(cfg, test, weights, models, perts);
+}
+
+// The job's share of the test split, settled once at the start.
+struct StudyShare {
+  ShardCensus census;
+  ShardShare share;
+};
+
+// One evaluation's reduction on this rank's share, merged on rank 0.
+Reducer reduce_on_ranks(const StudyShare& job, SweepConfig sc, MergeRecord* merge) {
+  const auto t0 = std::chrono::steady_clock::now();
+  sc.shards = job.share.mine;
+  sc.share_of_job = true;
+  Reducer mine = run_sweep(sc);
+  const double own = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return merge_at_root(std::move(mine), own, merge);
+}
+
 std::string ratio_text(double r) {
   char t[32];
   std::snprintf(t, sizeof t, "%g", r);
@@ -70,19 +127,14 @@ std::string ratio_text(double r) {
 
 class Study {
  public:
-  Study(const StudyConfig& cfg, const StudyPlan& plan) : cfg_(cfg), plan_(plan), steps_(cfg.out, cfg.log) {
+  Study(const StudyConfig& cfg, const StudyPlan& plan, const StudyShare* job)
+      : cfg_(cfg), plan_(plan), steps_(cfg.out, cfg.log), job_(job) {
     layout_.run = cfg.out;
     layout_.config = &cfg;
     layout_.plan = &plan;
-    for (const char* split : {"train", "val", "test"}) {
-      const std::string dir = cfg.data + "/" + split;
-      if (!fs::is_directory(dir)) throw Error("--data: " + dir + " is not a folder (the data needs train/, val/ and test/)");
-    }
     train_ = list_shards({cfg.data + "/train"});
     val_ = list_shards({cfg.data + "/val"});
     test_ = list_shards({cfg.data + "/test"});
-    if (!cfg.weights_dir.empty() && !fs::is_directory(cfg.weights_dir))
-      throw Error("--weights: " + cfg.weights_dir + " is not a folder");
   }
 
   StudyResult run() {
@@ -255,20 +307,15 @@ class Study {
 
   void evaluate(const std::string& name, const std::string& variant, const std::vector<std::string>& models,
                 const std::vector<Perturbation>& perts) {
-    SweepConfig sc;
-    sc.shards = test_;
-    sc.data_labels = {cfg_.data + "/test"};
-    for (const auto& m : models) {
-      if (!layout_.is_external(m)) sc.models.push_back(m);
+    std::vector<std::string> builtin;
+    for (const auto& m : models)
+      if (!layout_.is_external(m)) builtin.push_back(m);
+    SweepConfig sc = eval_sweep(cfg_, test_, layout_.model_dir(variant), builtin, perts);
+    for (const auto& m : models)
       for (const auto& e : cfg_.external)
         if (e.name == m) sc.external.push_back(e);
-    }
     sc.external_format = cfg_.external_format;
     sc.external_timeout_seconds = cfg_.external_timeout_seconds;
-    sc.model_options.weights_dir = layout_.model_dir(variant);
-    sc.model_options.precision = cfg_.precision;
-    sc.perturbations = perts;
-    sc.seed = cfg_.seed;
     json weights = json::object();
     for (const auto& m : sc.models)
       if (is_learned(m)) weights[m] = study::fingerprint(weights_path(m, sc.model_options));
@@ -289,14 +336,25 @@ class Study {
                  OutputDir dir(abs(rel), "sweep", is_run_output);
                  dir.cache("external");
                  const auto t0 = std::chrono::steady_clock::now();
-                 Reducer r = run_sweep(sc);
+                 // Under MPI every rank sweeps its share of the test split (the
+                 // others learn the evaluation from this message) and rank 0 merges.
+                 MergeRecord merge;
+                 const auto reduce = [&] {
+                   if (!job_) return run_sweep(sc);
+                   cluster().broadcast_idle(encode_eval(sc));
+                   return reduce_on_ranks(*job_, sc, &merge);
+                 };
+                 Reducer r = reduce();
                  // Exported, predicted and scored under RUN/eval/<name>/external/NAME/<label>/.
                  for (const auto& ext : run_external_models(sc, abs(rel), [&](const std::string& line) {
                         log("reproduce: eval." + name + ": " + line);
                       }))
                    r.add_models(ext);
                  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-                 write_sweep_folder(sc, r, secs, dir);
+                 write_sweep_outputs(sc, r, dir);
+                 json run = run_record(r, secs);
+                 if (job_) run["mpi"] = describe_job(job_->census, job_->share, merge);
+                 dir.commit(std::move(run));
                });
   }
 
@@ -379,6 +437,7 @@ class Study {
   const StudyConfig& cfg_;
   const StudyPlan& plan_;
   Steps steps_;
+  const StudyShare* job_;  // under MPI: the job's share of the test split
   StudyLayout layout_;
   std::vector<std::string> train_, val_, test_;
 };
@@ -389,12 +448,41 @@ StudyResult run_study(const StudyConfig& cfg, const StudyPlan& plan) {
   if (cfg.out.empty()) throw Error("--out: no run folder given");
   // Table 2 retrains every learned model, so a build without libtorch stops here, before any work.
   torch_hooks("reproduce (it retrains the models for Table 2)");
-  std::error_code ec;
-  fs::create_directories(cfg.out, ec);
-  if (ec) throw Error(cfg.out + ": cannot create run folder: " + ec.message());
+  for (const char* split : {"train", "val", "test"}) {
+    const std::string dir = cfg.data + "/" + split;
+    if (!fs::is_directory(dir)) throw Error("--data: " + dir + " is not a folder (the data needs train/, val/ and test/)");
+  }
+  if (!cfg.weights_dir.empty() && !fs::is_directory(cfg.weights_dir))
+    throw Error("--weights: " + cfg.weights_dir + " is not a folder");
   const ThreadLimit limit(cfg.threads);
-  Study s(cfg, plan);
-  return s.run();
+  Cluster& job = cluster();
+  if (job.root()) {
+    std::error_code ec;
+    fs::create_directories(cfg.out, ec);
+    if (ec) throw Error(cfg.out + ": cannot create run folder: " + ec.message());
+  }
+  if (!job.distributed()) {
+    Study s(cfg, plan, nullptr);
+    return s.run();
+  }
+  // Under MPI (docs/distributed.md): the ranks agree on the test split and
+  // settle their shares of it once. Rank 0 runs the study, training included;
+  // before each evaluation it tells the others, who wait asleep in between.
+  const std::vector<std::string> test = list_shards({cfg.data + "/test"});
+  StudyShare share{census_shards(test), {}};
+  if (share.census.total_targets == 0) throw Error(cfg.data + "/test: the test split has no tracks to predict");
+  std::vector<InputDigest> inputs = cfg.job_inputs;
+  inputs.push_back(share.census.digest);
+  agree_on_inputs("", false, inputs);
+  share.share = share_shards(share.census);
+  if (!job.root()) {
+    for (std::string msg; !(msg = job.broadcast_idle("")).empty();) reduce_on_ranks(share, decode_eval(cfg, test, msg), nullptr);
+    return {};
+  }
+  Study s(cfg, plan, &share);
+  StudyResult result = s.run();
+  job.broadcast_idle("");  // done: the other ranks stop waiting
+  return result;
 }
 
 }  // namespace trajrobust

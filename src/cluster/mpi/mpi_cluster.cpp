@@ -7,7 +7,9 @@
 #include <mpi.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cstdlib>
+#include <thread>
 
 #include "trajrobust/cluster.h"
 
@@ -84,11 +86,20 @@ class MpiCluster final : public Cluster {
   std::string broadcast(const std::string& value) override {
     uint64_t n = value.size();
     MPI_Bcast(&n, 1, MPI_UINT64_T, 0, MPI_COMM_WORLD);
-    std::string s = rank_ == 0 ? value : std::string(static_cast<std::size_t>(n), '\0');
-    for (std::size_t at = 0; at < s.size(); at += kPiece)
-      MPI_Bcast(s.data() + at, static_cast<int>(std::min(kPiece, s.size() - at)), MPI_CHAR, 0, MPI_COMM_WORLD);
-    if (rank_ == 0) sent_ += (sizeof n + s.size()) * static_cast<uint64_t>(size_ - 1);
-    return s;
+    return broadcast_bytes(value, n);
+  }
+
+  std::string broadcast_idle(const std::string& value) override {
+    // Only the length waits asleep: once it is here, the bytes follow at once.
+    uint64_t n = value.size();
+    MPI_Request request;
+    MPI_Ibcast(&n, 1, MPI_UINT64_T, 0, MPI_COMM_WORLD, &request);
+    for (int done = 0;;) {
+      MPI_Test(&request, &done, MPI_STATUS_IGNORE);
+      if (done) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    return broadcast_bytes(value, n);
   }
 
   void barrier() override { MPI_Barrier(MPI_COMM_WORLD); }
@@ -99,6 +110,15 @@ class MpiCluster final : public Cluster {
   uint64_t bytes_sent() const override { return sent_; }
 
  private:
+  // A broadcast's `n` bytes, once every rank knows n.
+  std::string broadcast_bytes(const std::string& value, uint64_t n) {
+    std::string s = rank_ == 0 ? value : std::string(static_cast<std::size_t>(n), '\0');
+    for (std::size_t at = 0; at < s.size(); at += kPiece)
+      MPI_Bcast(s.data() + at, static_cast<int>(std::min(kPiece, s.size() - at)), MPI_CHAR, 0, MPI_COMM_WORLD);
+    if (rank_ == 0) sent_ += (sizeof n + s.size()) * static_cast<uint64_t>(size_ - 1);
+    return s;
+  }
+
   int rank_ = 0, size_ = 1;
   uint64_t sent_ = 0;
 };
