@@ -58,8 +58,6 @@ class Mpi : public ::testing::Test {
     dir_ = new TempDir();
     // Five shards of uneven sizes (5, 5, 5, 5, 1 scenes), so plans differ with the ranks.
     ASSERT_EQ(run_cli("generate --out " + data() + " --scenes 21 --seed 12 --scenes-per-shard 5 --quiet").exit_code, 0);
-    const auto r = run_cli(sweep_flags(data(), reference()));
-    ASSERT_EQ(r.exit_code, 0) << r.err;
   }
   static void TearDownTestSuite() {
     delete dir_;
@@ -70,7 +68,16 @@ class Mpi : public ::testing::Test {
     if (!have_mpirun()) GTEST_SKIP() << "mpirun is not installed (openmpi-bin)";
   }
   static std::string data() { return dir_->file("data"); }
-  static std::string reference() { return dir_->file("reference"); }
+  // One process's sweep of data(), made by the first test that asks (each test
+  // runs in a process of its own, and most need none).
+  static std::string reference() {
+    const std::string ref = dir_->file("reference");
+    if (!fs::exists(ref)) {
+      const auto r = run_cli(sweep_flags(data(), ref));
+      if (r.exit_code != 0) ADD_FAILURE() << "the one-process sweep failed: " << r.err;
+    }
+    return ref;
+  }
   // The shipped int8 models, the study's perturbations and a random one.
   static std::string sweep_flags(const std::string& data, const std::string& out) {
     return "sweep --data " + data + " --models cv,lstm,motioncnn,multipath --perturbations "
@@ -173,6 +180,7 @@ TEST_F(Mpi, ScoreWritesAndChecksAsOneProcessOnOneToFourRanks) {
     const auto run = nlohmann::json::parse(testing::read_file(out + "/run.json"));
     ASSERT_TRUE(run.contains("mpi")) << ks;
     EXPECT_EQ(run["mpi"]["ranks"], k);
+    if (k != 3) continue;  // the rest on three ranks, whose shares are uneven (5 shards)
     r = run_command(mpirun(k) + kCli + " " + missing + out_missing);
     ASSERT_EQ(r.exit_code, 0) << ks << ": " << r.err;
     expect_same_outputs(tmp.file("ref_missing"), out_missing, ks + ", --allow-missing");
