@@ -19,7 +19,8 @@
 //     round finds nothing new unless the files changed.
 // Rank 0 removes the shards the index no longer reaches and commits the
 // folder after every rank is done.
-#include <tbb/parallel_for.h>
+#include <tbb/parallel_pipeline.h>
+#include <tbb/task_arena.h>
 
 #include <algorithm>
 #include <cstdio>
@@ -132,34 +133,50 @@ std::vector<Framing> frame_files(Cluster& job, const std::vector<std::string>& f
 }
 
 // Records [begin, end) of the index, read and decoded; the shard's scenes, or
-// what was bad in it.
+// what was bad in it. Reading (in record order) overlaps decoding (in
+// parallel), with a bounded number of records in flight, as in one process.
 std::vector<Scene> decode_range(const std::vector<std::string>& files, const std::vector<Located>& index, std::size_t begin,
                                 std::size_t end, std::vector<Finding>& bad) {
   const std::size_t n = end - begin;
-  std::vector<std::vector<uint8_t>> payloads(n);
+  std::vector<Scene> scenes(n);
   std::vector<Finding> found(n);
   std::unique_ptr<TfRecordReader> reader;
   uint32_t open_file = 0;
-  for (std::size_t i = 0; i < n; ++i) {
-    const Located& l = index[begin + i];
-    if (!reader || open_file != l.file) reader = std::make_unique<TfRecordReader>(files[l.file]), open_file = l.file;
-    try {
-      reader->read_at(l.offset, l.length, l.record, payloads[i]);
-    } catch (const RecordError& e) {
-      found[i] = {l.file, l.record, true, e.what()};
-    }
-  }
-  std::vector<Scene> scenes(n);
-  tbb::parallel_for(std::size_t{0}, n, [&](std::size_t i) {
-    if (found[i].framing) return;
-    const Located& l = index[begin + i];
-    try {
-      scenes[i] = decode_record(payloads[i].data(), payloads[i].size());
-    } catch (const std::exception& e) {
-      found[i] = {l.file, l.record, false, decode_error(files[l.file], l.record, e)};
-    }
-    payloads[i] = {};
-  });
+  std::size_t next = 0;
+  struct Item {
+    std::size_t i;
+    std::vector<uint8_t> payload;
+  };
+  const std::size_t tokens = 4 * static_cast<std::size_t>(tbb::this_task_arena::max_concurrency());
+  tbb::parallel_pipeline(
+      tokens,
+      tbb::make_filter<void, std::shared_ptr<Item>>(tbb::filter_mode::serial_in_order,
+                                                    [&](tbb::flow_control& fc) -> std::shared_ptr<Item> {
+        while (next < n) {
+          const std::size_t i = next++;
+          const Located& l = index[begin + i];
+          if (!reader || open_file != l.file) reader = std::make_unique<TfRecordReader>(files[l.file]), open_file = l.file;
+          auto item = std::make_shared<Item>();
+          item->i = i;
+          try {
+            reader->read_at(l.offset, l.length, l.record, item->payload);
+          } catch (const RecordError& e) {
+            found[i] = {l.file, l.record, true, e.what()};
+            continue;
+          }
+          return item;
+        }
+        fc.stop();
+        return nullptr;
+      }) &
+      tbb::make_filter<std::shared_ptr<Item>, void>(tbb::filter_mode::parallel, [&](std::shared_ptr<Item> item) {
+        const Located& l = index[begin + item->i];
+        try {
+          scenes[item->i] = decode_record(item->payload.data(), item->payload.size());
+        } catch (const std::exception& e) {
+          found[item->i] = {l.file, l.record, false, decode_error(files[l.file], l.record, e)};
+        }
+      }));
   for (auto& f : found)
     if (!f.what.empty()) bad.push_back(std::move(f));
   return scenes;
