@@ -5,7 +5,8 @@ Generates a dataset with a seed of its own, then runs the shipped int8 models
 (cv, lstm, motioncnn, multipath) on the study's perturbations at each rank
 count, one thread per rank, interleaved (1, 2, 4, 1, 2, 4, ...) so that a
 noisy machine slows every count alike. Prints, per rank count, the median wall
-time and its ratio to one rank, rank 0's merge time as a share of the sweep,
+time and its ratio to one rank, rank 0's wait for the other ranks' partial
+results (the shares' imbalance), its merge time as a share of the sweep,
 and the bytes each rank sent, as a share of the data it read. Checks that
 every run wrote one process's bytes.
 
@@ -96,11 +97,14 @@ def main():
     trajectories = run1["trajectories"]
     print(f"mpi_scaling: {scenes} scenes, {trajectories} targets, cv+lstm+motioncnn+multipath (int8) x 4 inputs, "
           f"{a.threads} thread(s) per rank, {a.repeats} interleaved repeat(s), median wall time")
-    print(f"{'ranks':>5} {'wall s':>8} {'x 1 rank':>9} {'merge s':>8} {'merge %':>8} {'max bytes sent':>15} {'% of its data':>14}")
+    # wait: rank 0 idle from the end of its own share until the last partial
+    # arrived (the shares' imbalance); merge: decoding and merging them after.
+    print(f"{'ranks':>5} {'wall s':>8} {'x 1 rank':>9} {'wait s':>8} {'merge s':>8} {'merge %':>8} {'max bytes sent':>15} {'% of its data':>14}")
     base = statistics.median(walls[1])
     for k in ranks:
         wall = statistics.median(walls[k])
         merge = statistics.median(rec.get("mpi", {}).get("merge_seconds", 0.0) for rec in records[k])
+        wait = statistics.median(rec.get("mpi", {}).get("wait_seconds", 0.0) for rec in records[k])
         sent, share = 0, 0.0
         if "mpi" in records[k][0]:
             for p in records[k][0]["mpi"]["plan"]:
@@ -108,7 +112,7 @@ def main():
                     sent = p["bytes_sent"]
                     mine = sum(os.path.getsize(os.path.join(data, s)) for s in p["shards"])
                     share = 100.0 * sent / mine if mine else 0.0
-        print(f"{k:>5} {wall:>8.1f} {base / wall:>8.2f}x {merge:>8.3f} {100.0 * merge / wall:>7.2f}% {sent:>15,} {share:>13.2f}%")
+        print(f"{k:>5} {wall:>8.1f} {base / wall:>8.2f}x {wait:>8.3f} {merge:>8.3f} {100.0 * merge / wall:>7.2f}% {sent:>15,} {share:>13.2f}%")
     if 2 in walls:
         print(f"2 ranks x {a.threads} thread: {base / statistics.median(walls[2]):.2f}x one rank (target: at least 1.85x)")
     worst = max(100.0 * statistics.median(rec.get("mpi", {}).get("merge_seconds", 0.0) for rec in records[k]) /

@@ -45,7 +45,8 @@ ShardShare share_shards(const ShardCensus& census, const std::vector<uint64_t>& 
 
 // What rank 0 learnt merging: for run.json.
 struct MergeRecord {
-  double merge_seconds = 0;                 // rank 0's time receiving and merging
+  double wait_seconds = 0;   // rank 0's time from its own reduction's end to the last partial's arrival
+  double merge_seconds = 0;  // then rank 0's time decoding and merging them
   std::vector<double> rank_seconds;         // each rank's own reduction
   std::vector<uint64_t> rank_bytes;         // each rank's partial reduction, as sent
 };

@@ -90,6 +90,7 @@ Reducer merge_at_root(Reducer mine, double seconds, MergeRecord* record) {
   payload += mine.to_bytes();
   const auto all = job.gather(payload);
   if (!job.root()) return mine;
+  const auto received = std::chrono::steady_clock::now();
   for (std::size_t r = 0; r < all.size(); ++r) {
     const std::string where = "rank " + std::to_string(r) + "'s partial reduction";
     if (all[r].size() < sizeof(double)) throw Error(where + ": cut short");
@@ -101,7 +102,10 @@ Reducer merge_at_root(Reducer mine, double seconds, MergeRecord* record) {
     }
     if (r > 0) mine.merge(Reducer::from_bytes(all[r].substr(sizeof(double)), where));
   }
-  if (record) record->merge_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  if (record) {
+    record->wait_seconds = std::chrono::duration<double>(received - start).count();
+    record->merge_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - received).count();
+  }
   return mine;
 }
 
@@ -128,6 +132,7 @@ nlohmann::ordered_json describe_job(const ShardCensus& census, const ShardShare&
     plan.push_back(std::move(p));
   }
   j["plan"] = std::move(plan);
+  j["wait_seconds"] = record.wait_seconds;
   j["merge_seconds"] = record.merge_seconds;
   return j;
 }
