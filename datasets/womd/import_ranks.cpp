@@ -95,8 +95,7 @@ Framing frame_file(const std::string& path) {
 }
 
 // Every file's framing on every rank: each frames its own run of files.
-std::vector<Framing> frame_files(Cluster& job, const std::vector<std::string>& files, const std::vector<uint64_t>& sizes) {
-  const std::vector<int> owner = framing_owners(sizes, job.size());
+std::vector<Framing> frame_files(Cluster& job, const std::vector<std::string>& files, const std::vector<int>& owner) {
   ByteWriter w;
   for (std::size_t f = 0; f < files.size(); ++f) {
     if (owner[f] != job.rank()) continue;
@@ -245,7 +244,8 @@ ImportResult import_on_ranks(const std::vector<std::string>& files, const Import
     sizes[f] = fs::file_size(files[f], ec);
     if (ec) throw Error(files[f] + ": cannot read its size: " + ec.message());
   }
-  std::vector<Framing> framing = frame_files(job, files, sizes);
+  const std::vector<int> owner = framing_owners(sizes, job.size());
+  std::vector<Framing> framing = frame_files(job, files, owner);
 
   // The index: every framed record in file order. Without --skip-bad a
   // framing error ends it (records before it can still be the first bad one);
@@ -343,7 +343,6 @@ ImportResult import_on_ranks(const std::vector<std::string>& files, const Import
     nlohmann::ordered_json mpi;
     mpi["ranks"] = job.size();
     mpi["rounds"] = rounds;
-    const std::vector<int> owner = framing_owners(sizes, job.size());
     for (int r = 0; r < job.size(); ++r) {
       nlohmann::ordered_json p;
       p["rank"] = r;

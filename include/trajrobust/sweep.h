@@ -57,8 +57,10 @@ RunOutputs write_sweep_outputs(const SweepConfig& config, const Reducer& reducer
 RunOutputs write_run_outputs(const Reducer& reducer, const std::string& config_json, const OutputDir& out);
 // run.json's fields besides the files: threads, ISA, timing (none of which changes a result).
 nlohmann::ordered_json run_record(const Reducer& reducer, double seconds);
-// A sweep's whole output folder: write_sweep_outputs, then commit with run_record.
-RunOutputs write_sweep_folder(const SweepConfig& config, const Reducer& reducer, double seconds, OutputDir& out);
+// A sweep's whole output folder: write_sweep_outputs, then commit with run_record
+// (and run.json's "mpi", describe_job's, when the sweep ran on an MPI job's ranks).
+RunOutputs write_sweep_folder(const SweepConfig& config, const Reducer& reducer, double seconds, OutputDir& out,
+                              nlohmann::ordered_json mpi = nullptr);
 
 // Runs `check(i)` for every shard index in parallel; it returns an error text
 // or "" (an Error it throws becomes its text and `thrown_note`). The error of the

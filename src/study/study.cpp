@@ -66,7 +66,7 @@ using study::StudyLayout;
 constexpr int kTrainThreads = 2;
 
 // The sweep of one evaluation, its built-in models only, alike on every rank:
-// under MPI the other ranks build it from rank 0's message (EvalMessage).
+// under MPI the other ranks build it from rank 0's message (encode_eval).
 SweepConfig eval_sweep(const StudyConfig& cfg, const std::vector<std::string>& test, const std::string& weights_dir,
                        const std::vector<std::string>& models, const std::vector<Perturbation>& perts) {
   SweepConfig sc;
@@ -351,10 +351,7 @@ class Study {
                       }))
                    r.add_models(ext);
                  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-                 write_sweep_outputs(sc, r, dir);
-                 json run = run_record(r, secs);
-                 if (job_) run["mpi"] = describe_job(job_->census, job_->share, merge);
-                 dir.commit(std::move(run));
+                 write_sweep_folder(sc, r, secs, dir, job_ ? describe_job(job_->census, job_->share, merge) : json());
                });
   }
 

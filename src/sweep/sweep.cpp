@@ -204,9 +204,12 @@ nlohmann::ordered_json run_record(const Reducer& reducer, double seconds) {
   return run;
 }
 
-RunOutputs write_sweep_folder(const SweepConfig& cfg, const Reducer& reducer, double seconds, OutputDir& out) {
+RunOutputs write_sweep_folder(const SweepConfig& cfg, const Reducer& reducer, double seconds, OutputDir& out,
+                              nlohmann::ordered_json mpi) {
   RunOutputs outputs = write_sweep_outputs(cfg, reducer, out);
-  out.commit(run_record(reducer, seconds));
+  auto run = run_record(reducer, seconds);
+  if (!mpi.is_null()) run["mpi"] = std::move(mpi);
+  out.commit(std::move(run));
   return outputs;
 }
 
