@@ -43,14 +43,17 @@ std::string mpirun(int ranks) {
 
 bool have_mpirun() { return std::system("command -v mpirun >/dev/null 2>&1") == 0; }
 
-// The lines of the program's own (not mpirun's) on stderr.
-std::vector<std::string> own_lines(const std::string& err) {
+// The lines of `text` that start with `prefix`.
+std::vector<std::string> lines_starting(const std::string& text, const std::string& prefix) {
   std::vector<std::string> lines;
-  std::istringstream in(err);
+  std::istringstream in(text);
   for (std::string l; std::getline(in, l);)
-    if (l.rfind("trajrobust", 0) == 0) lines.push_back(l);
+    if (l.rfind(prefix, 0) == 0) lines.push_back(l);
   return lines;
 }
+
+// The lines of the program's own (not mpirun's) on stderr.
+std::vector<std::string> own_lines(const std::string& err) { return lines_starting(err, "trajrobust"); }
 
 class Mpi : public ::testing::Test {
  protected:
@@ -244,14 +247,6 @@ std::map<std::string, std::string> shard_bytes(const std::string& dir) {
   return out;
 }
 
-std::vector<std::string> skipped_lines(const std::string& err) {
-  std::vector<std::string> lines;
-  std::istringstream in(err);
-  for (std::string l; std::getline(in, l);)
-    if (l.rfind("skipped: ", 0) == 0) lines.push_back(l);
-  return lines;
-}
-
 // TFRecord files imported by one process and by 2 to 4 ranks give the same
 // shards, the same summary and the same list of skipped records, though each
 // rank frames only some of the files and decodes only some of the shards: a
@@ -317,7 +312,7 @@ TEST_F(Mpi, ImportWomdWritesOneProcesssShardsOnTwoToFourRanks) {
       std::string summary = ref.out;
       summary.replace(summary.find(" in " + one), 4 + one.size(), " in " + out);
       EXPECT_EQ(r.out, summary) << what;
-      EXPECT_EQ(skipped_lines(r.err), skipped_lines(ref.err)) << what;
+      EXPECT_EQ(lines_starting(r.err, "skipped: "), lines_starting(ref.err, "skipped: ")) << what;
       const auto run = nlohmann::json::parse(testing::read_file(out + "/run.json"));
       const auto run_one = nlohmann::json::parse(testing::read_file(one + "/run.json"));
       for (const char* key : {"input_files", "records", "skipped", "scenes", "shards"}) EXPECT_EQ(run[key], run_one[key]) << what << ": " << key;
