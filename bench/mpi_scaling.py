@@ -74,6 +74,7 @@ def main():
     walls = {k: [] for k in ranks}
     records = {k: [] for k in ranks}
     reference = None
+    pair = []  # wall times of the two shares run as independent processes
     for rep in range(a.repeats):
         for k in ranks:
             out = os.path.join(work, f"run{k}")
@@ -93,6 +94,29 @@ def main():
             elif files != reference:
                 sys.exit(f"mpi_scaling.py: {k} ranks wrote other bytes than one rank")
             print(f"  repeat {rep + 1}, {k} rank(s): {wall:.1f} s", file=sys.stderr)
+        if 2 in ranks and "mpi" in records[2][-1]:
+            # The machine's own ceiling for two ranks: the same two shares run at
+            # once as two independent one-process sweeps, no MPI between them.
+            # Two cores that slow each other down (shared caches, memory, clock)
+            # show here, apart from anything the distributed engine adds.
+            plan = records[2][-1]["mpi"]["plan"]
+            start = time.monotonic()
+            procs = []
+            for p in plan:
+                if not p["shards"]:
+                    continue
+                out = os.path.join(work, f"pair{p['rank']}")
+                shutil.rmtree(out, ignore_errors=True)
+                files = ",".join(os.path.join(data, s) for s in p["shards"])
+                cmd = [a.cli] + [files if x == data else x for x in sweep] + ["--out", out]
+                procs.append(subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
+            for q in procs:
+                _, err = q.communicate()
+                if q.returncode != 0:
+                    sys.exit(f"mpi_scaling.py: the independent pair failed: {err.strip()}")
+            wall = time.monotonic() - start
+            pair.append(wall)
+            print(f"  repeat {rep + 1}, 2 independent processes: {wall:.1f} s", file=sys.stderr)
     run1 = records[1][0]
     trajectories = run1["trajectories"]
     print(f"mpi_scaling: {scenes} scenes, {trajectories} targets, cv+lstm+motioncnn+multipath (int8) x 4 inputs, "
@@ -113,8 +137,21 @@ def main():
                     mine = sum(os.path.getsize(os.path.join(data, s)) for s in p["shards"])
                     share = 100.0 * sent / mine if mine else 0.0
         print(f"{k:>5} {wall:>8.1f} {base / wall:>8.2f}x {wait:>8.3f} {merge:>8.3f} {100.0 * merge / wall:>7.2f}% {sent:>15,} {share:>13.2f}%")
+    # busiest: the slowest rank's own share (sweep, before the merge); work: all
+    # ranks' share seconds over one rank's, how much the same work grew.
+    print(f"{'ranks':>5} {'busiest rank s':>15} {'work x 1 rank':>14}")
+    def share_seconds(rec):  # one process (no "mpi" record): its whole sweep
+        return [p.get("seconds", 0.0) for p in rec["mpi"]["plan"]] if "mpi" in rec else [rec["seconds"]]
+    base_work = statistics.median(sum(share_seconds(rec)) for rec in records[1])
+    for k in ranks:
+        busiest = statistics.median(max(share_seconds(rec)) for rec in records[k])
+        work_k = statistics.median(sum(share_seconds(rec)) for rec in records[k])
+        print(f"{k:>5} {busiest:>15.1f} {work_k / base_work if base_work else 0.0:>13.2f}x")
     if 2 in walls:
         print(f"2 ranks x {a.threads} thread: {base / statistics.median(walls[2]):.2f}x one rank (target: at least 1.85x)")
+    if pair:
+        print(f"2 independent processes on the same two shares, at once: {base / statistics.median(pair):.2f}x one rank "
+              f"(the machine's ceiling for 2 ranks); 2 ranks reach {statistics.median(pair) / statistics.median(walls[2]):.2f}x of it")
     worst = max(100.0 * statistics.median(rec.get("mpi", {}).get("merge_seconds", 0.0) for rec in records[k]) /
                 statistics.median(walls[k]) for k in ranks)
     print(f"merge: at most {worst:.2f}% of the sweep (target at paper scale: under 2%); data {data_bytes:,} bytes")
