@@ -1,11 +1,13 @@
 // `trajrobust sweep` end to end on generated scenes.
 #include <gtest/gtest.h>
 
+#include <map>
 #include <nlohmann/json.hpp>
 
 #include "datasets/synthetic/generator.h"
 #include "tests/test_util.h"
 #include "trajrobust/dataset_writer.h"
+#include "trajrobust/predictor.h"
 #include "trajrobust/shard.h"
 #include "trajrobust/sweep.h"
 
@@ -15,7 +17,7 @@ namespace {
 using testing::run_cli;
 using testing::TempDir;
 
-// CV's world-frame prediction goes through the frame and back: rounding only.
+// CV's forecast, recomputed under a turned frame, goes through it and back: rounding only.
 constexpr double kCvRoundingTolerance = 1e-3;  // metres, per trajectory
 
 std::string slurp(const std::string& p) {
@@ -68,7 +70,7 @@ TEST_F(SweepCli, WritesEveryOutputAndCvIsUnaffectedByTheStudysPerturbations) {
     if (p == "position_noise:sigma=1") {
       EXPECT_GT(res["delta"].get<double>(), 0.05) << "position noise must hurt CV";
     } else {
-      EXPECT_LT(std::abs(res["delta"].get<double>()), 1e-5) << p;
+      EXPECT_EQ(res["delta"].get<double>(), 0.0) << p;  // CV's results on them are the original's
       EXPECT_EQ(res["share_improved"].get<double>(), 0.0) << p;
     }
   }
@@ -84,7 +86,7 @@ TEST_F(SweepCli, WritesEveryOutputAndCvIsUnaffectedByTheStudysPerturbations) {
     std::stringstream ls(line);
     for (std::string x; std::getline(ls, x, ',');) f.push_back(x);
     if (f[1] != "position_noise:sigma=1" && f[5] == "1") {
-      EXPECT_LT(std::abs(std::stod(f[8])), kCvRoundingTolerance) << line;
+      EXPECT_EQ(f[8], "0") << line;
     }
   }
   EXPECT_EQ(rows, 5 * s["trajectories"].get<int>());
@@ -136,6 +138,79 @@ TEST_F(SweepCli, PartialReductionsMergeIntoTheSingleRun) {
   EXPECT_EQ(a.summary_json, b.summary_json);
   EXPECT_EQ(a.per_trajectory_csv, b.per_trajectory_csv);
   EXPECT_EQ(a.histograms_csv, b.histograms_csv);
+}
+
+// per_trajectory.csv's rows, split into fields.
+std::vector<std::vector<std::string>> csv_rows(const std::string& text) {
+  std::vector<std::vector<std::string>> rows;
+  std::istringstream in(text);
+  std::string line;
+  std::getline(in, line);  // header
+  while (std::getline(in, line)) {
+    std::vector<std::string> f;
+    std::stringstream ls(line);
+    for (std::string x; std::getline(ls, x, ',');) f.push_back(x);
+    rows.push_back(std::move(f));
+  }
+  return rows;
+}
+
+// The copied results of the pairs where a model reads nothing a perturbation
+// changes, against every pair recomputed.
+void expect_copies_match_recomputing(SweepConfig cfg, int* copied) {
+  cfg.reuse_unaffected = true;
+  const auto a = csv_rows(run_sweep(cfg).render("{}").per_trajectory_csv);
+  cfg.reuse_unaffected = false;
+  const auto b = csv_rows(run_sweep(cfg).render("{}").per_trajectory_csv);
+  ASSERT_EQ(a.size(), b.size());
+  std::map<std::string, uint32_t> uses, touches;
+  for (const auto& m : cfg.models) uses[m] = make_predictor(m, cfg.model_options)->uses();
+  for (const auto& p : cfg.perturbations) touches[p.label] = p.touches();
+  touches["original"] = 0;
+  *copied = 0;
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    const auto &x = a[i], &y = b[i];
+    ASSERT_EQ(x.size(), y.size());
+    const bool unaffected = (uses.at(x[0]) & touches.at(x[1])) == 0;
+    if (x[0] == "cv" && x[1].rfind("noisy_heading", 0) == 0) {
+      // Recomputed, CV's forecast goes through the turned frame and back:
+      // the copy differs from it by that rounding only.
+      if (x[5] != "1") continue;
+      EXPECT_EQ(x[8], "0") << i;
+      EXPECT_NEAR(std::stod(x[6]), std::stod(y[6]), kCvRoundingTolerance) << i;
+      continue;
+    }
+    EXPECT_EQ(x, y) << "row " << i << ": " << x[0] << " under " << x[1];
+    if (unaffected && x[1] != "original" && x[5] == "1") ++*copied;
+  }
+}
+
+TEST_F(SweepCli, UnaffectedResultsAreTheOriginalsCopied) {
+  SweepConfig cfg;
+  cfg.models = {"cv", "lstm", "motioncnn", "multipath"};
+  cfg.perturbations = parse_perturbation_list(
+      "original,missing_road,late_detection,noisy_heading,position_noise,history_length,observation_dropout,map_dropout,"
+      "agent_removal,velocity_noise");
+  cfg.seed = 3;
+  cfg.shards = {list_shards({data()}).front()};  // 8 scenes: ten inputs, four models, twice
+  int copied = 0;
+  expect_copies_match_recomputing(cfg, &copied);
+  EXPECT_GT(copied, 50);  // cv under most, lstm under the map and agents, motioncnn under velocity noise
+
+  // Targets whose current step is missing: a perturbation of the past can take
+  // their last observation, so CV's input changes too and nothing is copied for them.
+  TempDir tmp;
+  DatasetWriteOptions opt;
+  write_dataset(tmp.file("gaps"), 6, [](uint64_t i) {
+    Scene s = testing::make_test_scene(static_cast<uint32_t>(i));
+    for (std::size_t a = 0; a < s.agents.size(); a += 3) s.agents[a].valid[kCurrentStep] = 0;
+    return s;
+  }, opt);
+  cfg.models = {"cv", "lstm"};
+  cfg.perturbations = parse_perturbation_list("original,late_detection,history_length:k=3,observation_dropout:p=0.9,missing_road");
+  cfg.shards = list_shards({tmp.file("gaps")});
+  expect_copies_match_recomputing(cfg, &copied);
+  EXPECT_GT(copied, 0);
 }
 
 TEST_F(SweepCli, BadFlagsAndEmptyData) {

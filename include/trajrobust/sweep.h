@@ -41,6 +41,12 @@ struct SweepConfig {
   // One rank's share of a distributed sweep (docs/distributed.md): no shards,
   // or none with a track to predict, is an empty reduction, not an error.
   bool share_of_job = false;
+  // A model's results on a perturbed input that changes nothing it reads
+  // (Predictor::uses() against Perturbation::touches(), for targets whose last
+  // observed step the perturbation leaves alone) are the original input's,
+  // copied rather than recomputed. False recomputes every pair: the tests
+  // check the copies against it.
+  bool reuse_unaffected = true;
 };
 
 // Runs on the threads TBB may use (tbb::global_control limits them). The result

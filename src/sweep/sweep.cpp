@@ -7,7 +7,9 @@
 #include <tbb/task_arena.h>
 
 #include <filesystem>
+#include <algorithm>
 #include <memory>
+#include <span>
 #include <nlohmann/json.hpp>
 
 #include "trajrobust/batch.h"
@@ -97,6 +99,11 @@ Reducer run_sweep(const SweepConfig& cfg) {
   BatchReader reader(cfg.shards, cfg.batch_size, Verify::kStructure);
   reader.expect_fingerprints(fingerprints);
   const std::size_t n_models = models.size(), n_perts = perts.size();
+  // reads[m * n_perts + p]: model m reads something perturbation p changes.
+  std::vector<char> reads(n_models * n_perts, 1);
+  for (std::size_t mi = 0; mi < n_models; ++mi)
+    for (std::size_t pi = 0; pi < n_perts; ++pi)
+      reads[mi * n_perts + pi] = !cfg.reuse_unaffected || (models[mi]->uses() & perts[pi].touches()) != 0;
   uint64_t done = 0;
   // Batches are read in order, processed in parallel and reduced in order, so
   // the reducer sees the same sequence with any number of threads.
@@ -125,9 +132,28 @@ Reducer run_sweep(const SweepConfig& cfg) {
                 const int n = w->batch.size();
                 w->metrics.assign(static_cast<std::size_t>(n) * n_models * n_perts, TrajectoryMetrics{});
                 std::vector<TrajectoryMetrics> tmp(static_cast<std::size_t>(n));
+                std::vector<int8_t> original_last;
                 for (std::size_t pi = 0; pi < n_perts; ++pi) {
-                  build_model_input(w->batch, perts[pi], cfg.seed, w->input);
+                  bool any_reads = pi == 0;
+                  for (std::size_t mi = 0; mi < n_models; ++mi) any_reads |= reads[mi * n_perts + pi] != 0;
+                  // A target whose current step is missing may lose its last
+                  // observation to a perturbation of the past: then even a
+                  // model of the current state sees another input.
+                  bool same_targets = true;
+                  if (any_reads || (perts[pi].touches() & kInputTargetPast)) {
+                    build_model_input(w->batch, perts[pi], cfg.seed, w->input);
+                    const auto last = std::span(w->input.last_observed).first(static_cast<std::size_t>(n));
+                    if (pi == 0) original_last.assign(last.begin(), last.end());
+                    same_targets = std::ranges::equal(last, original_last);
+                  }
                   for (std::size_t mi = 0; mi < n_models; ++mi) {
+                    if (pi > 0 && same_targets && !reads[mi * n_perts + pi]) {
+                      for (int s = 0; s < n; ++s) {
+                        const std::size_t at = (static_cast<std::size_t>(s) * n_models + mi) * n_perts;
+                        w->metrics[at + pi] = w->metrics[at];
+                      }
+                      continue;
+                    }
                     Prediction pred(w->batch.capacity(), models[mi]->modes());
                     models[mi]->predict(w->input, pred);
                     pred.to_world(w->input);
