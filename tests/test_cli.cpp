@@ -8,6 +8,8 @@
 #include <sstream>
 
 #include "tests/test_util.h"
+#include "kernels/isa.h"
+#include "trajrobust/model_config.h"
 #include "trajrobust/predictor.h"
 #include "trajrobust/shard.h"
 
@@ -195,6 +197,40 @@ INSTANTIATE_TEST_SUITE_P(
 
 namespace trajrobust {
 namespace {
+
+// info --compute: the models' MACs per target and the measured int8 peak.
+TEST(CliInfo, ComputeCountsEachModelsMacsAndMeasuresThePeak) {
+  auto r = testing::run_cli("info --compute --json --threads 1");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto j = nlohmann::json::parse(r.out);
+  const auto& macs = j["macs_per_target"];
+  EXPECT_EQ(macs["cv"].get<uint64_t>(), 0u);
+  EXPECT_EQ(macs["multipath"].get<uint64_t>(), 0u);  // its sets' sizes vary by scene
+  // The LSTM, from its architecture: four gates of (input + hidden) a layer,
+  // over the 11 history steps (encoder) and the 80 future ones (decoder, with
+  // the 2 x hidden head).
+  const auto lstm = LstmConfig::from_json(architecture("lstm"));
+  uint64_t enc = 0, dec = 0;
+  for (int l = 0; l < lstm.layers; ++l) {
+    const uint64_t h = static_cast<uint64_t>(lstm.hidden);
+    enc += 4 * h * ((l == 0 ? static_cast<uint64_t>(lstm.num_features()) : h) + h);
+    dec += 4 * h * ((l == 0 ? 2 : h) + h);
+  }
+  EXPECT_EQ(macs["lstm"].get<uint64_t>(), kHistorySteps * enc + kFutureSteps * (dec + 2 * static_cast<uint64_t>(lstm.hidden)));
+  // MotionCNN: about 64 M a raster (issue 18's count of the shipped network).
+  EXPECT_GT(macs["motioncnn"].get<uint64_t>(), 50'000'000u);
+  EXPECT_LT(macs["motioncnn"].get<uint64_t>(), 80'000'000u);
+  EXPECT_EQ(j["threads"], 1);
+  if (kernels::isa_supported(kernels::Isa::kAvx512Vnni)) EXPECT_GT(j["int8_peak_macs_per_second"].get<double>(), 1e9);
+  else EXPECT_EQ(j["int8_peak_macs_per_second"].get<double>(), 0.0);
+  r = testing::run_cli("info --compute");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("int8 peak"), std::string::npos) << r.out;
+  r = testing::run_cli("info --compute --cpu");
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.err.find("--compute: takes no PATH and no --cpu"), std::string::npos) << r.err;
+  EXPECT_EQ(testing::count_lines(r.err), 1) << r.err;
+}
 
 TEST(CliInfo, CpuSaysWhatItDetectedAndChose) {
   auto r = testing::run_cli("info --cpu");

@@ -48,6 +48,11 @@ class Predictor {
   virtual void predict(const ModelInput& in, Prediction& out) const = 0;
   // An fp32 engine model's quantisation plan (empty for others).
   virtual QuantPlan quant_plan() const { return {}; }
+  // The multiply-accumulates of one target's forecast where the model's shape
+  // alone fixes them (MotionCNN's convolutions, the LSTM's gate products); 0
+  // where they depend on the scene (MultiPath++'s sets) or are no matrix work
+  // (CV). What `trajrobust info --compute` prints and bench-paper's floor counts.
+  virtual uint64_t macs_per_target() const { return 0; }
 };
 
 enum class Backend { kEngine, kTorch };

@@ -1,10 +1,17 @@
+#include <algorithm>
+#include <atomic>
+#include <chrono>
 #include <cstdlib>
 #include <iostream>
+#include <thread>
+#include <vector>
 #include <nlohmann/json.hpp>
 
 #include "kernels/isa.h"
+#include "kernels/kernels.h"
 #include "src/cli/args.h"
 #include "src/cli/commands.h"
+#include "trajrobust/predictor.h"
 #include "trajrobust/shard.h"
 #include "trajrobust/summary.h"
 
@@ -17,7 +24,56 @@ const CommandSpec kSpec{"info",
                         "CPU supports and which kernel set runs.",
                         "PATH...",
                         {{"json", "", "print JSON instead of text", ""},
-                         {"cpu", "", "print the CPU's features, the kernel sets it can run and the one chosen", ""}}};
+                         {"cpu", "", "print the CPU's features, the kernel sets it can run and the one chosen", ""},
+                         {"compute", "",
+                          "print each model's multiply-accumulates per target and this machine's int8 peak, measured", ""},
+                         {"threads", "N", "threads of the peak measurement (0 = all cores)", "0"}}};
+
+// The int8 peak of `threads` cores at once: each runs the vpdpbusd probe for
+// the same rounds, and the MACs of all over the wall time (the slowest core)
+// are what they can do together. 0 where the CPU has no AVX-512 VNNI.
+double measured_int8_peak(int threads) {
+  if (!kernels::isa_supported(kernels::Isa::kAvx512Vnni)) return 0;
+  constexpr uint64_t kRounds = 30'000'000;  // 46 G MACs: about 0.1 s a core on Zen 5
+  std::vector<int32_t> sink(static_cast<std::size_t>(threads));
+  double best = 0;
+  for (int rep = 0; rep < 3; ++rep) {  // the best of three: a noisy machine only ever slows it
+    std::atomic<uint64_t> macs{0};
+    const auto start = std::chrono::steady_clock::now();
+    std::vector<std::thread> pool;
+    for (int t = 0; t < threads; ++t)
+      pool.emplace_back([&, t] { macs += kernels::int8_peak_probe(kRounds, &sink[static_cast<std::size_t>(t)]); });
+    for (auto& th : pool) th.join();
+    const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    best = std::max(best, static_cast<double>(macs.load()) / secs);
+  }
+  return best;
+}
+
+nlohmann::ordered_json compute_json(int threads) {
+  nlohmann::ordered_json j, models;
+  ModelOptions o;
+  o.precision = Precision::kInt8;  // the shipped models, as a sweep runs them
+  for (const auto& name : model_names()) {
+    if (name == "multipath_ens") continue;  // MultiPath++'s members: data-dependent like it
+    const auto m = make_predictor(name, o);
+    models[name] = m->macs_per_target();
+  }
+  j["macs_per_target"] = models;
+  j["threads"] = threads;
+  j["int8_peak_macs_per_second"] = measured_int8_peak(threads);
+  return j;
+}
+
+void print_compute(const nlohmann::ordered_json& j) {
+  std::cout << "multiply-accumulates per target's forecast (0: data-dependent, or no matrix work)\n";
+  for (const auto& [name, macs] : j["macs_per_target"].items()) std::cout << "  " << name << " " << macs.get<uint64_t>() << "\n";
+  const double peak = j["int8_peak_macs_per_second"];
+  if (peak > 0)
+    std::cout << "int8 peak     " << peak / 1e9 << " GMAC/s on " << j["threads"].get<int>() << " thread(s) (vpdpbusd, measured)\n";
+  else
+    std::cout << "int8 peak     not measured: this CPU has no AVX-512 VNNI\n";
+}
 
 nlohmann::ordered_json cpu_json() {
   using namespace kernels;
@@ -58,8 +114,17 @@ int cmd_info(int argc, char** argv) {
   const auto args = Args::parse(kSpec, argc, argv);
   if (!args) return 0;
   const bool json = args->has("json"), cpu = args->has("cpu");
+  if (args->has("compute")) {
+    if (cpu || !args->positional().empty()) throw UsageError("--compute: takes no PATH and no --cpu");
+    const auto threads = args->integer("threads", 0, 1024);
+    const int n = threads > 0 ? static_cast<int>(threads) : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+    const auto j = compute_json(n);
+    if (json) std::cout << j.dump(2) << "\n";
+    else print_compute(j);
+    return 0;
+  }
   if (args->positional().empty() && !cpu)
-    throw UsageError("needs at least one PATH (a shard file or a folder of shards), or --cpu");
+    throw UsageError("needs at least one PATH (a shard file or a folder of shards), --cpu or --compute");
   if (json) {
     // One JSON document: the CPU, the data, or both under "cpu" and "data".
     nlohmann::ordered_json out;

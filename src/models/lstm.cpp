@@ -29,6 +29,17 @@ class EngineLstm final : public Predictor {
     head_ = layers::Linear(f, "head", &plan_, true);  // fp32: its output is summed over the 80 decoder steps
   }
   QuantPlan quant_plan() const override { return plan_; }
+  uint64_t macs_per_target() const override {
+    // Each weight matrix once a step: the encoder's over the history, the
+    // decoder's and the head's over the future.
+    uint64_t macs = 0;
+    for (const auto& [name, spec] : lstm_tensor_specs(c_)) {
+      if (spec.shape.size() != 2) continue;  // biases
+      const uint64_t steps = name.rfind("encoder.", 0) == 0 ? kHistorySteps : kFutureSteps;
+      macs += steps * static_cast<uint64_t>(spec.shape[0] * spec.shape[1]);
+    }
+    return macs;
+  }
   std::string_view name() const override { return "lstm"; }
   uint32_t uses() const override { return learned_model_uses("lstm"); }
   int modes() const override { return 1; }

@@ -253,6 +253,25 @@ class Int8Net {
   quant::Dense head_;
 };
 
+// One raster's multiply-accumulates: the stem, each block's two 3x3
+// convolutions and its 1x1 shortcut where it has one, and the head; the shapes
+// both forwards above build.
+uint64_t motioncnn_macs(const MotionCnnConfig& c) {
+  uint64_t size = static_cast<uint64_t>((raster::kSize - c.stem_kernel) / c.stem_stride + 1);
+  uint64_t macs = size * size * static_cast<uint64_t>(c.stem_channels) * raster::kChannels * c.stem_kernel * c.stem_kernel;
+  uint64_t in = static_cast<uint64_t>(c.stem_channels);
+  for (const auto& stage : c.stages)
+    for (int j = 0; j < stage.blocks; ++j) {
+      const uint64_t out = static_cast<uint64_t>(stage.channels);
+      const int stride = j == 0 ? stage.stride : 1;
+      size = (size + 2 - 3) / static_cast<uint64_t>(stride) + 1;
+      const bool shortcut = stride != 1 || in != out;
+      macs += size * size * out * (9 * in + 9 * out + (shortcut ? in : 0));
+      in = out;
+    }
+  return macs + in * static_cast<uint64_t>(c.head_outputs());
+}
+
 class EngineMotionCnn final : public Predictor {
  public:
   EngineMotionCnn(const TensorFile& f, const MotionCnnConfig& c, const std::string& where) : c_(c) {
@@ -294,6 +313,7 @@ class EngineMotionCnn final : public Predictor {
     head_ = quant::Dense(f, "head.weight", "head.bias", kHeadPoint, &plan_);
   }
   QuantPlan quant_plan() const override { return plan_; }
+  uint64_t macs_per_target() const override { return motioncnn_macs(c_); }
   std::string_view name() const override { return "motioncnn"; }
   uint32_t uses() const override { return learned_model_uses("motioncnn"); }
   int modes() const override { return c_.modes; }
