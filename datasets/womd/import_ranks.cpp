@@ -225,8 +225,7 @@ InputDigest input_digest(const std::vector<std::string>& files) {
     h = crc32(&size, sizeof size, h);
     bytes += size;
   }
-  char hex[16];
-  std::snprintf(hex, sizeof hex, "%08x", h);
+  const std::string hex = crc_hex(h);
   return {"input", hex, std::to_string(files.size()) + " files, " + std::to_string(bytes) + " bytes, fingerprint " + hex};
 }
 

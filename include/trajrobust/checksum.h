@@ -4,9 +4,13 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <string>
 
 namespace trajrobust {
 
 uint32_t crc32(const void* data, std::size_t size, uint32_t seed = 0);
+// A CRC-32 (or any 32-bit fingerprint) as the 8 lowercase hex digits every
+// file and message of the project writes it as.
+std::string crc_hex(uint32_t crc);
 
 }  // namespace trajrobust

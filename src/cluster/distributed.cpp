@@ -15,12 +15,6 @@ namespace trajrobust {
 
 namespace {
 
-std::string hex(uint32_t v) {
-  char b[16];
-  std::snprintf(b, sizeof b, "%08x", v);
-  return b;
-}
-
 std::string file_name(const std::string& path) { return std::filesystem::path(path).filename().string(); }
 
 }  // namespace
@@ -48,8 +42,8 @@ ShardCensus census_shards(const std::vector<std::string>& shards) {
     h = crc32(&prints[i], sizeof prints[i], h);
     c.total_targets += c.targets[i];
   }
-  c.digest = {"dataset", hex(h),
-              std::to_string(shards.size()) + " shards, " + std::to_string(c.total_targets) + " targets, fingerprint " + hex(h)};
+  c.digest = {"dataset", crc_hex(h),
+              std::to_string(shards.size()) + " shards, " + std::to_string(c.total_targets) + " targets, fingerprint " + crc_hex(h)};
   return c;
 }
 
@@ -68,7 +62,7 @@ InputDigest weights_digest(const std::vector<std::string>& models, const ModelOp
 InputDigest command_digest(int argc, char** argv) {
   std::string line;
   for (int i = 0; i < argc; ++i) line += std::string(i ? " " : "") + argv[i];
-  const std::string h = hex(crc32(line.data(), line.size()));
+  const std::string h = crc_hex(crc32(line.data(), line.size()));
   return {"command", line, "flags with crc32 " + h};
 }
 

@@ -20,4 +20,11 @@ uint32_t crc32(const void* data, std::size_t size, uint32_t seed) {
   return static_cast<uint32_t>(crc);
 }
 
+std::string crc_hex(uint32_t crc) {
+  static constexpr char kDigits[] = "0123456789abcdef";
+  std::string out(8, '0');
+  for (int i = 7; i >= 0; --i, crc >>= 4) out[static_cast<std::size_t>(i)] = kDigits[crc & 0xf];
+  return out;
+}
+
 }  // namespace trajrobust

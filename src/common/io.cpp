@@ -235,9 +235,7 @@ std::string file_fingerprint(const std::string& path) {
     bytes += n;
   }
   if (f.bad()) throw Error(path + ": read error");
-  char text[48];
-  std::snprintf(text, sizeof text, "%llu:%08x", static_cast<unsigned long long>(bytes), crc);
-  return text;
+  return std::to_string(bytes) + ":" + crc_hex(crc);
 }
 
 void write_file_atomic(const std::string& path, const void* data, std::size_t size) {

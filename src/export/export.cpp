@@ -1,4 +1,5 @@
 // The export: shards -> scenes -> perturb_scene -> Scenario records -> TFRecord files.
+#include "trajrobust/checksum.h"
 #include "trajrobust/export.h"
 
 #include <tbb/parallel_for.h>
@@ -199,8 +200,7 @@ ExportResult export_dataset(const ExportOptions& o) {
   source["data"] = o.data;
   uint32_t all = 0;
   for (std::size_t i = 0; i < n; ++i) {
-    char fp[16];
-    std::snprintf(fp, sizeof fp, "%08x", shard_fingerprint(*shards[i]));
+    const std::string fp = crc_hex(shard_fingerprint(*shards[i]));
     source["shards"].push_back({{"file", fs::path(o.shards[i]).filename().string()},
                                 {"bytes", shards[i]->file_size()},
                                 {"scenes", shards[i]->num_scenes()},
@@ -208,9 +208,7 @@ ExportResult export_dataset(const ExportOptions& o) {
     all = shard_fingerprint(*shards[i], all);
     result.scenes += shards[i]->num_scenes();
   }
-  char fp[16];
-  std::snprintf(fp, sizeof fp, "%08x", all);
-  source["fingerprint"] = fp;
+  source["fingerprint"] = crc_hex(all);
   m["source"] = source;
   for (std::size_t j = 0; j < o.perturbations.size(); ++j)
     m["perturbations"].push_back({{"label", o.perturbations[j].label}, {"folder", folder(j)}});

@@ -140,9 +140,8 @@ TensorFile read_safetensors(const std::string& path) {
   const auto crc = out.metadata.find(kCrcKey);
   if (crc != out.metadata.end()) {
     const std::size_t at = crc_digits_at(header);
-    char want[16];
     if (at == std::string::npos) fail(path, "its checksum cannot be found in the header");
-    std::snprintf(want, sizeof want, "%08x", content_crc(bytes, 8 + at));
+    const std::string want = crc_hex(content_crc(bytes, 8 + at));
 #ifndef FUZZING_BUILD_MODE_UNSAFE_FOR_PRODUCTION  // the fuzz build reads past it (docs/reliability.md)
     if (crc->second != want) fail(path, "checksum mismatch (the file is damaged): " + std::string(kCrcKey) + " says " + crc->second + ", the bytes give " + want);
 #endif
@@ -179,9 +178,8 @@ void write_safetensors(const std::string& path, const TensorFile& file) {
   content += header;
   for (const auto& [name, t] : file.tensors) content.append(reinterpret_cast<const char*>(t.data.data()), t.data.size());
   const std::size_t digits_at = 8 + crc_digits_at(header);
-  char digits[16];
-  std::snprintf(digits, sizeof digits, "%08x", content_crc(content, digits_at));
-  std::memcpy(content.data() + digits_at, digits, 8);
+  const std::string digits = crc_hex(content_crc(content, digits_at));
+  std::memcpy(content.data() + digits_at, digits.data(), 8);
   write_file_atomic(path, content);
 }
 

@@ -341,8 +341,7 @@ InputDigest LoadedPredictions::digest() const {
       }
     }
   }
-  char hex[16];
-  std::snprintf(hex, sizeof hex, "%08x", h);
+  const std::string hex = crc_hex(h);
   return {"predictions", hex,
           std::to_string(impl_->sources.size()) + " sources, " + std::to_string(scenarios) + " scenarios, " +
               std::to_string(objects) + " objects, crc32 " + hex};
