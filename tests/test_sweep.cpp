@@ -186,16 +186,19 @@ void expect_copies_match_recomputing(SweepConfig cfg, int* copied) {
 }
 
 TEST_F(SweepCli, UnaffectedResultsAreTheOriginalsCopied) {
+  // Every kind, on the two models of the target's state. MotionCNN and
+  // MultiPath++ read something of every kind's (velocity_noise's past
+  // velocities count as the target's past), so nothing of theirs is copied.
   SweepConfig cfg;
-  cfg.models = {"cv", "lstm", "motioncnn", "multipath"};
+  cfg.models = {"cv", "lstm"};
   cfg.perturbations = parse_perturbation_list(
       "original,missing_road,late_detection,noisy_heading,position_noise,history_length,observation_dropout,map_dropout,"
       "agent_removal,velocity_noise");
   cfg.seed = 3;
-  cfg.shards = {list_shards({data()}).front()};  // 8 scenes: ten inputs, four models, twice
+  cfg.shards = {list_shards({data()}).front()};  // 8 scenes
   int copied = 0;
   expect_copies_match_recomputing(cfg, &copied);
-  EXPECT_GT(copied, 50);  // cv under most, lstm under the map and agents, motioncnn under velocity noise
+  EXPECT_GT(copied, 50);  // cv under most, lstm under the map and the agents
 
   // Targets whose current step is missing: a perturbation of the past can take
   // their last observation, so CV's input changes too and nothing is copied for them.
