@@ -169,6 +169,18 @@ struct Chan {
   __m256 scale[2], scale_lo[2], bias[2];
 };
 static Chan chan(const GemmOut& o, const PackedS8& w, int c0, int cols) {
+  Chan ch;
+  if (cols == 16) {  // a whole block: straight from the arrays (the lane buffers below cost a tenth of a MotionCNN forward)
+    for (int h = 0; h < 2; ++h) {
+      const __m256i cs = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(w.col_sum.data() + c0 + 8 * h));
+      ch.colsum_z[h] = _mm256_mullo_epi32(_mm256_set1_epi32(o.a_zero), cs);
+      ch.colsum_lo[h] = _mm256_mullo_epi32(_mm256_set1_epi32(kLowZero), cs);
+      ch.scale[h] = o.scale ? _mm256_loadu_ps(o.scale + c0 + 8 * h) : _mm256_setzero_ps();
+      ch.scale_lo[h] = o.scale_lo ? _mm256_loadu_ps(o.scale_lo + c0 + 8 * h) : _mm256_setzero_ps();
+      ch.bias[h] = o.bias ? _mm256_loadu_ps(o.bias + c0 + 8 * h) : _mm256_setzero_ps();
+    }
+    return ch;
+  }
   alignas(32) int32_t cz[16] = {}, cl[16] = {};
   alignas(32) float sc[16] = {}, sl[16] = {}, bi[16] = {};
   for (int l = 0; l < cols; ++l) {
@@ -178,7 +190,6 @@ static Chan chan(const GemmOut& o, const PackedS8& w, int c0, int cols) {
     if (o.scale_lo) sl[l] = o.scale_lo[c0 + l];
     if (o.bias) bi[l] = o.bias[c0 + l];
   }
-  Chan ch;
   for (int h = 0; h < 2; ++h) {
     ch.colsum_z[h] = _mm256_load_si256(reinterpret_cast<const __m256i*>(cz + 8 * h));
     ch.colsum_lo[h] = _mm256_load_si256(reinterpret_cast<const __m256i*>(cl + 8 * h));
@@ -198,13 +209,18 @@ static void store(const Ops::Acc& acc, const Ops::Acc* lo, const GemmOut& o, con
     std::memcpy(out, tmp, static_cast<std::size_t>(cols) * 4);
     return;
   }
+  const bool full = cols == 16;  // a whole block reads and writes in place; a partial one through lane buffers
   alignas(32) float f[16];
   alignas(32) int32_t q[16], ql[16];
   alignas(16) uint8_t rb[16] = {}, rl[16] = {};
-  if (res) std::memcpy(rb, res, static_cast<std::size_t>(cols));
-  if (res_lo) std::memcpy(rl, res_lo, static_cast<std::size_t>(cols));
+  if (res && !full) std::memcpy(rb, res, static_cast<std::size_t>(cols));
+  if (res_lo && !full) std::memcpy(rl, res_lo, static_cast<std::size_t>(cols));
+  const uint8_t* rp = full ? res : rb;
+  const uint8_t* rlp = full ? res_lo : rl;
   alignas(32) float prev[16] = {};
-  if (o.accumulate && o.kind == GemmOut::kF32) std::memcpy(prev, out, static_cast<std::size_t>(cols) * 4);
+  const bool acc_f32 = o.accumulate && o.kind == GemmOut::kF32;
+  if (acc_f32 && !full) std::memcpy(prev, out, static_cast<std::size_t>(cols) * 4);
+  const float* pp = full ? static_cast<const float*>(out) : prev;
   const __m256i none = _mm256_setzero_si256(), top = _mm256_set1_epi32(kMaxActivation), zero = _mm256_set1_epi32(o.out_zero);
   for (int h = 0; h < 2; ++h) {
     __m256 v = _mm256_fmadd_ps(ch.scale[h], _mm256_cvtepi32_ps(_mm256_sub_epi32(parts[h], ch.colsum_z[h])), ch.bias[h]);
@@ -212,12 +228,12 @@ static void store(const Ops::Acc& acc, const Ops::Acc* lo, const GemmOut& o, con
       const __m256i lp = h == 0 ? lo->lo : lo->hi;
       v = _mm256_fmadd_ps(ch.scale_lo[h], _mm256_cvtepi32_ps(_mm256_sub_epi32(lp, ch.colsum_lo[h])), v);
     }
-    if (o.accumulate && o.kind == GemmOut::kF32) v = _mm256_add_ps(v, _mm256_load_ps(prev + 8 * h));
+    if (acc_f32) v = _mm256_add_ps(v, _mm256_loadu_ps(pp + 8 * h));
     if (res) {
-      const __m256i r = _mm256_cvtepu8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(rb + 8 * h)));
+      const __m256i r = _mm256_cvtepu8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(rp + 8 * h)));
       v = _mm256_fmadd_ps(_mm256_set1_ps(o.res_scale), _mm256_cvtepi32_ps(_mm256_sub_epi32(r, _mm256_set1_epi32(o.res_zero))), v);
       if (res_lo) {
-        const __m256i r2 = _mm256_cvtepu8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(rl + 8 * h)));
+        const __m256i r2 = _mm256_cvtepu8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(rlp + 8 * h)));
         v = _mm256_fmadd_ps(_mm256_set1_ps(o.res_scale_lo), _mm256_cvtepi32_ps(_mm256_sub_epi32(r2, _mm256_set1_epi32(kLowZero))), v);
       }
     }
@@ -238,6 +254,15 @@ static void store(const Ops::Acc& acc, const Ops::Acc* lo, const GemmOut& o, con
   }
   if (o.kind == GemmOut::kF32) {
     std::memcpy(out, f, static_cast<std::size_t>(cols) * 4);
+  } else if (full) {  // 16 lanes of 0..255 to 16 bytes
+    const auto bytes = [](const int32_t* v) {
+      const __m256i w = _mm256_packus_epi32(_mm256_load_si256(reinterpret_cast<const __m256i*>(v)),
+                                            _mm256_load_si256(reinterpret_cast<const __m256i*>(v + 8)));  // 0-3 8-11 | 4-7 12-15
+      const __m256i b = _mm256_permute4x64_epi64(_mm256_packus_epi16(w, w), 0x88);                          // 0-3 8-11 4-7 12-15 (x2)
+      return _mm_shuffle_epi32(_mm256_castsi256_si128(b), 0xD8);                                            // 0-3 4-7 8-11 12-15
+    };
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(out), bytes(q));
+    if (out_lo) _mm_storeu_si128(reinterpret_cast<__m128i*>(out_lo), bytes(ql));
   } else {
     uint8_t* d = static_cast<uint8_t*>(out);
     for (int l = 0; l < cols; ++l) d[l] = static_cast<uint8_t>(q[l]);

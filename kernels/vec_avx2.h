@@ -6,6 +6,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <cstring>
 
 namespace trajrobust::kernels::avx2 {
 
@@ -91,6 +92,10 @@ struct VI {
     const __m256i b = _mm256_packus_epi16(w, w);                    // bytes 0-3 .. | 4-7 ..
     const uint32_t lo = static_cast<uint32_t>(_mm256_extract_epi32(b, 0)), hi = static_cast<uint32_t>(_mm256_extract_epi32(b, 4));
     const uint64_t all = lo | (static_cast<uint64_t>(hi) << 32);
+    if (n == N) {  // one 8-byte store; the byte loop made the raster's quantisation a quarter of MotionCNN's time
+      std::memcpy(p, &all, 8);
+      return;
+    }
     for (int i = 0; i < n; ++i) p[i] = static_cast<uint8_t>(all >> (8 * i));
   }
 };
