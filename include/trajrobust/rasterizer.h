@@ -19,6 +19,7 @@
 //   opencv-aa   the same with LINE_AA.
 #pragma once
 
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <list>
@@ -28,6 +29,7 @@
 #include <string_view>
 #include <vector>
 
+#include "trajrobust/aligned.h"
 #include "trajrobust/raster.h"
 #include "trajrobust/scene_context.h"
 
@@ -76,7 +78,9 @@ class RoadScene {
   // are binned into the 16 x 16 tiles they reach (a tile nothing reaches is
   // skipped) and kernels::tile_segment evaluates their coverage, 16 pixels
   // per vector.
-  void draw(const kernels::Frame& frame, const uint8_t* keep, float* out) const;
+  // With `touched`, `out` must already be zero: only the tiles something
+  // reaches are written, and *touched becomes the rectangle they cover.
+  void draw(const kernels::Frame& frame, const uint8_t* keep, float* out, kernels::PixelRect* touched = nullptr) const;
   // The same raster from orthographic rays (16-wide packets over 4 x 4 pixels,
   // empty packets skipped by a point query per tile) with an intersection
   // filter computing coverage per hit: `--raster embree-rays`, kept for the
@@ -150,11 +154,31 @@ bool map_keep_mask(const ModelInput& in, int slot, const RoadScene& road, std::v
 void rasterize(const ModelInput& in, int slot, RasterBackend backend, SceneContext& ctx, float* out);
 
 // The Embree path with a given road index (rasterize() takes it from the cache).
-void rasterize_embree(const ModelInput& in, int slot, const RoadScene& road, SceneContext& ctx, float* out, bool rays = false);
+// With `touched` (kChannels rectangles, as draw_boxes'), `out` must already be zero.
+void rasterize_embree(const ModelInput& in, int slot, const RoadScene& road, SceneContext& ctx, float* out, bool rays = false,
+                      kernels::PixelRect* touched = nullptr);
+
+// A raster kept from one target to the next, so that most of its 5 MB is
+// neither cleared nor read again: a raster covers a few boxes and the road's
+// tiles, and the rest is zero. `touched[c]` bounds what channel c's last
+// raster wrote (everything outside it is 0); the next rasterize() clears only
+// that. MotionCNN quantises only the touched rectangles (docs/architecture.md).
+struct RasterCanvas {
+  AlignedVector<float> data;  // raster::kFloats once drawn into
+  std::array<kernels::PixelRect, raster::kChannels> touched{};
+};
+// rasterize() into the canvas: the same floats in canvas.data. The embree
+// backend reports tight rectangles (embree-rays: its road channels whole);
+// the OpenCV ones mark every channel whole.
+void rasterize(const ModelInput& in, int slot, RasterBackend backend, SceneContext& ctx, RasterCanvas& canvas);
+// `r` grown to cover `add` (empty rectangles add nothing).
+void grow(kernels::PixelRect& r, const kernels::PixelRect& add);
 
 // The two halves, for tests and benchmarks.
 // Boxes (channels 3-24) by the scan converter; ctx must hold the target's other agents.
-void draw_boxes(const ModelInput& in, int slot, const SceneContext& ctx, float* out);
+// With `touched` (kChannels rectangles), the box channels must already be zero
+// and each channel's rectangle grows by the boxes drawn into it.
+void draw_boxes(const ModelInput& in, int slot, const SceneContext& ctx, float* out, kernels::PixelRect* touched = nullptr);
 // OpenCV reference; ctx must have been built for (in, slot) with the map and a
 // radius of at least raster::kContextRadius.
 void rasterize_opencv(const ModelInput& in, int slot, const SceneContext& ctx, float* out, bool anti_aliased);

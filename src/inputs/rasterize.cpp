@@ -1,5 +1,6 @@
 // One target's whole raster: the road channels from the chosen rasteriser,
 // then the agent boxes from the scan converter (kernels::draw_box).
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 
@@ -9,7 +10,19 @@
 
 namespace trajrobust {
 
-void draw_boxes(const ModelInput& in, int slot, const SceneContext& ctx, float* out) {
+void grow(kernels::PixelRect& r, const kernels::PixelRect& add) {
+  if (add.c0 >= add.c1 || add.r0 >= add.r1) return;
+  if (r.c0 >= r.c1 || r.r0 >= r.r1) {
+    r = add;
+    return;
+  }
+  r.c0 = std::min(r.c0, add.c0);
+  r.c1 = std::max(r.c1, add.c1);
+  r.r0 = std::min(r.r0, add.r0);
+  r.r1 = std::max(r.r1, add.r1);
+}
+
+void draw_boxes(const ModelInput& in, int slot, const SceneContext& ctx, float* out, kernels::PixelRect* touched) {
   const auto& k = kernels::kernels();
   const auto box = [](float x, float y, float heading, float length, float width) {
     kernels::BoxPx b;
@@ -22,20 +35,24 @@ void draw_boxes(const ModelInput& in, int slot, const SceneContext& ctx, float* 
     return b;
   };
   const auto channel = [out](int ch) { return out + static_cast<std::size_t>(ch) * raster::kPixels; };
-  for (int ch = raster::kTargetChannel0; ch < raster::kChannels; ++ch) std::memset(channel(ch), 0, raster::kPixels * sizeof(float));
+  if (!touched)
+    for (int ch = raster::kTargetChannel0; ch < raster::kChannels; ++ch) std::memset(channel(ch), 0, raster::kPixels * sizeof(float));
+  const auto draw = [&](int ch, const kernels::BoxPx& bx) {
+    k.draw_box(channel(ch), raster::kSize, bx);
+    if (touched) grow(touched[ch], kernels::box_pixel_rect(bx, raster::kSize));
+  };
   const AgentBatch& b = *in.batch;
   const float length = b.length[static_cast<std::size_t>(slot)], width = b.width[static_cast<std::size_t>(slot)];
   for (int t = 0; t < kHistorySteps; ++t) {
     const std::size_t i = in.at(slot, t);
-    if (in.valid[i]) k.draw_box(channel(raster::kTargetChannel0 + t), raster::kSize, box(in.x[i], in.y[i], in.heading[i], length, width));
+    if (in.valid[i]) draw(raster::kTargetChannel0 + t, box(in.x[i], in.y[i], in.heading[i], length, width));
   }
   for (int a = 0; a < ctx.num_agents(); ++a)
     for (int t = 0; t < kHistorySteps; ++t) {
       const std::size_t i = ctx.at(a, t);
       if (ctx.avalid[i])
-        k.draw_box(channel(raster::kOthersChannel0 + t), raster::kSize,
-                   box(ctx.ax[i], ctx.ay[i], ctx.aheading[i], ctx.agent_length[static_cast<std::size_t>(a)],
-                       ctx.agent_width[static_cast<std::size_t>(a)]));
+        draw(raster::kOthersChannel0 + t, box(ctx.ax[i], ctx.ay[i], ctx.aheading[i], ctx.agent_length[static_cast<std::size_t>(a)],
+                                              ctx.agent_width[static_cast<std::size_t>(a)]));
     }
 }
 
@@ -66,19 +83,44 @@ void rasterize(const ModelInput& in, int slot, RasterBackend backend, SceneConte
   rasterize_embree(in, slot, *road_scene(in, slot), ctx, out, backend == RasterBackend::kEmbreeRays);
 }
 
-void rasterize_embree(const ModelInput& in, int slot, const RoadScene& road, SceneContext& ctx, float* out, bool rays) {
+void rasterize_embree(const ModelInput& in, int slot, const RoadScene& road, SceneContext& ctx, float* out, bool rays,
+                      kernels::PixelRect* touched) {
   ctx.build(in, slot, raster::kContextRadius, /*with_map=*/false);
   thread_local std::vector<uint8_t> keep;
   if (map_keep_mask(in, slot, road, keep)) {
     const uint8_t* k = keep.empty() ? nullptr : keep.data();
+    kernels::PixelRect drawn{0, raster::kSize, 0, raster::kSize};
     if (rays)
       road.draw_rays(in.frame[static_cast<std::size_t>(slot)], k, out);
     else
-      road.draw(in.frame[static_cast<std::size_t>(slot)], k, out);
-  }
-  else
+      road.draw(in.frame[static_cast<std::size_t>(slot)], k, out, touched ? &drawn : nullptr);
+    if (touched)
+      for (int ch = 0; ch < raster::kRoadChannels; ++ch) touched[ch] = drawn;
+  } else if (!touched) {
     std::memset(out, 0, raster::kRoadChannels * raster::kPixels * sizeof(float));
-  draw_boxes(in, slot, ctx, out);
+  }
+  draw_boxes(in, slot, ctx, out, touched);
+}
+
+void rasterize(const ModelInput& in, int slot, RasterBackend backend, SceneContext& ctx, RasterCanvas& canvas) {
+  if (canvas.data.size() != raster::kFloats) {
+    canvas.data.assign(raster::kFloats, 0.f);
+    canvas.touched.fill({});
+  }
+  float* out = canvas.data.data();
+  for (int ch = 0; ch < raster::kChannels; ++ch) {  // back to zero where the last raster drew
+    const kernels::PixelRect r = canvas.touched[static_cast<std::size_t>(ch)];
+    for (int row = r.r0; row < r.r1; ++row)
+      std::memset(out + static_cast<std::size_t>(ch) * raster::kPixels + static_cast<std::size_t>(row) * raster::kSize + r.c0, 0,
+                  static_cast<std::size_t>(r.c1 - r.c0) * sizeof(float));
+  }
+  canvas.touched.fill({});
+  if (backend == RasterBackend::kEmbree || backend == RasterBackend::kEmbreeRays) {
+    rasterize_embree(in, slot, *road_scene(in, slot), ctx, out, backend == RasterBackend::kEmbreeRays, canvas.touched.data());
+    return;
+  }
+  rasterize(in, slot, backend, ctx, out);
+  canvas.touched.fill(kernels::PixelRect{0, raster::kSize, 0, raster::kSize});
 }
 
 }  // namespace trajrobust

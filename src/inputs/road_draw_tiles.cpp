@@ -37,8 +37,9 @@ struct PixelSegment {
 
 }  // namespace
 
-void RoadScene::draw(const kernels::Frame& f, const uint8_t* keep, float* out) const {
-  std::memset(out, 0, raster::kRoadChannels * raster::kPixels * sizeof(float));
+void RoadScene::draw(const kernels::Frame& f, const uint8_t* keep, float* out, kernels::PixelRect* touched) const {
+  if (touched) *touched = {};
+  else std::memset(out, 0, raster::kRoadChannels * raster::kPixels * sizeof(float));
   if (!impl_->scene) return;
   const auto& k = kernels::kernels();
   constexpr int T = kernels::kTile, kTiles = raster::kSize / T;
@@ -124,6 +125,7 @@ void RoadScene::draw(const kernels::Frame& f, const uint8_t* keep, float* out) c
         k.tile_composite(rgb, cov, colour_[key & 0xFFFFFFu].data(), rows0, rows1);
         std::fill(cov + rows0 * T, cov + rows1 * T, 0.f);
       }
+      if (touched) grow(*touched, kernels::PixelRect{tx * T, tx * T + T, ty * T, ty * T + T});
       for (int c = 0; c < 3; ++c)
         for (int r = 0; r < T; ++r)
           std::memcpy(out + static_cast<std::size_t>(c) * raster::kPixels + static_cast<std::size_t>(ty * T + r) * raster::kSize + tx * T,

@@ -4,6 +4,9 @@
 // (kernels/conv_s8.h) with batch-norm folded into the per-channel scales at
 // load and bias, residual, ReLU and requantisation fused into each epilogue.
 #include <Eigen/Core>
+#include <algorithm>
+#include <array>
+#include <cstring>
 
 #include "kernels/conv_s8.h"
 
@@ -180,20 +183,49 @@ class Int8Net {
     head_ = quant::Dense(f, "head.weight", "head.bias", kHeadPoint, nullptr);
   }
 
-  // One raster -> the head's outputs.
-  void forward(const float* raster, Vec& out) const {
+  // One raster -> the head's outputs. Only the canvas's touched rectangles
+  // are quantised: the planes hold the zero code everywhere else, as the
+  // canvas holds 0 (the same bytes as quantising the whole raster).
+  void forward(const RasterCanvas& raster, Vec& out) const {
     struct Images {
       kernels::ImageU8 mid, sc, out;
     };
-    thread_local AlignedVector<uint8_t> planes;
+    struct Planes {
+      AlignedVector<uint8_t> u8;
+      std::array<kernels::PixelRect, raster::kChannels> written{};
+      uint8_t zero_code = 0;
+    };
+    thread_local Planes planes;
     thread_local kernels::ImageU8 stem_out;
     thread_local std::vector<Images> images;
     const auto& kt = kernels::kernels();
+    const float inv_scale = 1.f / stem_in_.scale;
+    uint8_t zero_code;
+    {
+      const float nothing = 0.f;
+      kt.quantize_u8(&nothing, &zero_code, 1, inv_scale, stem_in_.zero);
+    }
     const std::size_t bytes = kernels::planar_bytes(raster::kChannels, raster::kSize, raster::kSize);
-    if (planes.size() != bytes) planes.assign(bytes, 0);
-    kt.quantize_u8(raster, planes.data(), raster::kFloats, 1.f / stem_in_.scale, stem_in_.zero);
+    if (planes.u8.size() != bytes || planes.zero_code != zero_code) {  // a first use, or another model's zero point
+      planes.u8.assign(bytes, 0);
+      std::fill(planes.u8.begin(), planes.u8.begin() + static_cast<std::ptrdiff_t>(raster::kFloats), zero_code);
+      planes.written.fill({});
+      planes.zero_code = zero_code;
+    }
+    const auto rows = [](const kernels::PixelRect& r, int ch, auto&& f) {
+      for (int row = r.r0; row < r.r1; ++row)
+        f(static_cast<std::size_t>(ch) * raster::kPixels + static_cast<std::size_t>(row) * raster::kSize + static_cast<std::size_t>(r.c0),
+          static_cast<std::size_t>(r.c1 - r.c0));
+    };
+    for (int ch = 0; ch < raster::kChannels; ++ch) {
+      const auto c = static_cast<std::size_t>(ch);
+      rows(planes.written[c], ch, [&](std::size_t at, std::size_t n) { std::memset(planes.u8.data() + at, zero_code, n); });
+      rows(raster.touched[c], ch,
+           [&](std::size_t at, std::size_t n) { kt.quantize_u8(raster.data.data() + at, planes.u8.data() + at, n, inv_scale, stem_in_.zero); });
+      planes.written[c] = raster.touched[c];
+    }
     ensure(stem_out, stem_size_, stem_size_, c_.stem_channels, 1);  // the raster itself: one digit (coverage in 1/127 steps)
-    kernels::conv_planar_u8s8(stem_, planes.data(), raster::kSize, raster::kSize, requantise(blocks_.front().in, true), stem_out);
+    kernels::conv_planar_u8s8(stem_, planes.u8.data(), raster::kSize, raster::kSize, requantise(blocks_.front().in, true), stem_out);
     images.resize(blocks_.size());
     const kernels::ImageU8* x = &stem_out;
     for (std::size_t i = 0; i < blocks_.size(); ++i) {
@@ -319,10 +351,10 @@ class EngineMotionCnn final : public Predictor {
   int modes() const override { return c_.modes; }
 
   // One raster -> positions [modes][80][2] (metres, agent frame) and softmax probabilities.
-  void forward(const float* raster, float* pos, float* prob) const {
+  void forward(const RasterCanvas& raster, float* pos, float* prob) const {
     Vec out;
     if (int8_) int8_->forward(raster, out);
-    else forward_fp32(raster, out);
+    else forward_fp32(raster.data.data(), out);
     const int n = c_.modes * kFutureSteps * 2;
     for (int i = 0; i < n; ++i) pos[i] = out(i) * c_.output_scale;
     const Vec logits = out.tail(c_.modes);
@@ -357,12 +389,13 @@ class EngineMotionCnn final : public Predictor {
   }
 
   void predict(const ModelInput& in, Prediction& out) const override {
-    std::vector<float> raster(raster::kFloats), pos(static_cast<std::size_t>(c_.modes) * kFutureSteps * 2), prob(c_.modes);
-    SceneContext ctx;
+    std::vector<float> pos(static_cast<std::size_t>(c_.modes) * kFutureSteps * 2), prob(c_.modes);
+    thread_local RasterCanvas raster;  // kept between calls: each raster clears only what the last one drew
+    thread_local SceneContext ctx;
     for (int s = 0; s < in.batch->size(); ++s) {
       if (!in.observed(s)) continue;
-      rasterize(in, s, c_.raster, ctx, raster.data());
-      forward(raster.data(), pos.data(), prob.data());
+      rasterize(in, s, c_.raster, ctx, raster);
+      forward(raster, pos.data(), prob.data());
       for (int m = 0; m < c_.modes; ++m) {
         for (int k = 0; k < kFutureSteps; ++k) {
           out.x[out.at(s, m) + k] = pos[(static_cast<std::size_t>(m) * kFutureSteps + k) * 2];
