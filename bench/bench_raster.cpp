@@ -166,8 +166,10 @@ void BM_Scene(benchmark::State& state, RasterBackend backend) {
 }
 
 // Every observed target of the model benchmark's scenes (BM_Model), on 2
-// threads as there: the raster's share of MotionCNN's time per agent.
-void BM_RasterModelScenes(benchmark::State& state) {
+// threads as there: the raster's share of MotionCNN's time per agent. `canvas`:
+// into a per-thread RasterCanvas, as MotionCNN draws (only what the last
+// raster drew is cleared); else the whole 5 MB float raster each time.
+void BM_RasterModelScenes(benchmark::State& state, bool canvas) {
   tbb::global_control limit(tbb::global_control::max_allowed_parallelism, 2);
   const auto& bs = bench::generated_batches();
   const auto original = parse_perturbation("original");
@@ -176,12 +178,18 @@ void BM_RasterModelScenes(benchmark::State& state) {
     tbb::parallel_for(std::size_t{0}, bs.size(), [&](std::size_t i) {
       ModelInput in(bench::kGeneratedBatch);
       build_model_input(bs[i], original, 0, in);
-      std::vector<float> out(raster::kFloats);
+      thread_local RasterCanvas kept;
+      std::vector<float> out(canvas ? 0 : raster::kFloats);
       SceneContext ctx;
       for (int s = 0; s < bs[i].size(); ++s) {
         if (!in.observed(s)) continue;
-        rasterize(in, s, RasterBackend::kEmbree, ctx, out.data());
-        benchmark::DoNotOptimize(out.data());
+        if (canvas) {
+          rasterize(in, s, RasterBackend::kEmbree, ctx, kept);
+          benchmark::DoNotOptimize(kept.data.data());
+        } else {
+          rasterize(in, s, RasterBackend::kEmbree, ctx, out.data());
+          benchmark::DoNotOptimize(out.data());
+        }
       }
     });
     for (const auto& b : bs) n += static_cast<uint64_t>(b.size());
@@ -190,10 +198,13 @@ void BM_RasterModelScenes(benchmark::State& state) {
 }
 
 const bool kRegistered = [] {
-  benchmark::RegisterBenchmark("BM_RasterModelScenes", BM_RasterModelScenes)->Unit(benchmark::kMillisecond)->UseRealTime();
+  benchmark::RegisterBenchmark("BM_RasterModelScenes/canvas", BM_RasterModelScenes, true)->Unit(benchmark::kMillisecond)->UseRealTime();
+  benchmark::RegisterBenchmark("BM_RasterModelScenes/whole", BM_RasterModelScenes, false)->Unit(benchmark::kMillisecond)->UseRealTime();
   // ratio = raster time / MotionCNN engine time on the same targets (both ms, 2 threads).
   bench::add_ratio("share of MotionCNN's engine time spent rasterising (embree, 2 threads)", "BM_Model/engine_int8/motioncnn/2/real_time",
-                   "BM_RasterModelScenes/real_time");
+                   "BM_RasterModelScenes/canvas/real_time");
+  bench::add_ratio("speed-up of the canvas over the whole raster (MotionCNN's scenes, 2 threads)", "BM_RasterModelScenes/canvas/real_time",
+                   "BM_RasterModelScenes/whole/real_time");
   for (int segs : {1000, 5000, 20000}) {
     const std::string s = std::to_string(segs);
     benchmark::RegisterBenchmark("BM_RoadSceneBuild", BM_RoadSceneBuild)->Arg(segs)->Unit(benchmark::kMicrosecond);

@@ -12,14 +12,19 @@ Prints, over the repeats, the median wall time with each run's, the peak RSS,
 and the ratio to the compute floor: the multiply-accumulates the sweep cannot
 skip, over the int8 peak of the cores used, both from `trajrobust info
 --compute` (the models' MACs per target from their shapes; the peak measured by
-the vpdpbusd probe on as many threads at once). A model counts once for each
+the probe of the best int8 sequence the CPU has, vpdpbusd on AVX-512 VNNI or
+vpmaddubsw + vpmaddwd on AVX2, on as many threads at once). A model counts once for each
 input it must run on: the original, and each perturbation summary.json says
 it reads (`model_uses_perturbed_input`; the others are copied). MultiPath++'s
 MACs depend on each scene's sets and are not counted, so the floor is a lower
 bound. Target: at most 60 s. Times are printed, never asserted.
 
+--reference PROGRAM runs the same sweep with another build (an earlier
+commit's, say) in turn with --cli's, repeat by repeat, checks that both write
+the same per_trajectory.csv, and prints the ratio of the median walls.
+
   make -f Makefile.ci bench-paper [PAPER_BENCH_FLAGS="--repeats 3"]
-  bench/paper_sweep.py --cli build/bin/trajrobust [--repeats 3] [--threads 2] [--scenes N]
+  bench/paper_sweep.py --cli build/bin/trajrobust [--repeats 3] [--threads 2] [--scenes N] [--reference OLD]
 """
 import argparse
 import json
@@ -57,6 +62,7 @@ def main():
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--work", help="folder for the dataset and runs (default: a temporary one)")
+    ap.add_argument("--reference", help="another trajrobust program to run the same sweep with, in turn")
     a = ap.parse_args()
     if a.repeats < 1 or a.threads < 1 or a.scenes < 1:
         sys.exit("paper_sweep.py: --repeats, --threads and --scenes must be at least 1")
@@ -66,15 +72,21 @@ def main():
     if not os.path.isdir(data):
         subprocess.run([a.cli, "generate", "--out", data, "--scenes", str(a.scenes), "--seed", str(SEED),
                         "--scenes-per-shard", "250", "--quiet"], check=True, stdout=subprocess.DEVNULL)
-    sweep = [a.cli, "sweep", "--data", data, "--models", MODELS, "--perturbations", PERTURBATIONS,
-             "--threads", str(a.threads), "--no-plots", "--quiet", "--out", out]
-    walls, rss = [], []
+    def sweep(cli, dest):
+        return [cli, "sweep", "--data", data, "--models", MODELS, "--perturbations", PERTURBATIONS,
+                "--threads", str(a.threads), "--no-plots", "--quiet", "--out", dest]
+    ref_out = os.path.join(work, "reference")
+    walls, rss, ref_walls = [], [], []
     for rep in range(a.repeats):
         shutil.rmtree(out, ignore_errors=True)
-        wall, peak = timed(sweep)
+        wall, peak = timed(sweep(a.cli, out))
         walls.append(wall)
         rss.append(peak)
         print(f"  repeat {rep + 1}: {wall:.1f} s, peak RSS {peak / 2**20:.0f} MiB", file=sys.stderr)
+        if a.reference:
+            shutil.rmtree(ref_out, ignore_errors=True)
+            ref_walls.append(timed(sweep(a.reference, ref_out))[0])
+            print(f"  repeat {rep + 1}, reference: {ref_walls[-1]:.1f} s", file=sys.stderr)
     with open(os.path.join(out, "summary.json")) as f:
         summary = json.load(f)
     compute = json.loads(subprocess.run([a.cli, "info", "--compute", "--json", "--threads", str(a.threads)],
@@ -97,8 +109,15 @@ def main():
         print(f"compute floor: {macs / 1e12:.2f} T MACs (MultiPath++ not counted) / {peak / 1e9:.0f} GMAC/s int8 peak "
               f"on {a.threads} thread(s) = {floor:.1f} s; wall / floor = {wall / floor:.2f}x")
     else:
-        print(f"compute floor: not measured (no AVX-512 VNNI); {macs / 1e12:.2f} T MACs")
-    print("reference path: none kept yet (the sweep's path before issue 18's changes is this one)")
+        print(f"compute floor: not measured (no int8 peak probe for this CPU); {macs / 1e12:.2f} T MACs")
+    if a.reference:
+        with open(os.path.join(out, "per_trajectory.csv"), "rb") as f, open(os.path.join(ref_out, "per_trajectory.csv"), "rb") as g:
+            same = f.read() == g.read()
+        ref = statistics.median(ref_walls)
+        print(f"reference {a.reference}: median {ref:.1f} s ({', '.join(f'{w:.1f}' for w in ref_walls)}); "
+              f"this / reference = {wall / ref:.3f}x; per_trajectory.csv {'identical' if same else 'DIFFERS'}")
+    else:
+        print("reference path: none given (--reference PROGRAM)")
     if not a.work:
         shutil.rmtree(work, ignore_errors=True)
 

@@ -202,6 +202,8 @@ PixelRect box_pixel_rect(const BoxPx& box, int size);
 // Runs `rounds` rounds of independent vpdpbusd chains and returns the MACs
 // done (the machine's int8 peak probe; AVX-512 VNNI only: check isa_supported).
 uint64_t int8_peak_probe(uint64_t rounds, int32_t* sink);
+// The same on AVX2 (vpmaddubsw + vpmaddwd + vpaddd, the AVX2 GEMM's sequence; check isa_supported(kAvx2)).
+uint64_t int8_peak_probe_avx2(uint64_t rounds, int32_t* sink);
 
 const KernelTable& kernels();             // the active ISA's table
 const KernelTable& kernels_for(Isa isa);  // a given ISA's (throws if this CPU cannot run it)

@@ -221,7 +221,10 @@ TEST(CliInfo, ComputeCountsEachModelsMacsAndMeasuresThePeak) {
   EXPECT_GT(macs["motioncnn"].get<uint64_t>(), 50'000'000u);
   EXPECT_LT(macs["motioncnn"].get<uint64_t>(), 80'000'000u);
   EXPECT_EQ(j["threads"], 1);
-  if (kernels::isa_supported(kernels::Isa::kAvx512Vnni)) EXPECT_GT(j["int8_peak_macs_per_second"].get<double>(), 1e9);
+  // The probe of the best sequence the CPU has: VNNI's, else AVX2's.
+  if (kernels::isa_supported(kernels::Isa::kAvx512Vnni)) EXPECT_EQ(j["int8_peak_instructions"], "vpdpbusd");
+  else if (kernels::isa_supported(kernels::Isa::kAvx2)) EXPECT_EQ(j["int8_peak_instructions"], "vpmaddubsw+vpmaddwd");
+  if (kernels::isa_supported(kernels::Isa::kAvx2)) EXPECT_GT(j["int8_peak_macs_per_second"].get<double>(), 1e9);
   else EXPECT_EQ(j["int8_peak_macs_per_second"].get<double>(), 0.0);
   r = testing::run_cli("info --compute");
   ASSERT_EQ(r.exit_code, 0) << r.err;
@@ -229,6 +232,10 @@ TEST(CliInfo, ComputeCountsEachModelsMacsAndMeasuresThePeak) {
   r = testing::run_cli("info --compute --cpu");
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.err.find("--compute: takes no PATH and no --cpu"), std::string::npos) << r.err;
+  EXPECT_EQ(testing::count_lines(r.err), 1) << r.err;
+  r = testing::run_cli("info --cpu --threads 2");  // the peak's threads mean nothing without it
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.err.find("--threads: only with --compute"), std::string::npos) << r.err;
   EXPECT_EQ(testing::count_lines(r.err), 1) << r.err;
 }
 

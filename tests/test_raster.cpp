@@ -197,6 +197,51 @@ TEST_F(Raster, SameBytesWhateverTheOrderAndThreads) {
         << "slot " << s;
 }
 
+// A canvas reused from target to target (as MotionCNN keeps one per thread)
+// holds exactly the fresh raster, and nothing non-zero lies outside the
+// rectangles it reports: the int8 path quantises only those. Perturbations
+// alternate so a road-less raster follows a full one and back.
+TEST_F(Raster, ACanvasReusedAcrossTargetsHoldsTheFreshRasterAndBoundsIt) {
+  const auto bs = batches();
+  const AgentBatch& b = bs.front();
+  std::vector<ModelInput> inputs;
+  for (const char* p : {"original", "missing_road", "map_dropout", "late_detection"}) {
+    inputs.emplace_back(b.capacity());
+    build_model_input(b, parse_perturbation(p), 0, inputs.back());
+  }
+  std::vector<float> fresh(raster::kFloats);
+  SceneContext ctx;
+  for (RasterBackend backend : {RasterBackend::kEmbree, RasterBackend::kOpenCv, RasterBackend::kEmbree}) {
+    RasterCanvas canvas;
+    int checked = 0, tight = 0;
+    for (int s = 0; s < b.size(); ++s)
+      for (std::size_t p = 0; p < inputs.size(); ++p) {
+        const ModelInput& in = inputs[(p + static_cast<std::size_t>(s)) % inputs.size()];
+        if (!in.observed(s)) continue;
+        rasterize(in, s, backend, ctx, fresh.data());
+        rasterize(in, s, backend, ctx, canvas);
+        ASSERT_EQ(0, std::memcmp(fresh.data(), canvas.data.data(), raster::kFloats * sizeof(float)))
+            << raster_backend_name(backend) << " slot " << s;
+        for (int ch = 0; ch < raster::kChannels; ++ch) {
+          const kernels::PixelRect r = canvas.touched[static_cast<std::size_t>(ch)];
+          tight += (r.c1 - r.c0) * (r.r1 - r.r0) < raster::kSize * raster::kSize;
+          for (int row = 0; row < raster::kSize; ++row)
+            for (int col = 0; col < raster::kSize; ++col)
+              if (row < r.r0 || row >= r.r1 || col < r.c0 || col >= r.c1)
+                ASSERT_EQ(canvas.data[static_cast<std::size_t>(ch) * raster::kPixels + static_cast<std::size_t>(row) * raster::kSize +
+                                      static_cast<std::size_t>(col)],
+                          0.f)
+                    << "channel " << ch << " pixel " << row << "," << col << " outside what was reported";
+        }
+        ++checked;
+      }
+    EXPECT_GT(checked, 8);
+    // The embree backend reports tight rectangles; OpenCV's are whole channels.
+    if (backend == RasterBackend::kEmbree) EXPECT_GT(tight, checked * raster::kChannels / 2);
+    else EXPECT_EQ(tight, 0);
+  }
+}
+
 TEST_F(Raster, OneRoadIndexPerSceneForEveryTargetAndPerturbation) {
   const auto bs = batches();
   const AgentBatch& b = bs.front();

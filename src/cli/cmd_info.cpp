@@ -6,6 +6,7 @@
 #include <thread>
 #include <vector>
 #include <nlohmann/json.hpp>
+#include <tbb/global_control.h>
 
 #include "kernels/isa.h"
 #include "kernels/kernels.h"
@@ -29,12 +30,26 @@ const CommandSpec kSpec{"info",
                           "print each model's multiply-accumulates per target and this machine's int8 peak, measured", ""},
                          {"threads", "N", "threads of the peak measurement (0 = all cores)", "0"}}};
 
-// The int8 peak of `threads` cores at once: each runs the vpdpbusd probe for
-// the same rounds, and the MACs of all over the wall time (the slowest core)
-// are what they can do together. 0 where the CPU has no AVX-512 VNNI.
+// The probe of the best int8 instruction sequence this CPU runs: vpdpbusd on
+// AVX-512 VNNI, else the AVX2 kernel's vpmaddubsw + vpmaddwd (null: neither).
+struct PeakProbe {
+  const char* name;
+  uint64_t (*run)(uint64_t rounds, int32_t* sink);
+  uint64_t rounds;
+};
+PeakProbe peak_probe() {
+  if (kernels::isa_supported(kernels::Isa::kAvx512Vnni))
+    return {"vpdpbusd", kernels::int8_peak_probe, 30'000'000};  // 46 G MACs: about 0.1 s a core on Zen 5
+  if (kernels::isa_supported(kernels::Isa::kAvx2)) return {"vpmaddubsw+vpmaddwd", kernels::int8_peak_probe_avx2, 30'000'000};
+  return {"", nullptr, 0};
+}
+
+// The int8 peak of `threads` cores at once: each runs the probe for the same
+// rounds, and the MACs of all over the wall time (the slowest core) are what
+// they can do together. 0 where the CPU has neither probe's instructions.
 double measured_int8_peak(int threads) {
-  if (!kernels::isa_supported(kernels::Isa::kAvx512Vnni)) return 0;
-  constexpr uint64_t kRounds = 30'000'000;  // 46 G MACs: about 0.1 s a core on Zen 5
+  const PeakProbe probe = peak_probe();
+  if (!probe.run) return 0;
   std::vector<int32_t> sink(static_cast<std::size_t>(threads));
   double best = 0;
   for (int rep = 0; rep < 3; ++rep) {  // the best of three: a noisy machine only ever slows it
@@ -42,7 +57,7 @@ double measured_int8_peak(int threads) {
     const auto start = std::chrono::steady_clock::now();
     std::vector<std::thread> pool;
     for (int t = 0; t < threads; ++t)
-      pool.emplace_back([&, t] { macs += kernels::int8_peak_probe(kRounds, &sink[static_cast<std::size_t>(t)]); });
+      pool.emplace_back([&, t] { macs += probe.run(probe.rounds, &sink[static_cast<std::size_t>(t)]); });
     for (auto& th : pool) th.join();
     const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     best = std::max(best, static_cast<double>(macs.load()) / secs);
@@ -62,6 +77,7 @@ nlohmann::ordered_json compute_json(int threads) {
   j["macs_per_target"] = models;
   j["threads"] = threads;
   j["int8_peak_macs_per_second"] = measured_int8_peak(threads);
+  j["int8_peak_instructions"] = peak_probe().name;
   return j;
 }
 
@@ -70,9 +86,10 @@ void print_compute(const nlohmann::ordered_json& j) {
   for (const auto& [name, macs] : j["macs_per_target"].items()) std::cout << "  " << name << " " << macs.get<uint64_t>() << "\n";
   const double peak = j["int8_peak_macs_per_second"];
   if (peak > 0)
-    std::cout << "int8 peak     " << peak / 1e9 << " GMAC/s on " << j["threads"].get<int>() << " thread(s) (vpdpbusd, measured)\n";
+    std::cout << "int8 peak     " << peak / 1e9 << " GMAC/s on " << j["threads"].get<int>() << " thread(s) ("
+              << j["int8_peak_instructions"].get<std::string>() << ", measured)\n";
   else
-    std::cout << "int8 peak     not measured: this CPU has no AVX-512 VNNI\n";
+    std::cout << "int8 peak     not measured: this CPU has neither AVX-512 VNNI nor AVX2\n";
 }
 
 nlohmann::ordered_json cpu_json() {
@@ -117,12 +134,15 @@ int cmd_info(int argc, char** argv) {
   if (args->has("compute")) {
     if (cpu || !args->positional().empty()) throw UsageError("--compute: takes no PATH and no --cpu");
     const auto threads = args->integer("threads", 0, 1024);
-    const int n = threads > 0 ? static_cast<int>(threads) : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+    // 0: as many as the process may use, the limit every --threads 0 means (process.h)
+    const int n = threads > 0 ? static_cast<int>(threads)
+                              : static_cast<int>(tbb::global_control::active_value(tbb::global_control::max_allowed_parallelism));
     const auto j = compute_json(n);
     if (json) std::cout << j.dump(2) << "\n";
     else print_compute(j);
     return 0;
   }
+  if (args->has("threads")) throw UsageError("--threads: only with --compute (the peak measurement's threads)");
   if (args->positional().empty() && !cpu)
     throw UsageError("needs at least one PATH (a shard file or a folder of shards), --cpu or --compute");
   if (json) {
