@@ -7,8 +7,10 @@
 
 #include <cmath>
 #include <cstring>
+#include <random>
 
 #include "datasets/synthetic/generator.h"
+#include "src/inputs/road_index_internal.h"
 #include "tests/raster_agreement.h"
 #include "tests/test_util.h"
 #include "trajrobust/batch.h"
@@ -240,6 +242,47 @@ TEST_F(Raster, ACanvasReusedAcrossTargetsHoldsTheFreshRasterAndBoundsIt) {
     if (backend == RasterBackend::kEmbree) EXPECT_GT(tight, checked * raster::kChannels / 2);
     else EXPECT_EQ(tight, 0);
   }
+}
+
+// The road index merges a polyline's points into one chord by road::within_chord,
+// which divides only for points near the tolerance's edge. Its answers must be
+// those of dividing for every point (the form it replaced), or the segments,
+// and so every raster, would change: polylines with noise at the tolerance's
+// scale, points behind the start and past the end, and repeated points.
+TEST(RoadIndex, ChordMergingDividesOnlyNearTheEdgeWithTheSameAnswers) {
+  const auto dividing = [](const float* gx, const float* gy, uint32_t a, uint32_t b) {
+    const double dx = gx[b] - gx[a], dy = gy[b] - gy[a], len = std::sqrt(dx * dx + dy * dy);
+    if (len <= 0) return false;
+    for (uint32_t p = a + 1; p < b; ++p) {
+      const double ex = gx[p] - gx[a], ey = gy[p] - gy[a];
+      const double along = (ex * dx + ey * dy) / len, across = std::fabs(ex * dy - ey * dx) / len;
+      if (across > road::kMergeToleranceM || along < 0 || along > len) return false;
+    }
+    return true;
+  };
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<float> unit(-1.f, 1.f);
+  constexpr int kPoints = 12;
+  int merged = 0, split = 0;
+  for (int trial = 0; trial < 200000; ++trial) {
+    float gx[kPoints], gy[kPoints];
+    const float x0 = 1000.f * unit(rng), y0 = 1000.f * unit(rng), h = 3.2f * unit(rng), step = trial % 17 == 0 ? 0.f : 0.5f;
+    // Across-noise around the tolerance; some points slide back or past the end.
+    const float noise = road::kMergeToleranceM * (trial % 3 == 0 ? 1.05f : 0.98f);
+    for (int p = 0; p < kPoints; ++p) {
+      const float along = step * static_cast<float>(p) + (trial % 5 == 0 ? 0.6f * unit(rng) : 0.f), across = noise * unit(rng);
+      gx[p] = x0 + along * std::cos(h) - across * std::sin(h);
+      gy[p] = y0 + along * std::sin(h) + across * std::cos(h);
+    }
+    for (uint32_t b = 1; b < kPoints; ++b) {
+      const bool expect = dividing(gx, gy, 0, b), got = road::within_chord(gx, gy, 0, b);
+      ASSERT_EQ(got, expect) << "trial " << trial << " end " << b;
+      (expect ? merged : split) += 1;
+    }
+  }
+  // Both answers were exercised many times over.
+  EXPECT_GT(merged, 100000);
+  EXPECT_GT(split, 100000);
 }
 
 TEST_F(Raster, OneRoadIndexPerSceneForEveryTargetAndPerturbation) {

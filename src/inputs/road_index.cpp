@@ -15,23 +15,8 @@ namespace {
 
 using road::kMpp;
 using road::kReachM;
+using road::within_chord;
 using Segment = RoadScene::Segment;
-
-// Consecutive segments of a polyline are drawn as one while every point in
-// between is within this of the chord (0.02 px: invisible, far fewer quads).
-constexpr float kMergeToleranceM = 0.02f * kMpp;
-
-// Whether every point strictly between a and b lies within kMergeToleranceM of chord a-b.
-bool within_chord(const float* gx, const float* gy, uint32_t a, uint32_t b) {
-  const double dx = gx[b] - gx[a], dy = gy[b] - gy[a], len = std::sqrt(dx * dx + dy * dy);
-  if (len <= 0) return false;
-  for (uint32_t p = a + 1; p < b; ++p) {
-    const double ex = gx[p] - gx[a], ey = gy[p] - gy[a];
-    const double along = (ex * dx + ey * dy) / len, across = std::fabs(ex * dy - ey * dx) / len;
-    if (across > kMergeToleranceM || along < 0 || along > len) return false;
-  }
-  return true;
-}
 
 }  // namespace
 

@@ -6,6 +6,8 @@
 #include <embree3/rtcore.h>
 
 #include <algorithm>
+#include <cmath>
+#include <cstdint>
 #include <string>
 
 #include "trajrobust/rasterizer.h"
@@ -47,6 +49,32 @@ inline float segment_distance2(float qx, float qy, const RoadScene::Segment& s) 
 }
 
 inline float road_coverage(float distance_m) { return kernels::edge_coverage(distance_m / kMpp - kHalfWidthPx); }
+
+// Consecutive segments of a polyline are drawn as one while every point in
+// between is within this of the chord (0.02 px: invisible, far fewer quads).
+constexpr float kMergeToleranceM = 0.02f * kMpp;
+
+// Whether every point strictly between a and b lies within kMergeToleranceM of chord a-b:
+// across = |e x d| / len <= tolerance and along = (e . d) / len within [0, len].
+// A point whose products are inside by a margin (1e-9, far above double
+// rounding) is inside whatever the divisions round to, so only points near the
+// edge pay for them: the same chords as dividing for every point
+// (RoadIndex.ChordMergingDividesOnlyNearTheEdgeWithTheSameAnswers), without the
+// two divisions a point that made the index's build a quarter of the raster's time.
+inline bool within_chord(const float* gx, const float* gy, uint32_t a, uint32_t b) {
+  const double dx = gx[b] - gx[a], dy = gy[b] - gy[a], len = std::sqrt(dx * dx + dy * dy);
+  if (len <= 0) return false;
+  constexpr double kInside = 1 - 1e-9, kTolerance = kMergeToleranceM;
+  const double across_in = kTolerance * len * kInside, along_in = len * len * kInside;
+  for (uint32_t p = a + 1; p < b; ++p) {
+    const double ex = gx[p] - gx[a], ey = gy[p] - gy[a];
+    const double dot = ex * dx + ey * dy, cross = std::fabs(ex * dy - ey * dx);
+    if (cross < across_in && dot >= 0 && dot < along_in) continue;
+    const double along = dot / len, across = cross / len;
+    if (across > kTolerance || along < 0 || along > len) return false;
+  }
+  return true;
+}
 
 }  // namespace road
 }  // namespace trajrobust
