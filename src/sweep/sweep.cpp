@@ -104,6 +104,13 @@ Reducer run_sweep(const SweepConfig& cfg) {
   for (std::size_t mi = 0; mi < n_models; ++mi)
     for (std::size_t pi = 0; pi < n_perts; ++pi)
       reads[mi * n_perts + pi] = !cfg.reuse_unaffected || (models[mi]->uses() & perts[pi].touches()) != 0;
+  // build[p]: perturbation p's input is built, because some model reads what
+  // it changes (the original always) or it may change a target's last observation.
+  std::vector<char> build(n_perts, 0);
+  for (std::size_t pi = 0; pi < n_perts; ++pi) {
+    build[pi] = pi == 0 || (perts[pi].touches() & kInputTargetPast) != 0;
+    for (std::size_t mi = 0; mi < n_models; ++mi) build[pi] |= reads[mi * n_perts + pi];
+  }
   uint64_t done = 0;
   // Batches are read in order, processed in parallel and reduced in order, so
   // the reducer sees the same sequence with any number of threads.
@@ -134,13 +141,11 @@ Reducer run_sweep(const SweepConfig& cfg) {
                 std::vector<TrajectoryMetrics> tmp(static_cast<std::size_t>(n));
                 std::vector<int8_t> original_last;
                 for (std::size_t pi = 0; pi < n_perts; ++pi) {
-                  bool any_reads = pi == 0;
-                  for (std::size_t mi = 0; mi < n_models; ++mi) any_reads |= reads[mi * n_perts + pi] != 0;
                   // A target whose current step is missing may lose its last
                   // observation to a perturbation of the past: then even a
                   // model of the current state sees another input.
                   bool same_targets = true;
-                  if (any_reads || (perts[pi].touches() & kInputTargetPast)) {
+                  if (build[pi]) {
                     build_model_input(w->batch, perts[pi], cfg.seed, w->input);
                     const auto last = std::span(w->input.last_observed).first(static_cast<std::size_t>(n));
                     if (pi == 0) original_last.assign(last.begin(), last.end());
