@@ -40,7 +40,7 @@ PixelRect box_pixel_rect(const BoxPx& b, int size) {
   r.c1 = std::min(hi(b.cx + ex), size);
   r.r0 = std::max(lo(b.cy - ey), 0);
   r.r1 = std::min(hi(b.cy + ey), size);
-  if (r.c0 >= r.c1 || r.r0 >= r.r1) return PixelRect{};
+  if (r.empty()) return PixelRect{};
   return r;
 }
 

@@ -196,6 +196,7 @@ inline constexpr int kTile = 16;  // tile_segment's tile side
 // Empty (c0 >= c1 or r0 >= r1) for a box off the channel or with a non-finite value.
 struct PixelRect {
   int c0 = 0, c1 = 0, r0 = 0, r1 = 0;
+  bool empty() const { return c0 >= c1 || r0 >= r1; }
 };
 PixelRect box_pixel_rect(const BoxPx& box, int size);
 

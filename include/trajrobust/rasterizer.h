@@ -167,6 +167,15 @@ struct RasterCanvas {
   AlignedVector<float> data;  // raster::kFloats once drawn into
   std::array<kernels::PixelRect, raster::kChannels> touched{};
 };
+// Calls f(offset, count) for each row of rectangle `r` of channel `channel`:
+// the element offset of its first pixel in the [channel][row][col] layout (a
+// float raster's or its u8 planes'), and its width.
+template <class F>
+void for_each_row(const kernels::PixelRect& r, int channel, F&& f) {
+  for (int row = r.r0; row < r.r1; ++row)
+    f(static_cast<std::size_t>(channel) * raster::kPixels + static_cast<std::size_t>(row) * raster::kSize + static_cast<std::size_t>(r.c0),
+      static_cast<std::size_t>(r.c1 - r.c0));
+}
 // rasterize() into the canvas: the same floats in canvas.data. The embree
 // backend reports tight rectangles (embree-rays: its road channels whole);
 // the OpenCV ones mark every channel whole.

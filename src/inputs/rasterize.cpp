@@ -11,8 +11,8 @@
 namespace trajrobust {
 
 void grow(kernels::PixelRect& r, const kernels::PixelRect& add) {
-  if (add.c0 >= add.c1 || add.r0 >= add.r1) return;
-  if (r.c0 >= r.c1 || r.r0 >= r.r1) {
+  if (add.empty()) return;
+  if (r.empty()) {
     r = add;
     return;
   }
@@ -108,12 +108,9 @@ void rasterize(const ModelInput& in, int slot, RasterBackend backend, SceneConte
     canvas.touched.fill({});
   }
   float* out = canvas.data.data();
-  for (int ch = 0; ch < raster::kChannels; ++ch) {  // back to zero where the last raster drew
-    const kernels::PixelRect r = canvas.touched[static_cast<std::size_t>(ch)];
-    for (int row = r.r0; row < r.r1; ++row)
-      std::memset(out + static_cast<std::size_t>(ch) * raster::kPixels + static_cast<std::size_t>(row) * raster::kSize + r.c0, 0,
-                  static_cast<std::size_t>(r.c1 - r.c0) * sizeof(float));
-  }
+  for (int ch = 0; ch < raster::kChannels; ++ch)  // back to zero where the last raster drew
+    for_each_row(canvas.touched[static_cast<std::size_t>(ch)], ch,
+                 [out](std::size_t at, std::size_t n) { std::memset(out + at, 0, n * sizeof(float)); });
   canvas.touched.fill({});
   if (backend == RasterBackend::kEmbree || backend == RasterBackend::kEmbreeRays) {
     rasterize_embree(in, slot, *road_scene(in, slot), ctx, out, backend == RasterBackend::kEmbreeRays, canvas.touched.data());

@@ -150,6 +150,10 @@ class Int8Net {
  public:
   Int8Net(const TensorFile& f, const MotionCnnConfig& c) : c_(c) {
     stem_in_ = quant::read_range(f, kStemPoint);
+    {  // what an undrawn (0) raster pixel quantises to: the planes' fill outside the drawn rectangles
+      const float nothing = 0.f;
+      kernels::kernels().quantize_u8(&nothing, &raster_zero_code_, 1, 1.f / stem_in_.scale, stem_in_.zero);
+    }
     std::vector<quant::Range> inputs;  // each block's input range; then the pool's
     for (std::size_t i = 0; i < c.stages.size(); ++i)
       for (int j = 0; j < c.stages[i].blocks; ++j) inputs.push_back(quant::read_range(f, block_prefix(i, j) + "c1"));
@@ -200,11 +204,7 @@ class Int8Net {
     thread_local std::vector<Images> images;
     const auto& kt = kernels::kernels();
     const float inv_scale = 1.f / stem_in_.scale;
-    uint8_t zero_code;
-    {
-      const float nothing = 0.f;
-      kt.quantize_u8(&nothing, &zero_code, 1, inv_scale, stem_in_.zero);
-    }
+    const uint8_t zero_code = raster_zero_code_;
     const std::size_t bytes = kernels::planar_bytes(raster::kChannels, raster::kSize, raster::kSize);
     if (planes.u8.size() != bytes || planes.zero_code != zero_code) {  // a first use, or another model's zero point
       planes.u8.assign(bytes, 0);
@@ -212,16 +212,12 @@ class Int8Net {
       planes.written.fill({});
       planes.zero_code = zero_code;
     }
-    const auto rows = [](const kernels::PixelRect& r, int ch, auto&& f) {
-      for (int row = r.r0; row < r.r1; ++row)
-        f(static_cast<std::size_t>(ch) * raster::kPixels + static_cast<std::size_t>(row) * raster::kSize + static_cast<std::size_t>(r.c0),
-          static_cast<std::size_t>(r.c1 - r.c0));
-    };
     for (int ch = 0; ch < raster::kChannels; ++ch) {
       const auto c = static_cast<std::size_t>(ch);
-      rows(planes.written[c], ch, [&](std::size_t at, std::size_t n) { std::memset(planes.u8.data() + at, zero_code, n); });
-      rows(raster.touched[c], ch,
-           [&](std::size_t at, std::size_t n) { kt.quantize_u8(raster.data.data() + at, planes.u8.data() + at, n, inv_scale, stem_in_.zero); });
+      for_each_row(planes.written[c], ch, [&](std::size_t at, std::size_t n) { std::memset(planes.u8.data() + at, zero_code, n); });
+      for_each_row(raster.touched[c], ch, [&](std::size_t at, std::size_t n) {
+        kt.quantize_u8(raster.data.data() + at, planes.u8.data() + at, n, inv_scale, stem_in_.zero);
+      });
       planes.written[c] = raster.touched[c];
     }
     ensure(stem_out, stem_size_, stem_size_, c_.stem_channels, 1);  // the raster itself: one digit (coverage in 1/127 steps)
@@ -280,6 +276,7 @@ class Int8Net {
   MotionCnnConfig c_;
   kernels::ConvS8 stem_;
   quant::Range stem_in_;
+  uint8_t raster_zero_code_ = 0;
   int stem_size_ = 0;
   std::vector<QBlock> blocks_;
   quant::Dense head_;
