@@ -133,6 +133,43 @@ TEST_F(Learned, MultipathEngineEqualsTorch) {
   }
 }
 
+// The int8 MultiPath++ runs a batch's targets through each layer together; each
+// target's prediction keeps the bytes it has when it is the batch's only one.
+TEST_F(Learned, Int8MultipathBatchesTargetsWithTheBytesOfOneAtATime) {
+  BatchReader reader(list_shards({dir_->file("train")}), 32);
+  AgentBatch batch(32);
+  ASSERT_TRUE(reader.next(batch));
+  for (const char* model : {"multipath", "multipath_ens"}) {
+    const auto p = make_predictor(model, {default_weights_dir(), Backend::kEngine, Precision::kInt8, {}});
+    for (const char* pert : {"original", "missing_road", "late_detection"}) {
+      ModelInput in(32);
+      build_model_input(batch, parse_perturbation(pert), 0, in);
+      Prediction all(32, p->modes());
+      p->predict(in, all);
+      int compared = 0;
+      for (int s = 0; s < batch.size(); ++s) {
+        if (!in.observed(s)) continue;
+        ModelInput one = in;
+        for (int o = 0; o < batch.size(); ++o)
+          if (o != s) one.last_observed[static_cast<std::size_t>(o)] = -1;
+        Prediction alone(32, p->modes());
+        p->predict(one, alone);
+        for (int m = 0; m < p->modes(); ++m) {
+          for (int k = 0; k < kFutureSteps; ++k) {
+            const std::size_t i = all.at(s, m) + k;
+            ASSERT_EQ(all.x[i], alone.x[i]) << model << " " << pert << " slot " << s;
+            ASSERT_EQ(all.y[i], alone.y[i]) << model << " " << pert << " slot " << s;
+          }
+          const std::size_t pi = static_cast<std::size_t>(s) * p->modes() + m;
+          ASSERT_EQ(all.prob[pi], alone.prob[pi]) << model << " " << pert << " slot " << s;
+        }
+        ++compared;
+      }
+      EXPECT_GT(compared, 8) << model << " " << pert;
+    }
+  }
+}
+
 TEST_F(Learned, SweepRunsEveryModelOnBothBackends) {
   std::string w;
   for (const char* m : {"lstm", "motioncnn", "multipath", "multipath_ens"}) w = random_weights(m);

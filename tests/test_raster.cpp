@@ -447,6 +447,17 @@ TEST_F(Raster, EmbreeSegmentQueryEqualsTheScan) {
             ASSERT_EQ(a[i].d2, c[i].d2);
           }
           compared += a.size();
+          // A limit keeps the nearest: the full list's head, in its order.
+          for (std::size_t limit : {std::size_t{0}, std::size_t{1}, std::size_t{7}, a.size()}) {
+            nearest_segments(in, s, radius, SegmentQuery::kEmbree, c, limit);
+            ASSERT_EQ(c.size(), std::min(limit, a.size())) << p << " slot " << s << " limit " << limit;
+            for (std::size_t i = 0; i < c.size(); ++i) {
+              ASSERT_EQ(c[i].feature, a[i].feature);
+              ASSERT_EQ(c[i].point, a[i].point);
+              ASSERT_EQ(c[i].x0, a[i].x0);
+              ASSERT_EQ(c[i].y1, a[i].y1);
+            }
+          }
         }
       }
     }

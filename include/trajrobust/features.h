@@ -2,6 +2,8 @@
 // encoding is defined, shared by training, the engine and the torch backend.
 #pragma once
 
+#include <limits>
+
 #include "trajrobust/model_config.h"
 #include "trajrobust/model_input.h"
 #include "trajrobust/scene_context.h"
@@ -48,8 +50,10 @@ struct NearSegment {
 enum class SegmentQuery { kEmbree, kScan };
 // Every segment (a one-point feature is a zero-length one) of a surviving map
 // feature within `radius` of the target, nearest first, ties by (feature,
-// point). Both queries apply the same exact distance test, so they agree.
-void nearest_segments(const ModelInput& in, int slot, float radius, SegmentQuery query, std::vector<NearSegment>& out);
+// point), at most `limit` of them (the nearest). Both queries apply the same
+// exact distance test, so they agree.
+void nearest_segments(const ModelInput& in, int slot, float radius, SegmentQuery query, std::vector<NearSegment>& out,
+                      std::size_t limit = std::numeric_limits<std::size_t>::max());
 
 // `ctx` is rebuilt for the target. Agents: the nearest max_agents by distance at
 // their last observation; segments: the nearest max_segments within the radius.

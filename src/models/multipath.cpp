@@ -19,7 +19,10 @@ using layers::Mlp;
 using layers::Vec;
 
 
-// Multi-context gating over a set (columns 0 .. n-1) with a context vector.
+// Multi-context gating over the sets of several targets side by side: target
+// j's elements are columns [first[j], first[j + 1]) of `set` and its context
+// is column j of `context`. Every layer is one GEMM over all the targets'
+// columns; the gating and the pooling run per target.
 struct Mcg {
   std::vector<Mlp> set_mlp, ctx_mlp;
   Mcg() = default;
@@ -29,17 +32,29 @@ struct Mcg {
       ctx_mlp.emplace_back(f, p + ".c" + std::to_string(k), plan);
     }
   }
-  // `valid[i]` 0: element i is padding (kept at zero, left out of the max).
-  void apply(Mat& set, const std::vector<uint8_t>& valid, Vec& context) const {
+  // `valid[i]` 0: element i is kept at zero and left out of the max.
+  void apply(Mat& set, const std::vector<int>& first, const std::vector<uint8_t>& valid, Mat& context) const {
     const auto& k = kernels::kernels();
+    const int d = static_cast<int>(set.rows());
     for (std::size_t b = 0; b < set_mlp.size(); ++b) {
+      if (set.cols() == 0) return;  // no target has an element: every context stays
       Mat gated = set_mlp[b](set);
-      const Vec g = ctx_mlp[b](context);
-      k.mcg_combine(set.data(), gated.data(), g.data(), static_cast<int>(set.rows()), static_cast<int>(set.cols()), valid.data(),
-                    context.data());
+      const Mat g = ctx_mlp[b](context);
+      for (Eigen::Index j = 0; j < context.cols(); ++j) {
+        const std::size_t o = static_cast<std::size_t>(first[static_cast<std::size_t>(j)]);
+        k.mcg_combine(set.data() + o * d, gated.data() + o * d, g.col(j).data(), d, first[static_cast<std::size_t>(j) + 1] - static_cast<int>(o),
+                      valid.data() + o, context.col(j).data());
+      }
     }
   }
 };
+
+// Column offsets of sets of equal size n for `targets` targets.
+std::vector<int> equal_sets(int targets, int n) {
+  std::vector<int> first(static_cast<std::size_t>(targets) + 1);
+  for (int j = 0; j <= targets; ++j) first[static_cast<std::size_t>(j)] = j * n;
+  return first;
+}
 
 class EngineMultipath final : public Predictor {
  public:
@@ -79,99 +94,127 @@ class EngineMultipath final : public Predictor {
   uint32_t uses() const override { return learned_model_uses(name_); }
   int modes() const override { return c_.modes; }
 
+  // Every observed target of the batch goes through each layer together (int8:
+  // one GEMM per layer over all their columns, exact per column). The fp32
+  // engine keeps one target at a time, so its bytes, and the calibration that
+  // observes it, do not depend on how targets are batched.
   void predict(const ModelInput& in, Prediction& out) const override {
-    SceneContext ctx;
-    MultipathInputs x;
-    for (int s = 0; s < in.batch->size(); ++s) {
-      if (!in.observed(s)) continue;
-      multipath_features(in, s, c_, ctx, x);
-      forward(x, out, s);
-    }
+    thread_local SceneContext ctx;
+    thread_local std::vector<MultipathInputs> xs;
+    std::vector<int> slots;
+    for (int s = 0; s < in.batch->size(); ++s)
+      if (in.observed(s)) slots.push_back(s);
+    if (xs.size() < slots.size()) xs.resize(slots.size());
+    for (std::size_t j = 0; j < slots.size(); ++j) multipath_features(in, slots[j], c_, ctx, xs[j]);
+    const std::size_t step = head_.l1.d.int8() ? std::max<std::size_t>(slots.size(), 1) : std::size_t{1};
+    for (std::size_t j = 0; j < slots.size(); j += step)
+      forward(xs.data() + j, slots.data() + j, static_cast<int>(std::min(step, slots.size() - j)), out);
   }
 
-  void forward(const MultipathInputs& x, Prediction& out, int slot) const {
+  void forward(const MultipathInputs* x, const int* slots, int B, Prediction& out) const {
     const int D = c_.hidden, M = c_.modes;
-    // Target history: the two LSTMs, then gating over the steps.
-    std::vector<Mat> hs(1, Mat::Zero(D, 1)), cs(1, Mat::Zero(D, 1)), hd(1, Mat::Zero(D, 1)), cd(1, Mat::Zero(D, 1));
-    Mat steps(kMpTargetFeatures, kHistorySteps);
-    std::vector<uint8_t> step_valid(kHistorySteps);
+    const auto ub = static_cast<std::size_t>(B);
+    // Target histories: the two LSTMs step over all targets, then gating over the steps.
+    std::vector<Mat> hs(1, Mat::Zero(D, B)), cs(1, Mat::Zero(D, B)), hd(1, Mat::Zero(D, B)), cd(1, Mat::Zero(D, B));
+    Mat steps(kMpTargetFeatures, kHistorySteps * B), state_in(kMpStateFeatures, B), diff_in(5, B);
+    std::vector<uint8_t> step_valid(static_cast<std::size_t>(kHistorySteps) * ub);
     for (int t = 0; t < kHistorySteps; ++t) {
-      const Eigen::Map<const Vec> f(&x.target[static_cast<std::size_t>(t) * kMpTargetFeatures], kMpTargetFeatures);
-      steps.col(t) = f;
-      step_valid[static_cast<std::size_t>(t)] = f(7) != 0.f;
-      layers::lstm_step(state_, f.head(kMpStateFeatures), hs, cs);
-      layers::lstm_step(diff_, f.tail(5), hd, cd);
+      for (int j = 0; j < B; ++j) {
+        const Eigen::Map<const Vec> f(&x[j].target[static_cast<std::size_t>(t) * kMpTargetFeatures], kMpTargetFeatures);
+        steps.col(j * kHistorySteps + t) = f;
+        step_valid[static_cast<std::size_t>(j * kHistorySteps + t)] = f(7) != 0.f;
+        state_in.col(j) = f.head(kMpStateFeatures);
+        diff_in.col(j) = f.tail(5);
+      }
+      layers::lstm_step(state_, state_in, hs, cs);
+      layers::lstm_step(diff_, diff_in, hd, cd);
     }
     Mat step_set = step_proj_(steps);
-    Vec step_ctx = hs[0].col(0);
-    step_mcg_.apply(step_set, step_valid, step_ctx);
-    Vec cat(3 * D);
-    cat << hs[0].col(0), hd[0].col(0), step_ctx;
-    const Vec e = target_mlp_(cat);
-    // Other agents and road segments, gated by the target.
-    auto encode_set = [&](const std::vector<float>& feats, int n_max, int dim, int n, const Linear& proj, const Mcg& mcg) {
-      const Eigen::Map<const Mat> m(feats.data(), dim, n_max);
+    Mat step_ctx = hs[0];
+    step_mcg_.apply(step_set, equal_sets(B, kHistorySteps), step_valid, step_ctx);
+    Mat cat(3 * D, B);
+    cat << hs[0], hd[0], step_ctx;
+    const Mat e = target_mlp_(cat);
+    // Other agents and road segments, gated by the target: only the n present
+    // elements of each target's set (padding would stay zero and out of the max).
+    auto encode_set = [&](const std::vector<float> MultipathInputs::*feats, const int MultipathInputs::*count, int dim, const Linear& proj,
+                          const Mcg& mcg) {
+      std::vector<int> first(ub + 1, 0);
+      for (int j = 0; j < B; ++j) first[static_cast<std::size_t>(j) + 1] = first[static_cast<std::size_t>(j)] + x[j].*count;
+      Mat m(dim, first[ub]);
+      for (int j = 0; j < B; ++j)
+        m.middleCols(first[static_cast<std::size_t>(j)], x[j].*count) = Eigen::Map<const Mat>((x[j].*feats).data(), dim, x[j].*count);
       Mat set = proj(m);
-      std::vector<uint8_t> valid(static_cast<std::size_t>(n_max));
-      for (int i = 0; i < n_max; ++i) valid[static_cast<std::size_t>(i)] = i < n;
-      for (int i = n; i < n_max; ++i) set.col(i).setZero();
-      Vec context = e;
-      mcg.apply(set, valid, context);
+      const std::vector<uint8_t> valid(static_cast<std::size_t>(first[ub]), 1);
+      Mat context = e;
+      mcg.apply(set, first, valid, context);
       return context;
     };
-    const Vec a = encode_set(x.agents, c_.max_agents, kMpAgentFeatures, x.n_agents, agent_proj_, agent_mcg_);
-    const Vec r = encode_set(x.segments, c_.max_segments, kMpSegmentFeatures, x.n_segments, road_proj_, road_mcg_);
+    const Mat a = encode_set(&MultipathInputs::agents, &MultipathInputs::n_agents, kMpAgentFeatures, agent_proj_, agent_mcg_);
+    const Mat r = encode_set(&MultipathInputs::segments, &MultipathInputs::n_segments, kMpSegmentFeatures, road_proj_, road_mcg_);
     cat << e, a, r;
-    const Vec context = context_mlp_(cat);
+    const Mat context = context_mlp_(cat);
     // Decoders: anchors gated by the context; several are aggregated by attention.
     std::vector<Mat> modes;
-    const std::vector<uint8_t> all(static_cast<std::size_t>(M), 1);
+    const std::vector<uint8_t> all(static_cast<std::size_t>(M) * ub, 1);
     for (int d = 0; d < c_.decoders; ++d) {
-      Mat z = anchors_[static_cast<std::size_t>(d)];
-      Vec zc = context;
-      decoder_mcg_[static_cast<std::size_t>(d)].apply(z, all, zc);
+      Mat z = anchors_[static_cast<std::size_t>(d)].replicate(1, B);
+      Mat zc = context;
+      decoder_mcg_[static_cast<std::size_t>(d)].apply(z, equal_sets(B, M), all, zc);
       modes.push_back(std::move(z));
     }
     Mat z = modes.front();
-    if (c_.decoders > 1) z = attend(modes);
-    const Mat o = head_(z);  // [401, M]
-    for (int m = 0; m < M; ++m) {
-      for (int k = 0; k < kFutureSteps; ++k) {
-        out.x[out.at(slot, m) + k] = o(k * 5, m) * c_.output_scale;
-        out.y[out.at(slot, m) + k] = o(k * 5 + 1, m) * c_.output_scale;
+    if (c_.decoders > 1) z = attend(modes, B);
+    const Mat o = head_(z);  // [401, M B]
+    for (int j = 0; j < B; ++j) {
+      const int slot = slots[j];
+      for (int m = 0; m < M; ++m) {
+        for (int k = 0; k < kFutureSteps; ++k) {
+          out.x[out.at(slot, m) + k] = o(k * 5, j * M + m) * c_.output_scale;
+          out.y[out.at(slot, m) + k] = o(k * 5 + 1, j * M + m) * c_.output_scale;
+        }
       }
+      const Vec logits = o.block(kFutureSteps * 5, j * M, 1, M).transpose();
+      const Vec ex = (logits.array() - logits.maxCoeff()).exp();
+      for (int m = 0; m < M; ++m) out.prob[static_cast<std::size_t>(slot) * M + m] = ex(m) / ex.sum();
     }
-    const Vec logits = o.row(kFutureSteps * 5).transpose();
-    const Vec ex = (logits.array() - logits.maxCoeff()).exp();
-    for (int m = 0; m < M; ++m) out.prob[static_cast<std::size_t>(slot) * M + m] = ex(m) / ex.sum();
   }
 
-  // torch.nn.MultiheadAttention with the learned queries over every decoder's modes.
-  Mat attend(const std::vector<Mat>& modes) const {
+  // torch.nn.MultiheadAttention with the learned queries over every decoder's
+  // modes, per target (target j's modes are columns [j M, (j + 1) M) of each).
+  Mat attend(const std::vector<Mat>& modes, int B) const {
     const int D = c_.hidden, H = c_.attention_heads, dh = D / H, M = c_.modes;
-    Mat kv(D, static_cast<Eigen::Index>(modes.size()) * M);
-    for (std::size_t d = 0; d < modes.size(); ++d) kv.middleCols(static_cast<Eigen::Index>(d) * M, M) = modes[d];
+    const int keys = static_cast<int>(modes.size()) * M;
+    Mat kv(D, keys * B);
+    for (int j = 0; j < B; ++j)
+      for (std::size_t d = 0; d < modes.size(); ++d)
+        kv.middleCols(j * keys + static_cast<int>(d) * M, M) = modes[d].middleCols(j * M, M);
     const Mat& q = q_;
     const Mat qkv = in_proj_(kv);  // rows D .. 2D: keys, 2D .. 3D: values
-    Mat heads(D, M);
+    Mat heads(D, M * B);
     const float scale = 1.0f / std::sqrt(static_cast<float>(dh));
     if (in_proj_.int8()) {
       const auto& kt = kernels::kernels();
       const std::size_t ld = static_cast<std::size_t>(3 * D);
-      for (int h = 0; h < H; ++h)
-        kt.attention_head(q.data() + h * dh, static_cast<std::size_t>(D), M, qkv.data() + D + h * dh, ld, qkv.data() + 2 * D + h * dh, ld,
-                          static_cast<int>(kv.cols()), dh, scale, heads.data() + h * dh, static_cast<std::size_t>(D));
+      for (int j = 0; j < B; ++j) {
+        const float* kvj = qkv.data() + static_cast<std::size_t>(j) * keys * ld;
+        for (int h = 0; h < H; ++h)
+          kt.attention_head(q.data() + h * dh, static_cast<std::size_t>(D), M, kvj + D + h * dh, ld, kvj + 2 * D + h * dh, ld, keys, dh, scale,
+                            heads.data() + static_cast<std::size_t>(j) * M * D + h * dh, static_cast<std::size_t>(D));
+      }
       return out_proj_(heads);
     }
-    const auto k = qkv.middleRows(D, D), v = qkv.bottomRows(D);
-    for (int h = 0; h < H; ++h) {
-      Mat s = (q.middleRows(h * dh, dh).transpose() * k.middleRows(h * dh, dh)) * scale;  // [M, keys]
-      for (Eigen::Index i = 0; i < s.rows(); ++i) {
-        const float mx = s.row(i).maxCoeff();
-        s.row(i) = (s.row(i).array() - mx).exp();
-        s.row(i) /= s.row(i).sum();
+    for (int j = 0; j < B; ++j) {
+      const auto k = qkv.block(D, j * keys, D, keys), v = qkv.block(2 * D, j * keys, D, keys);
+      for (int h = 0; h < H; ++h) {
+        Mat s = (q.middleRows(h * dh, dh).transpose() * k.middleRows(h * dh, dh)) * scale;  // [M, keys]
+        for (Eigen::Index i = 0; i < s.rows(); ++i) {
+          const float mx = s.row(i).maxCoeff();
+          s.row(i) = (s.row(i).array() - mx).exp();
+          s.row(i) /= s.row(i).sum();
+        }
+        heads.block(h * dh, j * M, dh, M) = v.middleRows(h * dh, dh) * s.transpose();
       }
-      heads.middleRows(h * dh, dh) = v.middleRows(h * dh, dh) * s.transpose();
     }
     return out_proj_(heads);
   }

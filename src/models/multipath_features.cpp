@@ -94,7 +94,7 @@ void multipath_features(const ModelInput& in, int slot, const MultipathConfig& c
 
   // Road segments: the nearest max_segments within the radius.
   thread_local std::vector<NearSegment> segs;
-  nearest_segments(in, slot, c.road_radius_m, query, segs);
+  nearest_segments(in, slot, c.road_radius_m, query, segs, static_cast<std::size_t>(std::max(c.max_segments, 0)));
   const int keep = std::min<int>(static_cast<int>(segs.size()), c.max_segments);
   out.n_segments = keep;
   const SceneView view = b.scene(slot);
@@ -118,9 +118,10 @@ void multipath_features(const ModelInput& in, int slot, const MultipathConfig& c
   }
 }
 
-void nearest_segments(const ModelInput& in, int slot, float radius, SegmentQuery query, std::vector<NearSegment>& out) {
+void nearest_segments(const ModelInput& in, int slot, float radius, SegmentQuery query, std::vector<NearSegment>& out,
+                      std::size_t limit) {
   out.clear();
-  if (in.map_removed()) return;
+  if (in.map_removed() || limit == 0) return;
   const auto& k = kernels::kernels();
   const SceneView view = in.batch->scene(slot);
   const Shard& sh = *view.shard;
@@ -128,26 +129,34 @@ void nearest_segments(const ModelInput& in, int slot, float radius, SegmentQuery
   const float* gy = sh.column<float>(shard::kPointY).data();
   const kernels::Frame fr = in.frame[static_cast<std::size_t>(slot)];
   const float r2 = radius * radius;
-  // The exact test both queries share: the segment in the agent frame (the
-  // same kernel the map context uses), its distance to the target at the origin.
-  const auto consider = [&](uint32_t feature, uint32_t p, uint32_t q) {
-    if (!usable_map_point(gx[p], gy[p]) || !usable_map_point(gx[q], gy[q])) return;
-    const float wx[2] = {gx[p], gx[q]}, wy[2] = {gy[p], gy[q]};
-    float lx[2], ly[2];
-    k.to_frame(wx, wy, lx, ly, 2, fr);
-    const float ax = lx[0], ay = ly[0], dx = lx[1] - ax, dy = ly[1] - ay;
-    const float len2 = dx * dx + dy * dy;
-    const float u = len2 > 0 ? std::clamp(-(ax * dx + ay * dy) / len2, 0.f, 1.f) : 0.f;
-    const float cx = ax + u * dx, cy = ay + u * dy, d2 = cx * cx + cy * cy;
-    if (d2 <= r2 && std::isfinite(d2)) out.push_back({d2, lx[0], ly[0], lx[1], ly[1], feature, p, q});
+  // The exact test both queries share: a run of consecutive points [p0, p1]
+  // of one feature goes into the agent frame in one call (the map context's
+  // kernel, lane-exact, so a point's coordinates do not depend on its run),
+  // then each segment's distance to the target at the origin.
+  thread_local std::vector<float> lx, ly;
+  const auto consider_run = [&](uint32_t feature, uint32_t p0, uint32_t p1) {
+    const std::size_t n = p1 - p0 + 1;
+    lx.resize(n);
+    ly.resize(n);
+    k.to_frame(gx + p0, gy + p0, lx.data(), ly.data(), n, fr);
+    const auto consider = [&](uint32_t p, uint32_t q) {
+      if (!usable_map_point(gx[p], gy[p]) || !usable_map_point(gx[q], gy[q])) return;
+      const float x0 = lx[p - p0], y0 = ly[p - p0], x1 = lx[q - p0], y1 = ly[q - p0];
+      const float dx = x1 - x0, dy = y1 - y0;
+      const float len2 = dx * dx + dy * dy;
+      const float u = len2 > 0 ? std::clamp(-(x0 * dx + y0 * dy) / len2, 0.f, 1.f) : 0.f;
+      const float cx = x0 + u * dx, cy = y0 + u * dy, d2 = cx * cx + cy * cy;
+      if (d2 <= r2 && std::isfinite(d2)) out.push_back({d2, x0, y0, x1, y1, feature, p, q});
+    };
+    if (p0 == p1) consider(p0, p0);
+    for (uint32_t p = p0; p < p1; ++p) consider(p, p + 1);
   };
   if (query == SegmentQuery::kScan) {
     const auto pt_off = sh.column<uint32_t>(shard::kFeaturePointOffsets);
     for (uint32_t ft = view.feature_begin; ft < view.feature_end; ++ft) {
       if (!in.keep_map_feature(slot, ft)) continue;
       const uint32_t p0 = pt_off[ft], p1 = pt_off[ft + 1];
-      if (p1 - p0 == 1) consider(ft, p0, p0);
-      for (uint32_t p = p0; p + 1 < p1; ++p) consider(ft, p, p + 1);
+      if (p1 > p0) consider_run(ft, p0, p1 - 1);
     }
   } else {
     const auto held = road_scene(in, slot);
@@ -162,14 +171,20 @@ void nearest_segments(const ModelInput& in, int slot, float radius, SegmentQuery
     for (uint32_t id : ids) {
       const RoadScene::Segment& sg = road.segment(id);
       if (sg.closing || (!keep.empty() && !keep[sg.feature])) continue;
-      const uint32_t feature = view.feature_begin + sg.feature;
-      if (sg.point == sg.point_end) consider(feature, sg.point, sg.point);
-      for (uint32_t p = sg.point; p < sg.point_end; ++p) consider(feature, p, p + 1);
+      consider_run(view.feature_begin + sg.feature, sg.point, sg.point_end);
     }
   }
-  std::sort(out.begin(), out.end(), [](const NearSegment& x, const NearSegment& y) {
+  // (d2, feature, point) is a strict total order, so the nearest `limit` come
+  // out the same, in the same order, as the first `limit` of a full sort.
+  const auto nearer = [](const NearSegment& x, const NearSegment& y) {
     return x.d2 != y.d2 ? x.d2 < y.d2 : (x.feature != y.feature ? x.feature < y.feature : x.point < y.point);
-  });
+  };
+  if (out.size() > limit) {
+    std::partial_sort(out.begin(), out.begin() + static_cast<std::ptrdiff_t>(limit), out.end(), nearer);
+    out.resize(limit);
+  } else {
+    std::sort(out.begin(), out.end(), nearer);
+  }
 }
 
 }  // namespace trajrobust
