@@ -174,6 +174,26 @@ TEST(Reducer, StatisticsByHand) {
   EXPECT_NE(out.histograms_csv.find("cv,late_detection,2,inf,1"), std::string::npos);
 }
 
+// The sweep streams per_trajectory.csv in pieces; they join into render()'s bytes.
+TEST(Reducer, StreamedPerTrajectoryRowsAreRendersBytes) {
+  Reducer r = make_reducer();
+  for (int i = 0; i < 6000; ++i) {  // ~1 MB of rows: several pieces
+    const TrajectoryMetrics m[2] = {ade(0.01f * (i % 97)), ade(0.013f * (i % 89))};
+    r.add({"scene" + std::to_string((i * 7919) % 1000), i, 1}, m);
+  }
+  std::string streamed;
+  int pieces = 0;
+  r.write_per_trajectory_csv([&](const std::string& rows) {
+    streamed += rows;
+    ++pieces;
+  });
+  const RunOutputs whole = r.render("{}");
+  EXPECT_GT(pieces, 2);
+  EXPECT_EQ(streamed, whole.per_trajectory_csv);
+  EXPECT_TRUE(r.render("{}", /*with_per_trajectory=*/false).per_trajectory_csv.empty());
+  EXPECT_EQ(r.render("{}", false).summary_json, whole.summary_json);
+}
+
 TEST(Reducer, MergeOfPartsEqualsOneRunInAnyOrder) {
   std::vector<std::pair<TrajectoryKey, std::array<TrajectoryMetrics, 2>>> all;
   for (int i = 0; i < 50; ++i)

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <span>
 #include <string>
 #include <vector>
@@ -85,13 +86,18 @@ class Reducer {
   int histogram_bins() const;
 
   // `config_json` (a JSON object) is copied into summary.json as "config".
-  RunOutputs render(const std::string& config_json) const;
+  // Without `with_per_trajectory`, per_trajectory_csv stays empty: a large run
+  // streams it with write_per_trajectory_csv instead of holding it.
+  RunOutputs render(const std::string& config_json, bool with_per_trajectory = true) const;
+  // per_trajectory.csv's bytes, exactly render()'s, handed to `sink` in pieces.
+  void write_per_trajectory_csv(const std::function<void(const std::string&)>& sink) const;
 
  private:
   const TrajectoryMetrics& at(std::size_t traj, std::size_t model, std::size_t pert) const {
     return metrics_[(traj * models_.size() + model) * perts_.size() + pert];
   }
   std::vector<std::size_t> canonical_order() const;
+  void write_per_trajectory_csv(const std::vector<std::size_t>& order, const std::function<void(const std::string&)>& sink) const;
 
   std::vector<ReducerColumn> models_, perts_;
   ReducerOptions options_;

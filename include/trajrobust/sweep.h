@@ -57,7 +57,7 @@ Reducer run_sweep(const SweepConfig& config);
 std::string describe_sweep(const SweepConfig& config, const Reducer& reducer);
 // Writes summary.json, per_trajectory.csv, histograms.csv and table.md into the
 // run's folder (OutputDir::path(), which commit() then puts in place with run.json);
-// returns the rendered outputs.
+// returns the rendered outputs but per_trajectory.csv, which goes straight to its file.
 RunOutputs write_sweep_outputs(const SweepConfig& config, const Reducer& reducer, const OutputDir& out);
 // The same files for any reducer (`trajrobust score`): `config_json` becomes summary.json's "config".
 RunOutputs write_run_outputs(const Reducer& reducer, const std::string& config_json, const OutputDir& out);

@@ -317,7 +317,42 @@ std::vector<std::size_t> Reducer::canonical_order() const {
   return order;
 }
 
-RunOutputs Reducer::render(const std::string& config_json) const {
+void Reducer::write_per_trajectory_csv(const std::function<void(const std::string&)>& sink) const {
+  write_per_trajectory_csv(canonical_order(), sink);
+}
+
+// per_trajectory.csv, canonical order, model-major, in per_trajectory_columns()
+// order, handed to `sink` a few hundred kB at a time.
+void Reducer::write_per_trajectory_csv(const std::vector<std::size_t>& order, const std::function<void(const std::string&)>& sink) const {
+  constexpr std::size_t kChunk = 1 << 18;
+  std::string csv = csv_row(per_trajectory_columns());
+  std::vector<std::string> fields;
+  for (std::size_t mi = 0; mi < models_.size(); ++mi)
+    for (std::size_t pi = 0; pi < perts_.size(); ++pi)
+      for (std::size_t t : order) {
+        const auto& p = at(t, mi, pi);
+        const auto& o = at(t, mi, 0);
+        const bool scored = p.scored && o.scored;
+        const auto when_scored = [scored](std::string v) { return scored ? v : std::string(); };
+        fields = {models_[mi].name, perts_[pi].name, keys_[t].scenario_id, std::to_string(keys_[t].agent_id),
+                  std::string(agent_type_name(static_cast<AgentType>(keys_[t].type))), scored ? "1" : "0",
+                  when_scored(fmt(p.min_ade)), when_scored(fmt(o.min_ade)),
+                  when_scored(fmt(static_cast<double>(p.min_ade) - static_cast<double>(o.min_ade))),
+                  when_scored(fmt(p.min_fde.back()))};
+        for (float f : p.min_fde) fields.push_back(when_scored(fmt(f)));
+        for (int8_t m : p.miss) fields.push_back(scored && m >= 0 ? std::to_string(m) : "");
+        fields.push_back(std::to_string(static_cast<int>(p.valid_future)));
+        fields.emplace_back(trajectory_type_name(keys_[t].trajectory_type));
+        csv += csv_row(fields);
+        if (csv.size() >= kChunk) {
+          sink(csv);
+          csv.clear();
+        }
+      }
+  if (!csv.empty()) sink(csv);
+}
+
+RunOutputs Reducer::render(const std::string& config_json, bool with_per_trajectory) const {
   const auto order = canonical_order();
   RunOutputs out;
   nlohmann::ordered_json summary;
@@ -450,28 +485,7 @@ RunOutputs Reducer::render(const std::string& config_json) const {
   out.summary_json = summary.dump(2) + "\n";
   out.histograms_csv = hist.str();
 
-  // per_trajectory.csv, canonical order, model-major, in per_trajectory_columns() order.
-  std::string csv = csv_row(per_trajectory_columns());
-  std::vector<std::string> fields;
-  for (std::size_t mi = 0; mi < models_.size(); ++mi)
-    for (std::size_t pi = 0; pi < perts_.size(); ++pi)
-      for (std::size_t t : order) {
-        const auto& p = at(t, mi, pi);
-        const auto& o = at(t, mi, 0);
-        const bool scored = p.scored && o.scored;
-        const auto when_scored = [scored](std::string v) { return scored ? v : std::string(); };
-        fields = {models_[mi].name, perts_[pi].name, keys_[t].scenario_id, std::to_string(keys_[t].agent_id),
-                  std::string(agent_type_name(static_cast<AgentType>(keys_[t].type))), scored ? "1" : "0",
-                  when_scored(fmt(p.min_ade)), when_scored(fmt(o.min_ade)),
-                  when_scored(fmt(static_cast<double>(p.min_ade) - static_cast<double>(o.min_ade))),
-                  when_scored(fmt(p.min_fde.back()))};
-        for (float f : p.min_fde) fields.push_back(when_scored(fmt(f)));
-        for (int8_t m : p.miss) fields.push_back(scored && m >= 0 ? std::to_string(m) : "");
-        fields.push_back(std::to_string(static_cast<int>(p.valid_future)));
-        fields.emplace_back(trajectory_type_name(keys_[t].trajectory_type));
-        csv += csv_row(fields);
-      }
-  out.per_trajectory_csv = std::move(csv);
+  if (with_per_trajectory) write_per_trajectory_csv(order, [&](const std::string& rows) { out.per_trajectory_csv += rows; });
 
   // table.md: the study's Table 1 layout.
   std::ostringstream md;

@@ -217,9 +217,13 @@ RunOutputs write_sweep_outputs(const SweepConfig& cfg, const Reducer& reducer, c
 }
 
 RunOutputs write_run_outputs(const Reducer& reducer, const std::string& config_json, const OutputDir& out) {
-  RunOutputs outputs = reducer.render(config_json);
+  RunOutputs outputs = reducer.render(config_json, /*with_per_trajectory=*/false);
   write_file_atomic(out.file("summary.json"), outputs.summary_json);
-  write_file_atomic(out.file("per_trajectory.csv"), outputs.per_trajectory_csv);
+  {  // streamed: a run's rows are most of its outputs' bytes, and need not be held
+    AtomicFile csv(out.file("per_trajectory.csv"));
+    reducer.write_per_trajectory_csv([&](const std::string& rows) { csv.write(rows.data(), rows.size()); });
+    csv.commit();
+  }
   write_file_atomic(out.file("histograms.csv"), outputs.histograms_csv);
   write_file_atomic(out.file("table.md"), outputs.table_md);
   return outputs;
