@@ -14,6 +14,11 @@
 #include "trajrobust/dataset_writer.h"
 #include "trajrobust/model_input.h"
 #include "trajrobust/predictor.h"
+#include "trajrobust/quantize.h"
+#include "trajrobust/safetensors.h"
+#include "trajrobust/error.h"
+#include <filesystem>
+#include <nlohmann/json.hpp>
 #include "src/models/eigen_layers.h"
 #include "src/models/quant.h"
 
@@ -320,6 +325,122 @@ TEST(Int8Shipped, EveryModelTracksItsFp32Weights) {
     }
     ASSERT_GT(size, 0.0) << m;
     EXPECT_LT(diff / size, kShippedInt8Relative) << m;
+  }
+}
+
+
+// Per-point digits: quantize gives the points it is told (or the digit search
+// finds) one digit, the file records them, and the engine reads them so.
+TEST(Int8Digits, OneDigitPointsAreRecordedLoadedAndSearched) {
+  testing::TempDir dir;
+  DatasetWriteOptions opt;
+  opt.scenes_per_shard = 4;
+  write_dataset(dir.file("train"), 8, [](uint64_t i) { return synth::generate_scene(91, i); }, opt);
+  write_dataset(dir.file("val"), 4, [](uint64_t i) { return synth::generate_scene(92, i); }, opt);
+  QuantizeConfig cfg;
+  cfg.model = "multipath";
+  cfg.weights = default_weights_dir() + "/multipath.safetensors";
+  cfg.data = list_shards({dir.file("train")});
+  cfg.agents = 64;
+  cfg.perturbations = default_calibration_perturbations();
+  const auto quantize_into = [&](const std::string& name, const QuantizeConfig& c) {
+    std::filesystem::create_directories(dir.file(name));
+    QuantizeConfig k = c;
+    k.out = dir.file(name) + "/multipath.int8.safetensors";
+    const QuantizeResult r = quantize_model(k);
+    return std::make_pair(r, read_safetensors(k.out));
+  };
+  const auto meta = [](const TensorFile& f) { return nlohmann::json::parse(f.metadata.at(quant::kMetaQuantization)); };
+  const auto [r2, two] = quantize_into("two", cfg);
+  EXPECT_FALSE(meta(two).contains(quant::kMetaDigitsKey));  // all two: the files made before per-point digits
+  EXPECT_TRUE(r2.one_digit.empty());
+  std::string point;
+  for (const auto& q : quant::plan_of(two, "two"))
+    if (!q.weight.empty() && !q.point.empty()) point = q.point;
+  ASSERT_FALSE(point.empty());
+
+  QuantizeConfig c1 = cfg;
+  c1.one_digit = {point};
+  const auto [r1, one] = quantize_into("one", c1);
+  EXPECT_EQ(meta(one)[quant::kMetaDigitsKey], (nlohmann::json{{point, 1}}));
+  EXPECT_EQ(quant::read_range(one, point).digits, 1);
+  EXPECT_EQ(quant::read_range(two, point).digits, 2);
+  EXPECT_NE(quant::read_range(one, point).scale, quant::read_range(two, point).scale);  // the one-digit method's range
+  for (const auto& q : quant::plan_of(one, "one"))
+    if (!q.point.empty() && q.point != point) EXPECT_EQ(quant::read_range(one, q.point).digits, 2) << q.point;
+  {  // The engine reads the point in one digit: close to, not equal to, the two-digit file's predictions.
+    BatchReader reader(list_shards({dir.file("val")}), 16);
+    AgentBatch batch(16);
+    ASSERT_TRUE(reader.next(batch));
+    ModelInput in(16);
+    build_model_input(batch, parse_perturbation("original"), 0, in);
+    const auto a = make_predictor("multipath", {dir.file("two"), Backend::kEngine, Precision::kInt8, {}});
+    const auto b = make_predictor("multipath", {dir.file("one"), Backend::kEngine, Precision::kInt8, {}});
+    Prediction pa(16, a->modes()), pb(16, b->modes());
+    a->predict(in, pa);
+    b->predict(in, pb);
+    double diff = 0, size = 0;
+    for (int s = 0; s < batch.size(); ++s)
+      for (int k = 0; k < kFutureSteps && in.observed(s); ++k) {
+        const std::size_t at = pa.at(s, 0) + static_cast<std::size_t>(k);
+        ASSERT_TRUE(std::isfinite(pb.x[at]) && std::isfinite(pb.y[at]));
+        diff += std::hypot(pa.x[at] - pb.x[at], pa.y[at] - pb.y[at]);
+        size += std::hypot(pa.x[at], pa.y[at]);
+      }
+    EXPECT_GT(diff, 0.0);
+    EXPECT_LT(diff / size, 0.1);
+  }
+  {  // A digit count other than 1 or 2 is a one-line error naming the point.
+    TensorFile bad = one;
+    auto j = meta(bad);
+    j[quant::kMetaDigitsKey][point] = 3;
+    bad.metadata[quant::kMetaQuantization] = j.dump();
+    std::filesystem::create_directories(dir.file("bad"));
+    write_safetensors(dir.file("bad") + "/multipath.int8.safetensors", bad);
+    try {
+      make_predictor("multipath", {dir.file("bad"), Backend::kEngine, Precision::kInt8, {}});
+      ADD_FAILURE() << "loaded a point of 3 digits";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find(point), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("digits"), std::string::npos) << e.what();
+    }
+  }
+  {  // A point the model does not have is named with the flag.
+    QuantizeConfig c = cfg;
+    c.one_digit = {"no_such_point"};
+    c.out = dir.file("never.safetensors");
+    try {
+      quantize_model(c);
+      ADD_FAILURE() << "quantised with an unknown point";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("--one-digit"), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("no_such_point"), std::string::npos) << e.what();
+    }
+    EXPECT_FALSE(std::filesystem::exists(c.out));
+  }
+  // The search: largest MACs first; a point stays one digit only within the budget.
+  for (double budget : {1e-12, 0.05}) {
+    QuantizeConfig c = cfg;
+    c.digit_budget = budget;
+    c.search_data = list_shards({dir.file("val")});
+    c.search_agents = 64;
+    const auto [r, file] = quantize_into(budget < 1e-6 ? "search_tight" : "search_loose", c);
+    ASSERT_GE(r.trials.size(), 30u);
+    std::vector<std::string> kept;
+    for (std::size_t i = 0; i < r.trials.size(); ++i) {
+      if (i > 0) EXPECT_GE(r.trials[i - 1].macs, r.trials[i].macs);
+      if (r.trials[i].one_digit) {
+        EXPECT_LE(r.trials[i].error, budget);
+        kept.push_back(r.trials[i].point);
+      } else {
+        EXPECT_GT(r.trials[i].error, budget);
+      }
+    }
+    std::sort(kept.begin(), kept.end());
+    EXPECT_EQ(kept, r.one_digit);
+    for (const auto& p : kept) EXPECT_EQ(quant::read_range(file, p).digits, 1) << p;
+    EXPECT_EQ(meta(file)["calibration"]["digit_search"]["trials"].size(), r.trials.size());
+    if (budget > 0.01) EXPECT_FALSE(kept.empty()) << "a 5% budget kept every point at two digits";
   }
 }
 

@@ -22,12 +22,32 @@ struct QuantizeConfig {
   uint64_t agents = 512;           // calibration targets: the first N of the data
   std::vector<Perturbation> perturbations;  // each calibration batch runs under every one
   uint64_t seed = 0;
+  // Activation points quantised to one u7 digit (their inputs read at half the
+  // MACs of two); every other point keeps two. Each must be a point of the model.
+  std::vector<std::string> one_digit;
+  // The digit search: > 0 gives every point it can one digit, largest MACs
+  // first, while the minADE on `search_data`'s first `search_agents` targets
+  // stays within this fraction of the fp32 model's under every perturbation.
+  double digit_budget = 0;
+  std::vector<std::string> search_data;
+  std::string search_label;  // recorded in the metadata
+  uint64_t search_agents = 512;
+};
+
+struct DigitTrial {
+  std::string point;
+  uint64_t macs = 0;  // on the calibration targets
+  double error = 0;   // the worst relative minADE change with it (and the ones kept before it) at one digit
+  bool one_digit = false;
 };
 
 struct QuantizeResult {
   int weights = 0, points = 0;  // int8 matrices, activation ranges
   uint64_t agents = 0;
   double seconds = 0;
+  std::vector<std::string> one_digit;  // the file's one-digit points
+  double search_error = 0;             // the search's final error (0 without a search)
+  std::vector<DigitTrial> trials;
 };
 
 // The calibration perturbations by default: the original data and the study's three.

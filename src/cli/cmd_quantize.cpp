@@ -21,7 +21,11 @@ const CommandSpec kSpec{
      {"out", "FILE", "the int8 weights file to write", ""},
      {"agents", "N", "calibration targets: the first N of the data", "512"},
      {"perturbations", "P[,P]", "each calibration batch runs under every one", study_perturbation_list()},
-     {"seed", "S", "seed of the random perturbations", "0"}}};
+     {"seed", "S", "seed of the random perturbations", "0"},
+     {"one-digit", "POINT[,POINT]", "activation points quantised to one u7 digit instead of two", ""},
+     {"digit-budget", "F", "search: one digit wherever minADE stays within this fraction of fp32's (0.005: 0.5%)", "0"},
+     {"search-data", "PATH[,PATH]", "the search's held-out shards (the validation split)", ""},
+     {"search-agents", "N", "the search's targets: the first N of --search-data", "512"}}};
 }  // namespace
 
 int cmd_quantize(int argc, char** argv) {
@@ -37,7 +41,19 @@ int cmd_quantize(int argc, char** argv) {
   cfg.perturbations = args->has("perturbations") ? parse_perturbation_list(args->str("perturbations"), "--perturbations")
                                                  : default_calibration_perturbations();
   cfg.seed = args->seed("seed");
+  if (args->has("one-digit")) cfg.one_digit = split_commas(args->str("one-digit"));
+  cfg.digit_budget = args->number("digit-budget", false);
+  if (cfg.digit_budget >= 1) throw UsageError("--digit-budget: " + args->str("digit-budget") + " is not a fraction below 1 (0.005 is 0.5%)");
+  if (cfg.digit_budget > 0 && !args->has("search-data")) throw UsageError("--digit-budget: needs --search-data (held-out shards, e.g. the validation split)");
+  if (args->has("search-data")) {
+    cfg.search_data = list_shards(split_commas(args->str("search-data")));
+    cfg.search_label = args->str("search-data");
+  }
+  cfg.search_agents = static_cast<uint64_t>(args->integer("search-agents", 1, int64_t{1} << 40));
   const QuantizeResult r = quantize_model(cfg);
+  for (const auto& t : r.trials)
+    std::cout << "digit search: " << t.point << " (" << t.macs << " MACs): " << t.error * 100 << "% -> " << (t.one_digit ? "one digit" : "two digits")
+              << "\n";
   std::cout << "quantized " << cfg.model << ": " << r.weights << " int8 weight matrices, " << r.points
             << " activation ranges from " << r.agents << " agents x " << cfg.perturbations.size() << " perturbations, "
             << r.seconds << " s; weights in " << cfg.out << "\n";

@@ -36,11 +36,13 @@ struct Conv {
   Mat w;  // [out, in*k*k], index (c*k + ky)*k + kx
   Vec b;
   std::string point;  // the calibration point of its input (empty: observed elsewhere)
+  std::string reads;  // the point whose code it reads in int8 (its MACs are counted there)
   Act apply(const Act& x) const {
     if (!point.empty()) quant::observe(point, x.a.data(), static_cast<std::size_t>(x.a.size()));
     Act y;
     y.h = (x.h + 2 * pad - k) / stride + 1;
     y.w = (x.w + 2 * pad - k) / stride + 1;
+    if (!reads.empty()) quant::count_work(reads, static_cast<uint64_t>(w.size()) * static_cast<uint64_t>(y.h) * static_cast<uint64_t>(y.w));
     Mat col = Mat::Zero(static_cast<Eigen::Index>(in) * k * k, static_cast<Eigen::Index>(y.h) * y.w);
     for (int c = 0; c < in; ++c)
       for (int ky = 0; ky < k; ++ky)
@@ -220,19 +222,21 @@ class Int8Net {
       });
       planes.written[c] = raster.touched[c];
     }
-    ensure(stem_out, stem_size_, stem_size_, c_.stem_channels, 1);  // the raster itself: one digit (coverage in 1/127 steps)
+    // The raster itself is one digit (coverage in 1/127 steps); every image
+    // after it has the digits of the point that reads it.
+    ensure(stem_out, stem_size_, stem_size_, c_.stem_channels, 1, blocks_.front().in.digits);
     kernels::conv_planar_u8s8(stem_, planes.u8.data(), raster::kSize, raster::kSize, requantise(blocks_.front().in, true), stem_out);
     images.resize(blocks_.size());
     const kernels::ImageU8* x = &stem_out;
     for (std::size_t i = 0; i < blocks_.size(); ++i) {
       const QBlock& b = blocks_[i];
       Images& im = images[i];
-      ensure(im.mid, b.size, b.size, b.c1.out, 1);
-      ensure(im.out, b.size, b.size, b.c1.out, 1);
+      ensure(im.mid, b.size, b.size, b.c1.out, 1, b.mid.digits);
+      ensure(im.out, b.size, b.size, b.c1.out, 1, b.out.digits);
       kernels::conv_u8s8(b.c1, *x, requantise(b.mid, true), im.mid);
       kernels::ConvEpilogue e = requantise(b.out, true);
       if (b.has_sc) {
-        ensure(im.sc, b.size, b.size, b.c1.out, 0);
+        ensure(im.sc, b.size, b.size, b.c1.out, 0, b.sc_range.digits);
         kernels::conv_u8s8(b.sc, *x, requantise(b.sc_range, false), im.sc);
         e.residual = &im.sc;
         e.res_scale = b.sc_range.scale;
@@ -269,8 +273,7 @@ class Int8Net {
     quant::Range in, mid, out, sc_range;
   };
   // Images keep their zero border between forwards; only a new shape resets them.
-  static void ensure(kernels::ImageU8& im, int h, int w, int c, int pad) {
-    constexpr int d = quant::kActivationDigits;
+  static void ensure(kernels::ImageU8& im, int h, int w, int c, int pad, int d) {
     if (im.h != h || im.w != w || im.c != c || im.pad != pad || im.data.empty() || im.digits() != d) im.reset(h, w, c, pad, 0, d);
   }
   MotionCnnConfig c_;
@@ -314,7 +317,7 @@ class EngineMotionCnn final : public Predictor {
       return;
     }
     stem_ = folded(f, "stem_conv", "stem_bn", raster::kChannels, c.stem_channels, c.stem_kernel, c.stem_stride, 0);
-    stem_.point = kStemPoint;
+    stem_.point = kStemPoint;  // no `reads`: the int8 stem reads the raster in one digit whatever the point's digits
     plan_.push_back({"stem_conv.weight", kStemPoint});
     int in = c.stem_channels;
     for (std::size_t i = 0; i < c.stages.size(); ++i)
@@ -323,14 +326,15 @@ class EngineMotionCnn final : public Predictor {
         const int out = c.stages[i].channels, stride = j == 0 ? c.stages[i].stride : 1;
         Block b;
         b.c1 = folded(f, p + "c1", p + "b1", in, out, 3, stride, 1);
-        b.c1.point = p + "c1";
+        b.c1.point = b.c1.reads = p + "c1";
         b.c2 = folded(f, p + "c2", p + "b2", out, out, 3, 1, 1);
-        b.c2.point = p + "c2";
+        b.c2.point = b.c2.reads = p + "c2";
         plan_.push_back({p + "c1.weight", p + "c1"});
         plan_.push_back({p + "c2.weight", p + "c2"});
         b.has_sc = stride != 1 || in != out;
         if (b.has_sc) {
           b.sc = folded(f, p + "sc", p + "bs", in, out, 1, stride, 0);  // reads the block input: c1's point
+          b.sc.reads = p + "c1";
           b.sc_out = p + "sc.out";
           plan_.push_back({p + "sc.weight", p + "c1"});
           plan_.push_back({"", b.sc_out});

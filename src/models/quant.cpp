@@ -59,7 +59,20 @@ Range read_range(const TensorFile& f, const std::string& point) {
   const float* r = f.tensors.at(range_name(point)).f32_data();
   if (!(std::isfinite(r[0]) && r[0] > 0.f && r[1] >= 0.f && r[1] <= kernels::kMaxActivation && r[1] == std::floor(r[1])))
     throw Error("activation range '" + range_name(point) + "' is not a positive scale and a zero point in [0, 127]");
-  return Range{r[0], static_cast<int32_t>(r[1])};
+  Range out{r[0], static_cast<int32_t>(r[1])};
+  if (const auto it = f.metadata.find(kMetaQuantization); it != f.metadata.end()) {
+    const auto j = nlohmann::json::parse(it->second, nullptr, /*allow_exceptions=*/false);
+    if (j.is_object() && j.contains(kMetaDigitsKey)) {
+      const auto& d = j[kMetaDigitsKey];
+      if (!d.is_object()) throw Error("metadata 'quantization': '" + std::string(kMetaDigitsKey) + "' is not an object of points");
+      if (const auto p = d.find(point); p != d.end()) {
+        if (!p->is_number_integer() || (p->get<int>() != 1 && p->get<int>() != 2))
+          throw Error("metadata 'quantization': point '" + point + "' has " + p->dump() + " digits, not 1 or 2");
+        out.digits = p->get<int>();
+      }
+    }
+  }
+  return out;
 }
 
 std::vector<float> channel_scales(const float* w, int n, int k) {
@@ -132,7 +145,18 @@ float quantization_error(const std::vector<float>& v, Range r) {
 
 }  // namespace
 
+namespace {
+Range range_of_digits(std::vector<float> v, float observed_min, float observed_max, int digits);
+}  // namespace
+
 Range choose_range(std::vector<float> v, float observed_min, float observed_max, int digits) {
+  Range r = range_of_digits(std::move(v), observed_min, observed_max, digits);
+  r.digits = digits;
+  return r;
+}
+
+namespace {
+Range range_of_digits(std::vector<float> v, float observed_min, float observed_max, int digits) {
   if (digits == 2) {
     const float lo = std::min(observed_min, 0.f) * kHeadroom, hi = std::max(observed_max, 0.f) * kHeadroom;
     if (!(std::isfinite(lo) && std::isfinite(hi) && hi > lo)) return Range{};
@@ -160,6 +184,7 @@ Range choose_range(std::vector<float> v, float observed_min, float observed_max,
   }
   return best;
 }
+}  // namespace
 
 void quantize_rows(const float* x, int k, int rows, Range r, uint8_t* out, std::size_t stride) {
   const auto& kt = kernels::kernels();
@@ -184,6 +209,7 @@ Dense::Dense(const TensorFile& f, const std::string& weight, const std::string& 
     int8_ = true;
     const Weights q = read_weights(f, weight);
     in_ = read_range(f, point_);
+    digits_ = in_.digits;
     packed_ = kernels::pack_s8(q.q.data(), n_, k_);
     scale_.resize(static_cast<std::size_t>(n_));
     for (int j = 0; j < n_; ++j) scale_[static_cast<std::size_t>(j)] = in_.scale * q.scale[static_cast<std::size_t>(j)];
@@ -199,6 +225,7 @@ Dense Dense::joint(const TensorFile& f, const std::vector<std::string>& weights,
   d.point_ = point;
   d.int8_ = true;
   d.in_ = read_range(f, point);
+  d.digits_ = d.in_.digits;
   std::vector<Weights> parts;
   for (const auto& w : weights) parts.push_back(read_weights(f, w));
   d.n_ = parts.front().n;
@@ -263,7 +290,10 @@ void Dense::gemm(const kernels::GemmA& a, kernels::GemmOut out) const {
 void Dense::apply(const Mat& x, Mat& y, bool relu, bool accumulate) const {
   if (x.rows() != k_) throw Error("internal: layer input has " + std::to_string(x.rows()) + " rows, expected " + std::to_string(k_));
   if (!int8_) {
-    if (!point_.empty()) observe(point_, x.data(), static_cast<std::size_t>(x.size()));
+    if (!point_.empty()) {
+      observe(point_, x.data(), static_cast<std::size_t>(x.size()));
+      count_work(point_, static_cast<uint64_t>(x.cols()) * static_cast<uint64_t>(k_) * static_cast<uint64_t>(n_));
+    }
     if (accumulate) {
       y.noalias() += w_ * x;
       if (has_bias_) y.colwise() += b_;

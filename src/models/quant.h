@@ -24,11 +24,15 @@ inline constexpr const char* kMetaQuantization = "quantization";  // JSON: plan,
 // An activation's code: x ~ scale (hi - zero) + scale / 127 (lo - kLowZero),
 // two u7 digits (14 bits); with one digit, x ~ scale (hi - zero). One digit
 // loses 2-90% minADE on these models (docs/quantization.md); two keep it within 1%.
+inline constexpr int kActivationDigits = 2;  // a point's digits unless its file says one
 struct Range {
   float scale = 1.f;
   int32_t zero = 0;
+  int digits = kActivationDigits;
 };
-inline constexpr int kActivationDigits = 2;
+// The quantization metadata's "digits": {point: 1, ...} lists the one-digit
+// points; every other point has two (files without the key: all two).
+inline constexpr const char* kMetaDigitsKey = "digits";
 
 // Tensor names in a quantised file: the int8 weight keeps its name (dtype I8)
 // and gains per-output-channel scales; each activation point gets its range.
@@ -41,6 +45,11 @@ class Observer {
  public:
   virtual ~Observer() = default;
   virtual void see(const std::string& point, const float* x, std::size_t n) = 0;
+  // The multiply-accumulates a layer did on point's values (what one digit there would halve).
+  virtual void work(const std::string& point, uint64_t macs) {
+    (void)point;
+    (void)macs;
+  }
 };
 Observer* observer();
 class ScopedObserver {
@@ -56,12 +65,16 @@ class ScopedObserver {
 inline void observe(const std::string& point, const float* x, std::size_t n) {
   if (Observer* o = observer()) o->see(point, x, n);
 }
+inline void count_work(const std::string& point, uint64_t macs) {
+  if (Observer* o = observer()) o->work(point, macs);
+}
 
 // A quantised file: metadata precision == "int8" and its plan.
 bool is_int8(const TensorFile& f);
 QuantPlan plan_of(const TensorFile& f, const std::string& where);
 // An fp32 model's tensor list as its quantised file holds it.
 std::map<std::string, TensorSpec> quantized_specs(std::map<std::string, TensorSpec> specs, const QuantPlan& plan);
+// A point's range and digits; throws Error for a range or digit count out of bounds.
 Range read_range(const TensorFile& f, const std::string& point);
 // check_tensors against an fp32 model's tensor list, rewritten by the plan for an int8 file.
 void check_weights(const TensorFile& f, const std::map<std::string, TensorSpec>& fp32_specs, const std::string& where);
