@@ -281,6 +281,20 @@ TEST_F(Learned, QuantisedModelsSweepCloseToFp32AndDeterministic) {
     EXPECT_NE(r.err.find(".safetensors"), std::string::npos) << r.err;
     EXPECT_FALSE(std::filesystem::exists(dir_->file("bad.safetensors")));
   }
+  // The digit search's flags only make sense together: usage errors naming the flag.
+  const std::string val = dir_->file("val");
+  for (const auto& [bad, flag] : std::vector<std::pair<std::string, std::string>>{{"--digit-budget 1.5 --search-data " + val, "--digit-budget"},
+                                                                                 {"--digit-budget 0.01", "--search-data"},
+                                                                                 {"--search-data " + val, "--search-data"},
+                                                                                 {"--search-agents 64", "--search-agents"},
+                                                                                 {"--one-digit nowhere", "--one-digit"}}) {
+    const auto r = testing::run_cli("quantize --model lstm --weights " + w + "/lstm.safetensors --data " + dir_->file("train") + " --agents 64 " +
+                                    bad + " --out " + dir_->file("bad.safetensors"));
+    EXPECT_NE(r.exit_code, 0) << bad;
+    EXPECT_EQ(testing::count_lines(r.err), 1) << r.err;
+    EXPECT_NE(r.err.find(flag), std::string::npos) << bad << ": " << r.err;
+    EXPECT_FALSE(std::filesystem::exists(dir_->file("bad.safetensors")));
+  }
 }
 
 TEST_F(Learned, RasterFlagSwitchesMotionCnnsRasteriser) {

@@ -45,6 +45,8 @@ int cmd_quantize(int argc, char** argv) {
   cfg.digit_budget = args->number("digit-budget", false);
   if (cfg.digit_budget >= 1) throw UsageError("--digit-budget: " + args->str("digit-budget") + " is not a fraction below 1 (0.005 is 0.5%)");
   if (cfg.digit_budget > 0 && !args->has("search-data")) throw UsageError("--digit-budget: needs --search-data (held-out shards, e.g. the validation split)");
+  for (const char* flag : {"search-data", "search-agents"})
+    if (cfg.digit_budget == 0 && args->has(flag)) throw UsageError(std::string("--") + flag + ": only with --digit-budget (the digit search)");
   if (args->has("search-data")) {
     cfg.search_data = list_shards(split_commas(args->str("search-data")));
     cfg.search_label = args->str("search-data");

@@ -101,6 +101,33 @@ constexpr const char* kHeadPoint = "head";
 
 void relu(Mat& m) { m = m.cwiseMax(0.f); }
 
+// MotionCNN's shapes, in one place for both forwards and the MAC count: the
+// stem's output side, then each residual block's channels, stride and output side.
+int stem_side(const MotionCnnConfig& c) { return (raster::kSize - c.stem_kernel) / c.stem_stride + 1; }
+struct BlockShape {
+  std::string prefix;  // "s<stage>b<block>."
+  int in = 0, out = 0, stride = 1, size = 0;
+  bool shortcut = false;  // a projection shortcut: the stride or the channel count changes
+};
+std::vector<BlockShape> block_shapes(const MotionCnnConfig& c) {
+  std::vector<BlockShape> shapes;
+  int in = c.stem_channels, size = stem_side(c);
+  for (std::size_t i = 0; i < c.stages.size(); ++i)
+    for (int j = 0; j < c.stages[i].blocks; ++j) {
+      BlockShape b;
+      b.prefix = block_prefix(i, j);
+      b.in = in;
+      b.out = c.stages[i].channels;
+      b.stride = j == 0 ? c.stages[i].stride : 1;
+      size = (size + 2 - 3) / b.stride + 1;
+      b.size = size;
+      b.shortcut = b.stride != 1 || b.in != b.out;
+      shapes.push_back(b);
+      in = b.out;
+    }
+  return shapes;
+}
+
 struct Block {
   Conv c1, c2, sc;
   bool has_sc = false;
@@ -156,36 +183,31 @@ class Int8Net {
       const float nothing = 0.f;
       kernels::kernels().quantize_u8(&nothing, &raster_zero_code_, 1, 1.f / stem_in_.scale, stem_in_.zero);
     }
+    const std::vector<BlockShape> shapes = block_shapes(c);
     std::vector<quant::Range> inputs;  // each block's input range; then the pool's
-    for (std::size_t i = 0; i < c.stages.size(); ++i)
-      for (int j = 0; j < c.stages[i].blocks; ++j) inputs.push_back(quant::read_range(f, block_prefix(i, j) + "c1"));
+    for (const BlockShape& s : shapes) inputs.push_back(quant::read_range(f, s.prefix + "c1"));
     inputs.push_back(quant::read_range(f, kPoolPoint));
     stem_ = load_conv(f, "stem_conv", "stem_bn", raster::kChannels, c.stem_channels, c.stem_kernel, c.stem_stride, 0, stem_in_, true);
-    int in = c.stem_channels, size = (raster::kSize - c.stem_kernel) / c.stem_stride + 1;
-    stem_size_ = size;
-    std::size_t n = 0;
-    for (std::size_t i = 0; i < c.stages.size(); ++i)
-      for (int j = 0; j < c.stages[i].blocks; ++j, ++n) {
-        const std::string p = block_prefix(i, j);
-        const int out = c.stages[i].channels, stride = j == 0 ? c.stages[i].stride : 1;
-        QBlock b;
-        b.in = inputs[n];
-        b.mid = quant::read_range(f, p + "c2");
-        b.out = inputs[n + 1];
-        b.c1 = load_conv(f, p + "c1", p + "b1", in, out, 3, stride, 1, b.in, false);
-        b.c2 = load_conv(f, p + "c2", p + "b2", out, out, 3, 1, 1, b.mid, false);
-        b.has_sc = stride != 1 || in != out;
-        if (b.has_sc) {
-          b.sc_range = quant::read_range(f, p + "sc.out");
-          b.sc = load_conv(f, p + "sc", p + "bs", in, out, 1, stride, 0, b.in, false);
-        }
-        size = (size + 2 - 3) / stride + 1;
-        b.size = size;
-        for (const quant::Range& r : {b.in, b.mid, b.out})
-          if (r.zero != 0) throw Error("int8 MotionCNN: a ReLU output's range must have zero point 0 (" + p + ")");
-        blocks_.push_back(std::move(b));
-        in = out;
+    stem_size_ = stem_side(c);
+    for (std::size_t n = 0; n < shapes.size(); ++n) {
+      const BlockShape& s = shapes[n];
+      const std::string& p = s.prefix;
+      QBlock b;
+      b.in = inputs[n];
+      b.mid = quant::read_range(f, p + "c2");
+      b.out = inputs[n + 1];
+      b.c1 = load_conv(f, p + "c1", p + "b1", s.in, s.out, 3, s.stride, 1, b.in, false);
+      b.c2 = load_conv(f, p + "c2", p + "b2", s.out, s.out, 3, 1, 1, b.mid, false);
+      b.has_sc = s.shortcut;
+      if (b.has_sc) {
+        b.sc_range = quant::read_range(f, p + "sc.out");
+        b.sc = load_conv(f, p + "sc", p + "bs", s.in, s.out, 1, s.stride, 0, b.in, false);
       }
+      b.size = s.size;
+      for (const quant::Range& r : {b.in, b.mid, b.out})
+        if (r.zero != 0) throw Error("int8 MotionCNN: a ReLU output's range must have zero point 0 (" + p + ")");
+      blocks_.push_back(std::move(b));
+    }
     head_ = quant::Dense(f, "head.weight", "head.bias", kHeadPoint, nullptr);
   }
 
@@ -289,18 +311,14 @@ class Int8Net {
 // convolutions and its 1x1 shortcut where it has one, and the head; the shapes
 // both forwards above build.
 uint64_t motioncnn_macs(const MotionCnnConfig& c) {
-  uint64_t size = static_cast<uint64_t>((raster::kSize - c.stem_kernel) / c.stem_stride + 1);
-  uint64_t macs = size * size * static_cast<uint64_t>(c.stem_channels) * raster::kChannels * c.stem_kernel * c.stem_kernel;
-  uint64_t in = static_cast<uint64_t>(c.stem_channels);
-  for (const auto& stage : c.stages)
-    for (int j = 0; j < stage.blocks; ++j) {
-      const uint64_t out = static_cast<uint64_t>(stage.channels);
-      const int stride = j == 0 ? stage.stride : 1;
-      size = (size + 2 - 3) / static_cast<uint64_t>(stride) + 1;
-      const bool shortcut = stride != 1 || in != out;
-      macs += size * size * out * (9 * in + 9 * out + (shortcut ? in : 0));
-      in = out;
-    }
+  const auto side = static_cast<uint64_t>(stem_side(c));
+  uint64_t macs = side * side * static_cast<uint64_t>(c.stem_channels) * raster::kChannels * c.stem_kernel * c.stem_kernel;
+  auto in = static_cast<uint64_t>(c.stem_channels);
+  for (const BlockShape& s : block_shapes(c)) {
+    const auto size = static_cast<uint64_t>(s.size), out = static_cast<uint64_t>(s.out);
+    macs += size * size * out * (9 * in + 9 * out + (s.shortcut ? in : 0));
+    in = out;
+  }
   return macs + in * static_cast<uint64_t>(c.head_outputs());
 }
 
@@ -319,29 +337,25 @@ class EngineMotionCnn final : public Predictor {
     stem_ = folded(f, "stem_conv", "stem_bn", raster::kChannels, c.stem_channels, c.stem_kernel, c.stem_stride, 0);
     stem_.point = kStemPoint;  // no `reads`: the int8 stem reads the raster in one digit whatever the point's digits
     plan_.push_back({"stem_conv.weight", kStemPoint});
-    int in = c.stem_channels;
-    for (std::size_t i = 0; i < c.stages.size(); ++i)
-      for (int j = 0; j < c.stages[i].blocks; ++j) {
-        const std::string p = block_prefix(i, j);
-        const int out = c.stages[i].channels, stride = j == 0 ? c.stages[i].stride : 1;
-        Block b;
-        b.c1 = folded(f, p + "c1", p + "b1", in, out, 3, stride, 1);
-        b.c1.point = b.c1.reads = p + "c1";
-        b.c2 = folded(f, p + "c2", p + "b2", out, out, 3, 1, 1);
-        b.c2.point = b.c2.reads = p + "c2";
-        plan_.push_back({p + "c1.weight", p + "c1"});
-        plan_.push_back({p + "c2.weight", p + "c2"});
-        b.has_sc = stride != 1 || in != out;
-        if (b.has_sc) {
-          b.sc = folded(f, p + "sc", p + "bs", in, out, 1, stride, 0);  // reads the block input: c1's point
-          b.sc.reads = p + "c1";
-          b.sc_out = p + "sc.out";
-          plan_.push_back({p + "sc.weight", p + "c1"});
-          plan_.push_back({"", b.sc_out});
-        }
-        blocks_.push_back(std::move(b));
-        in = out;
+    for (const BlockShape& s : block_shapes(c)) {
+      const std::string& p = s.prefix;
+      Block b;
+      b.c1 = folded(f, p + "c1", p + "b1", s.in, s.out, 3, s.stride, 1);
+      b.c1.point = b.c1.reads = p + "c1";
+      b.c2 = folded(f, p + "c2", p + "b2", s.out, s.out, 3, 1, 1);
+      b.c2.point = b.c2.reads = p + "c2";
+      plan_.push_back({p + "c1.weight", p + "c1"});
+      plan_.push_back({p + "c2.weight", p + "c2"});
+      b.has_sc = s.shortcut;
+      if (b.has_sc) {
+        b.sc = folded(f, p + "sc", p + "bs", s.in, s.out, 1, s.stride, 0);  // reads the block input: c1's point
+        b.sc.reads = p + "c1";
+        b.sc_out = p + "sc.out";
+        plan_.push_back({p + "sc.weight", p + "c1"});
+        plan_.push_back({"", b.sc_out});
       }
+      blocks_.push_back(std::move(b));
+    }
     plan_.push_back({"", kPoolPoint});
     head_ = quant::Dense(f, "head.weight", "head.bias", kHeadPoint, &plan_);
   }
@@ -427,21 +441,19 @@ std::map<std::string, TensorSpec> motioncnn_tensor_specs(const MotionCnnConfig& 
   m["stem_conv.weight"] = {"F32", {c.stem_channels, raster::kChannels, c.stem_kernel, c.stem_kernel}};
   add_bn(m, "stem_bn", c.stem_channels);
   int64_t in = c.stem_channels;
-  for (std::size_t i = 0; i < c.stages.size(); ++i)
-    for (int j = 0; j < c.stages[i].blocks; ++j) {
-      const std::string p = "s" + std::to_string(i) + "b" + std::to_string(j) + ".";
-      const int64_t out = c.stages[i].channels;
-      const int stride = j == 0 ? c.stages[i].stride : 1;
-      m[p + "c1.weight"] = {"F32", {out, in, 3, 3}};
-      add_bn(m, p + "b1", out);
-      m[p + "c2.weight"] = {"F32", {out, out, 3, 3}};
-      add_bn(m, p + "b2", out);
-      if (stride != 1 || in != out) {
-        m[p + "sc.weight"] = {"F32", {out, in, 1, 1}};
-        add_bn(m, p + "bs", out);
-      }
-      in = out;
+  for (const BlockShape& s : block_shapes(c)) {
+    const std::string& p = s.prefix;
+    const int64_t out = s.out;
+    m[p + "c1.weight"] = {"F32", {out, in, 3, 3}};
+    add_bn(m, p + "b1", out);
+    m[p + "c2.weight"] = {"F32", {out, out, 3, 3}};
+    add_bn(m, p + "b2", out);
+    if (s.shortcut) {
+      m[p + "sc.weight"] = {"F32", {out, in, 1, 1}};
+      add_bn(m, p + "bs", out);
     }
+    in = out;
+  }
   m["head.weight"] = {"F32", {c.head_outputs(), in}};
   m["head.bias"] = {"F32", {c.head_outputs()}};
   return m;

@@ -1,5 +1,6 @@
-// MultiPath++ on the engine's own code (Eigen, fp32), one target at a time:
-// sets are matrices with one column per element.
+// MultiPath++ on the engine's own code: sets are matrices with one column per
+// element; int8 runs a batch's targets side by side through each layer, fp32
+// (Eigen) one target at a time.
 #include <cmath>
 
 #include "src/models/eigen_layers.h"
