@@ -4,6 +4,8 @@
 #include <cstring>
 
 #include <cmath>
+#include <limits>
+#include <random>
 #include <nlohmann/json.hpp>
 
 #include "tests/test_util.h"
@@ -244,6 +246,83 @@ TEST(Reducer, BytesCarryAPartialReductionWholeAndBadBytesAreNamed) {
   const uint64_t huge = uint64_t{1} << 60;
   std::memcpy(hostile.data() + hostile.size() - sizeof huge, &huge, sizeof huge);
   EXPECT_THROW((void)Reducer::from_bytes(hostile, "r"), Error);
+}
+
+// Past its memory budget the reducer keeps its cells in a temporary file; every
+// output, merge, byte form and join is the same bytes as from memory.
+TrajectoryMetrics random_cell(std::mt19937& rng) {
+  std::uniform_real_distribution<float> u(0.f, 5.f);
+  TrajectoryMetrics m = ade(u(rng));
+  m.scored = rng() % 17 != 0;
+  for (auto& f : m.min_fde) f = u(rng);
+  for (auto& x : m.miss) x = static_cast<int8_t>(static_cast<int>(rng() % 3) - 1);
+  m.valid_future = static_cast<uint8_t>(rng() % (kFutureSteps + 1));
+  m.waymo.entries = static_cast<uint8_t>(1 + rng() % 6);
+  for (auto& c : m.waymo.confidence) c = u(rng) / 5;
+  for (auto& a : m.waymo.ade) a = u(rng);
+  for (auto& h : m.waymo.hits) h = static_cast<uint8_t>(rng() % 64);
+  m.waymo.first_overlap = rng() % 3 ? WaymoObjectMetrics::kNoOverlap : static_cast<uint8_t>(rng() % 16);
+  return m;
+}
+
+TEST(Reducer, SpilledCellsGiveTheBytesOfInMemoryOnes) {
+  const std::vector<ReducerColumn> models = {{"cv", kInputTargetVelocity}, {"lstm", kInputTargetPast}};
+  const std::vector<ReducerColumn> perts = {{"original", 0}, {"late_detection", kInputTargetPast}, {"missing_road", kInputMap}};
+  ReducerOptions small, all;
+  small.memory_budget = 4096;  // a few rows: most cells go to the file
+  all.memory_budget = std::numeric_limits<std::size_t>::max();
+  std::mt19937 rng(7);
+  Reducer spilled(models, perts, small), held(models, perts, all);
+  Reducer part_a(models, perts, small), part_b(models, perts, small);
+  Reducer cv({models[0]}, perts, small), lstm({models[1]}, perts, small), cv_held({models[0]}, perts, all);
+  for (int i = 0; i < 3000; ++i) {
+    // Scenarios interleave and return, so one id is interned more than once.
+    const TrajectoryKey key{"scene" + std::to_string((i * 7919) % 401), i, static_cast<uint8_t>(1 + i % 3),
+                            static_cast<uint8_t>(i % 9)};
+    std::vector<TrajectoryMetrics> row(models.size() * perts.size());
+    for (auto& c : row) c = random_cell(rng);
+    spilled.add(key, row);
+    held.add(key, row);
+    (i % 5 < 2 ? part_a : part_b).add(key, row);
+    cv.add(key, std::span(row).first(perts.size()));
+    cv_held.add(key, std::span(row).first(perts.size()));
+    lstm.add(key, std::span(row).last(perts.size()));
+  }
+  EXPECT_TRUE(spilled.spilled());
+  EXPECT_FALSE(held.spilled());
+  const RunOutputs want = held.render("{}");
+  auto same = [&](const Reducer& r, const char* what) {
+    const RunOutputs got = r.render("{}");
+    EXPECT_EQ(got.summary_json, want.summary_json) << what;
+    EXPECT_EQ(got.per_trajectory_csv, want.per_trajectory_csv) << what;
+    EXPECT_EQ(got.histograms_csv, want.histograms_csv) << what;
+    EXPECT_EQ(got.table_md, want.table_md) << what;
+  };
+  same(spilled, "spilled");
+  std::string streamed;
+  spilled.write_per_trajectory_csv([&](const std::string& rows) { streamed += rows; });
+  EXPECT_EQ(streamed, want.per_trajectory_csv);
+  EXPECT_EQ(spilled.to_bytes(), held.to_bytes());
+  same(Reducer::from_bytes(spilled.to_bytes(), "spilled"), "from bytes");
+  part_b.merge(part_a);
+  same(part_b, "merged");
+  cv.add_models(lstm);
+  EXPECT_TRUE(cv.spilled());
+  same(cv, "joined");
+  cv_held.add_models(lstm);
+  same(cv_held, "joined in memory");
+
+  // A spill directory that cannot take the file: one line naming it.
+  ReducerOptions nowhere = small;
+  nowhere.spill_dir = "/nonexistent/spill";
+  Reducer r(models, perts, nowhere);
+  std::vector<TrajectoryMetrics> row(models.size() * perts.size(), ade(1));
+  try {
+    for (int i = 0; i < 100; ++i) r.add({"s", i}, row);
+    ADD_FAILURE() << "spilled into a missing directory";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("/nonexistent/spill"), std::string::npos) << e.what();
+  }
 }
 
 }  // namespace

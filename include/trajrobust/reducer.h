@@ -6,6 +6,7 @@
 
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <span>
 #include <string>
 #include <vector>
@@ -13,6 +14,8 @@
 #include "trajrobust/metrics.h"
 
 namespace trajrobust {
+
+class CellStore;  // src/reducer/cell_store.h
 
 struct TrajectoryKey {
   std::string scenario_id;
@@ -24,6 +27,10 @@ struct TrajectoryKey {
 struct ReducerOptions {
   double bin_width = 0.05;  // metres, density histograms of the per-trajectory delta
   double hist_lo = -2.0, hist_hi = 2.0;
+  // Per-trajectory cells held in memory; past this they spill to an unlinked
+  // file in `spill_dir` (empty: $TMPDIR, else /tmp). Outputs are the same bytes.
+  std::size_t memory_budget = std::size_t{4} << 20;
+  std::string spill_dir;
 };
 
 struct ReducerColumn {
@@ -65,6 +72,9 @@ class Reducer {
  public:
   // perturbations[0] must be "original": every delta is against it.
   Reducer(std::vector<ReducerColumn> models, std::vector<ReducerColumn> perturbations, ReducerOptions options = {});
+  Reducer(Reducer&&) noexcept;
+  Reducer& operator=(Reducer&&) noexcept;
+  ~Reducer();
 
   // metrics: [model][perturbation], models.size() * perturbations.size() entries.
   void add(TrajectoryKey key, std::span<const TrajectoryMetrics> metrics);
@@ -81,6 +91,8 @@ class Reducer {
   void add_models(const Reducer& other);
 
   std::size_t size() const { return keys_.size(); }
+  // Whether the cells went to the spill file (ReducerOptions::memory_budget).
+  bool spilled() const;
   const std::vector<ReducerColumn>& models() const { return models_; }
   const std::vector<ReducerColumn>& perturbations() const { return perts_; }
   int histogram_bins() const;
@@ -93,16 +105,25 @@ class Reducer {
   void write_per_trajectory_csv(const std::function<void(const std::string&)>& sink) const;
 
  private:
-  const TrajectoryMetrics& at(std::size_t traj, std::size_t model, std::size_t pert) const {
-    return metrics_[(traj * models_.size() + model) * perts_.size() + pert];
-  }
-  std::vector<std::size_t> canonical_order() const;
-  void write_per_trajectory_csv(const std::vector<std::size_t>& order, const std::function<void(const std::string&)>& sink) const;
+  // A trajectory's key, its scenario id interned (a scenario's targets arrive together).
+  struct Key {
+    uint32_t scenario = 0;
+    int32_t agent_id = 0;
+    uint8_t type = 0, trajectory_type = 0;
+  };
+  struct Order;  // the canonical order and its inverse
+  uint32_t intern(const std::string& scenario_id);
+  const std::string& scenario(const Key& k) const { return scenarios_[k.scenario]; }
+  Order canonical_order() const;
+  // Cell (model, pert) of every trajectory, in canonical order.
+  std::vector<TrajectoryMetrics> column(std::size_t model, std::size_t pert, const Order& order) const;
+  void write_per_trajectory_csv(const Order& order, const std::function<void(const std::string&)>& sink) const;
 
   std::vector<ReducerColumn> models_, perts_;
   ReducerOptions options_;
-  std::vector<TrajectoryKey> keys_;
-  std::vector<TrajectoryMetrics> metrics_;
+  std::vector<std::string> scenarios_;
+  std::vector<Key> keys_;
+  std::unique_ptr<CellStore> cells_;  // a row of models x perturbations cells per key
 };
 
 }  // namespace trajrobust

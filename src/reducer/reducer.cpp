@@ -4,6 +4,7 @@
 #include <map>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <type_traits>
 #include <nlohmann/json.hpp>
@@ -15,6 +16,7 @@
 #include "trajrobust/error.h"
 #include "trajrobust/types.h"
 #include "trajrobust/waymo_metrics.h"
+#include "cell_store.h"
 
 namespace trajrobust {
 
@@ -166,18 +168,40 @@ const std::vector<std::string>& per_trajectory_columns() {
   return columns;
 }
 
+namespace {
+
+std::string spill_dir(const ReducerOptions& o) {
+  if (!o.spill_dir.empty()) return o.spill_dir;
+  const char* tmp = std::getenv("TMPDIR");
+  return tmp && *tmp ? tmp : "/tmp";
+}
+
+}  // namespace
+
 Reducer::Reducer(std::vector<ReducerColumn> models, std::vector<ReducerColumn> perturbations, ReducerOptions options)
-    : models_(std::move(models)), perts_(std::move(perturbations)), options_(options) {
+    : models_(std::move(models)), perts_(std::move(perturbations)), options_(std::move(options)) {
   if (perts_.empty() || perts_[0].name != "original") throw Error("internal: the reducer's first perturbation must be original");
   check_histogram(options_);
+  cells_ = std::make_unique<CellStore>(models_.size() * perts_.size(), options_.memory_budget, spill_dir(options_));
+}
+
+Reducer::Reducer(Reducer&&) noexcept = default;
+Reducer& Reducer::operator=(Reducer&&) noexcept = default;
+Reducer::~Reducer() = default;
+
+bool Reducer::spilled() const { return cells_->spilled(); }
+
+uint32_t Reducer::intern(const std::string& scenario_id) {
+  if (scenarios_.empty() || scenarios_.back() != scenario_id) scenarios_.push_back(scenario_id);
+  return static_cast<uint32_t>(scenarios_.size() - 1);
 }
 
 int Reducer::histogram_bins() const { return trajrobust::histogram_bins(options_); }
 
 void Reducer::add(TrajectoryKey key, std::span<const TrajectoryMetrics> metrics) {
   if (metrics.size() != models_.size() * perts_.size()) throw Error("internal: reducer got the wrong number of metrics");
-  keys_.push_back(std::move(key));
-  metrics_.insert(metrics_.end(), metrics.begin(), metrics.end());
+  keys_.push_back({intern(key.scenario_id), key.agent_id, key.type, key.trajectory_type});
+  cells_->append(metrics.data(), 1);
 }
 
 void Reducer::merge(const Reducer& other) {
@@ -189,8 +213,8 @@ void Reducer::merge(const Reducer& other) {
   if (names(models_) != names(other.models_) || names(perts_) != names(other.perts_) ||
       options_.bin_width != other.options_.bin_width)
     throw Error("cannot merge reductions of different models, perturbations or histogram bins");
-  keys_.insert(keys_.end(), other.keys_.begin(), other.keys_.end());
-  metrics_.insert(metrics_.end(), other.metrics_.begin(), other.metrics_.end());
+  for (const Key& k : other.keys_) keys_.push_back({intern(other.scenario(k)), k.agent_id, k.type, k.trajectory_type});
+  other.cells_->scan([&](std::size_t, const TrajectoryMetrics* rows, std::size_t n) { cells_->append(rows, n); });
 }
 
 namespace {
@@ -220,14 +244,17 @@ std::string Reducer::to_bytes() const {
   w.put(options_.hist_lo);
   w.put(options_.hist_hi);
   w.put(static_cast<uint64_t>(keys_.size()));
-  w.out.reserve(w.out.size() + keys_.size() * 32 + metrics_.size() * sizeof(TrajectoryMetrics));
+  const std::size_t row_bytes = cells_->row_cells() * sizeof(TrajectoryMetrics);
+  w.out.reserve(w.out.size() + keys_.size() * (32 + row_bytes));
   for (const auto& k : keys_) {
-    w.put_string(k.scenario_id);
+    w.put_string(scenario(k));
     w.put(k.agent_id);
     w.put(k.type);
     w.put(k.trajectory_type);
   }
-  w.out.append(reinterpret_cast<const char*>(metrics_.data()), metrics_.size() * sizeof(TrajectoryMetrics));
+  cells_->scan([&](std::size_t, const TrajectoryMetrics* rows, std::size_t n) {
+    w.out.append(reinterpret_cast<const char*>(rows), n * row_bytes);
+  });
   return std::move(w.out);
 }
 
@@ -261,15 +288,20 @@ Reducer Reducer::from_bytes(const std::string& bytes, const std::string& where) 
     throw Error(where + ": a partial reduction cut short (" + std::to_string(n) + " trajectories announced)");
   out.keys_.resize(static_cast<std::size_t>(n));
   for (auto& k : out.keys_) {
-    k.scenario_id = r.get_string();
+    k.scenario = out.intern(r.get_string());
     k.agent_id = r.get<int32_t>();
     k.type = r.get<uint8_t>();
     k.trajectory_type = r.get<uint8_t>();
   }
   const std::size_t m = static_cast<std::size_t>(n) * per;
   r.need(m * sizeof(TrajectoryMetrics));
-  out.metrics_.resize(m);
-  std::memcpy(static_cast<void*>(out.metrics_.data()), bytes.data() + r.at, m * sizeof(TrajectoryMetrics));
+  // Row by row: the bytes need not be aligned for TrajectoryMetrics.
+  std::vector<TrajectoryMetrics> row(per);
+  for (std::size_t i = 0; i < static_cast<std::size_t>(n) && per > 0; ++i) {
+    std::memcpy(static_cast<void*>(row.data()), bytes.data() + r.at + i * per * sizeof(TrajectoryMetrics),
+                per * sizeof(TrajectoryMetrics));
+    out.cells_->append(row.data(), 1);
+  }
   r.at += m * sizeof(TrajectoryMetrics);
   if (r.at != bytes.size()) throw Error(where + ": " + std::to_string(bytes.size() - r.at) + " bytes after a partial reduction");
   return out;
@@ -290,31 +322,63 @@ void Reducer::add_models(const Reducer& other) {
     throw Error("cannot join the models of reductions of different trajectories (" + std::to_string(keys_.size()) + " and " +
                 std::to_string(other.keys_.size()) + ")");
   std::map<std::pair<std::string_view, int32_t>, std::size_t> in_other;
-  for (std::size_t j = 0; j < other.keys_.size(); ++j) in_other.emplace(std::make_pair(std::string_view(other.keys_[j].scenario_id), other.keys_[j].agent_id), j);
+  for (std::size_t j = 0; j < other.keys_.size(); ++j)
+    in_other.emplace(std::make_pair(std::string_view(other.scenario(other.keys_[j])), other.keys_[j].agent_id), j);
   const std::size_t na = models_.size(), nb = other.models_.size(), np = perts_.size();
-  std::vector<TrajectoryMetrics> joined(keys_.size() * (na + nb) * np);
-  for (std::size_t i = 0; i < keys_.size(); ++i) {
-    const auto it = in_other.find({keys_[i].scenario_id, keys_[i].agent_id});
-    if (it == in_other.end())
-      throw Error("cannot join the models: trajectory " + keys_[i].scenario_id + "/" + std::to_string(keys_[i].agent_id) +
-                  " is in one reduction only");
-    std::copy_n(metrics_.begin() + static_cast<std::ptrdiff_t>(i * na * np), na * np,
-                joined.begin() + static_cast<std::ptrdiff_t>(i * (na + nb) * np));
-    std::copy_n(other.metrics_.begin() + static_cast<std::ptrdiff_t>(it->second * nb * np), nb * np,
-                joined.begin() + static_cast<std::ptrdiff_t>((i * (na + nb) + na) * np));
-  }
+  auto joined = std::make_unique<CellStore>((na + nb) * np, options_.memory_budget, spill_dir(options_));
+  std::vector<TrajectoryMetrics> row((na + nb) * np);
+  cells_->scan([&](std::size_t first, const TrajectoryMetrics* rows, std::size_t n) {
+    for (std::size_t r = 0; r < n; ++r) {
+      const Key& k = keys_[first + r];
+      const auto it = in_other.find({scenario(k), k.agent_id});
+      if (it == in_other.end())
+        throw Error("cannot join the models: trajectory " + scenario(k) + "/" + std::to_string(k.agent_id) +
+                    " is in one reduction only");
+      std::copy_n(rows + r * na * np, na * np, row.begin());
+      other.cells_->read_row(it->second, row.data() + na * np);
+      joined->append(row.data(), 1);
+    }
+  });
   models_.insert(models_.end(), other.models_.begin(), other.models_.end());
-  metrics_ = std::move(joined);
+  cells_ = std::move(joined);
 }
 
-std::vector<std::size_t> Reducer::canonical_order() const {
-  std::vector<std::size_t> order(keys_.size());
-  std::iota(order.begin(), order.end(), std::size_t{0});
-  std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
-    if (keys_[a].scenario_id != keys_[b].scenario_id) return keys_[a].scenario_id < keys_[b].scenario_id;
+// order[k]: the trajectory at canonical position k; rank[t]: the position of trajectory t.
+struct Reducer::Order {
+  std::vector<std::size_t> order, rank;
+};
+
+Reducer::Order Reducer::canonical_order() const {
+  // Each interned scenario's place among the distinct ids (a scenario may be interned twice).
+  std::vector<uint32_t> by_name(scenarios_.size()), place(scenarios_.size());
+  std::iota(by_name.begin(), by_name.end(), uint32_t{0});
+  std::sort(by_name.begin(), by_name.end(), [&](uint32_t a, uint32_t b) { return scenarios_[a] < scenarios_[b]; });
+  for (std::size_t i = 0, p = 0; i < by_name.size(); ++i) {
+    if (i > 0 && scenarios_[by_name[i]] != scenarios_[by_name[i - 1]]) ++p;
+    place[by_name[i]] = static_cast<uint32_t>(p);
+  }
+  Order o;
+  o.order.resize(keys_.size());
+  std::iota(o.order.begin(), o.order.end(), std::size_t{0});
+  std::stable_sort(o.order.begin(), o.order.end(), [&](std::size_t a, std::size_t b) {
+    const uint32_t sa = place[keys_[a].scenario], sb = place[keys_[b].scenario];
+    if (sa != sb) return sa < sb;
     return keys_[a].agent_id < keys_[b].agent_id;
   });
-  return order;
+  o.rank.resize(keys_.size());
+  for (std::size_t k = 0; k < o.order.size(); ++k) o.rank[o.order[k]] = k;
+  return o;
+}
+
+// One pass over the store, keeping one cell of each row: the memory of a
+// column, not of the whole reduction.
+std::vector<TrajectoryMetrics> Reducer::column(std::size_t model, std::size_t pert, const Order& order) const {
+  std::vector<TrajectoryMetrics> col(keys_.size());
+  const std::size_t cell = model * perts_.size() + pert, width = cells_->row_cells();
+  cells_->scan([&](std::size_t first, const TrajectoryMetrics* rows, std::size_t n) {
+    for (std::size_t r = 0; r < n; ++r) col[order.rank[first + r]] = rows[r * width + cell];
+  });
+  return col;
 }
 
 void Reducer::write_per_trajectory_csv(const std::function<void(const std::string&)>& sink) const {
@@ -323,18 +387,21 @@ void Reducer::write_per_trajectory_csv(const std::function<void(const std::strin
 
 // per_trajectory.csv, canonical order, model-major, in per_trajectory_columns()
 // order, handed to `sink` a few hundred kB at a time.
-void Reducer::write_per_trajectory_csv(const std::vector<std::size_t>& order, const std::function<void(const std::string&)>& sink) const {
+void Reducer::write_per_trajectory_csv(const Order& order, const std::function<void(const std::string&)>& sink) const {
   constexpr std::size_t kChunk = 1 << 18;
   std::string csv = csv_row(per_trajectory_columns());
   std::vector<std::string> fields;
-  for (std::size_t mi = 0; mi < models_.size(); ++mi)
-    for (std::size_t pi = 0; pi < perts_.size(); ++pi)
-      for (std::size_t t : order) {
-        const auto& p = at(t, mi, pi);
-        const auto& o = at(t, mi, 0);
+  for (std::size_t mi = 0; mi < models_.size(); ++mi) {
+    const auto original = column(mi, 0, order);
+    for (std::size_t pi = 0; pi < perts_.size(); ++pi) {
+      const auto perturbed = pi == 0 ? std::vector<TrajectoryMetrics>() : column(mi, pi, order);
+      for (std::size_t k = 0; k < order.order.size(); ++k) {
+        const std::size_t t = order.order[k];
+        const auto& p = pi == 0 ? original[k] : perturbed[k];
+        const auto& o = original[k];
         const bool scored = p.scored && o.scored;
         const auto when_scored = [scored](std::string v) { return scored ? v : std::string(); };
-        fields = {models_[mi].name, perts_[pi].name, keys_[t].scenario_id, std::to_string(keys_[t].agent_id),
+        fields = {models_[mi].name, perts_[pi].name, scenario(keys_[t]), std::to_string(keys_[t].agent_id),
                   std::string(agent_type_name(static_cast<AgentType>(keys_[t].type))), scored ? "1" : "0",
                   when_scored(fmt(p.min_ade)), when_scored(fmt(o.min_ade)),
                   when_scored(fmt(static_cast<double>(p.min_ade) - static_cast<double>(o.min_ade))),
@@ -349,6 +416,8 @@ void Reducer::write_per_trajectory_csv(const std::vector<std::size_t>& order, co
           csv.clear();
         }
       }
+    }
+  }
   if (!csv.empty()) sink(csv);
 }
 
@@ -366,7 +435,9 @@ RunOutputs Reducer::render(const std::string& config_json, bool with_per_traject
   std::vector<std::vector<nlohmann::ordered_json>> table(models_.size(), std::vector<nlohmann::ordered_json>(perts_.size()));
 
   for (std::size_t mi = 0; mi < models_.size(); ++mi) {
+    const auto original = column(mi, 0, order);
     for (std::size_t pi = 0; pi < perts_.size(); ++pi) {
+      const auto perturbed = pi == 0 ? std::vector<TrajectoryMetrics>() : column(mi, pi, order);
       // Trajectories scored both on original and on perturbed input, in canonical order.
       double sum = 0, sum_orig = 0;
       std::vector<double> deltas;
@@ -383,9 +454,10 @@ RunOutputs Reducer::render(const std::string& config_json, bool with_per_traject
       std::array<HorizonAcc, kHorizons.size()> by_h{};
       std::array<TypeAcc, kTrajectoryTypeCount + 1> by_tt{};  // the last: unclassified
       WaymoAccumulator waymo;
-      for (std::size_t t : order) {
-        const auto& p = at(t, mi, pi);
-        const auto& o = at(t, mi, 0);
+      for (std::size_t k = 0; k < order.order.size(); ++k) {
+        const std::size_t t = order.order[k];
+        const auto& p = pi == 0 ? original[k] : perturbed[k];
+        const auto& o = original[k];
         if (!p.scored || !o.scored) {
           ++excluded;
           continue;
