@@ -8,6 +8,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cstring>
 #include <chrono>
 #include <thread>
 
@@ -23,6 +24,9 @@
 #include "trajrobust/batch.h"
 #include "trajrobust/dataset_writer.h"
 #include "trajrobust/error.h"
+#include "trajrobust/raster.h"
+#include "trajrobust/rasterizer.h"
+#include "trajrobust/scene_context.h"
 #include "trajrobust/train.h"
 
 namespace trajrobust {
@@ -123,6 +127,37 @@ TEST_F(Learned, MotionCnnEngineEqualsTorch) {
   const std::string w = random_weights("motioncnn");
   for (const char* p : {"original", "missing_road", "noisy_heading", "agent_removal:fraction=1"})
     expect_engine_matches_torch("motioncnn", w, p);
+}
+
+// Training's MotionCNN input is built on the cores in parallel: each target's
+// rows must be its own raster's, laid out as one thread lays them out.
+TEST_F(Learned, MotionCnnPatchesBuiltInParallelAreEachTargetsRaster) {
+  torchm::MotionCnnNet net(MotionCnnConfig::from_json(architecture("motioncnn")));
+  const int k = net->config.stem_kernel;
+  BatchReader reader(list_shards({dir_->file("val")}), 64);
+  AgentBatch batch(64);
+  ASSERT_TRUE(reader.next(batch));
+  for (const char* p : {"original", "observation_dropout:p=0.5"}) {
+    ModelInput in(64);
+    build_model_input(batch, parse_perturbation(p), 0, in);
+    const torch::Tensor got = net->patches(in).contiguous();
+    ASSERT_EQ(got.size(0), batch.size());
+    const std::size_t per = static_cast<std::size_t>(got.numel() / got.size(0));
+    std::vector<float> r(raster::kFloats), want(per);
+    SceneContext ctx;
+    int observed = 0;
+    for (int s = 0; s < batch.size(); ++s) {
+      std::fill(want.begin(), want.end(), 0.f);
+      if (in.observed(s)) {
+        ++observed;
+        rasterize(in, s, net->config.raster, ctx, r.data());
+        raster::space_to_depth(r.data(), want.data(), k);
+      }
+      EXPECT_EQ(std::memcmp(got.data_ptr<float>() + static_cast<std::size_t>(s) * per, want.data(), per * sizeof(float)), 0)
+          << p << ": target " << s;
+    }
+    EXPECT_GT(observed, 1) << p;
+  }
 }
 
 TEST_F(Learned, MultipathEngineEqualsTorch) {

@@ -1,5 +1,9 @@
 #include "src/train/torch_models.h"
 
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
 #include <cstring>
 
 #include "trajrobust/error.h"
@@ -65,16 +69,27 @@ MotionCnnNetImpl::MotionCnnNetImpl(const MotionCnnConfig& c) : config(c) {
   head = register_module("head", nn::Linear(in, c.head_outputs()));
 }
 
+// Each target's rows are its own raster's, so they are built on the cores in
+// parallel (training's main thread did this alone while libtorch waited) and
+// are the same bytes on any thread.
 torch::Tensor MotionCnnNetImpl::patches(const ModelInput& in) const {
   const int n = in.batch->size(), k = config.stem_kernel, side = raster::kSize / k;
-  auto out = torch::zeros({n, raster::kChannels * k * k, side, side});
-  std::vector<float> r(raster::kFloats);
-  SceneContext ctx;
-  for (int s = 0; s < n; ++s) {
-    if (!in.observed(s)) continue;
-    rasterize(in, s, config.raster, ctx, r.data());
-    raster::space_to_depth(r.data(), out[s].data_ptr<float>(), k);
-  }
+  auto out = torch::empty({n, raster::kChannels * k * k, side, side});
+  float* rows = out.data_ptr<float>();
+  const std::size_t per = static_cast<std::size_t>(raster::kChannels) * k * k * side * side;
+  tbb::parallel_for(tbb::blocked_range<int>(0, n), [&](const tbb::blocked_range<int>& range) {
+    std::vector<float> r(raster::kFloats);
+    SceneContext ctx;
+    for (int s = range.begin(); s < range.end(); ++s) {
+      float* row = rows + static_cast<std::size_t>(s) * per;
+      if (!in.observed(s)) {
+        std::fill(row, row + per, 0.f);
+        continue;
+      }
+      rasterize(in, s, config.raster, ctx, r.data());
+      raster::space_to_depth(r.data(), row, k);
+    }
+  });
   return out;
 }
 
