@@ -137,8 +137,10 @@ TEST_F(Learned, MotionCnnPatchesBuiltInParallelAreEachTargetsRaster) {
   BatchReader reader(list_shards({dir_->file("val")}), 64);
   AgentBatch batch(64);
   ASSERT_TRUE(reader.next(batch));
+  RoadSceneCache roads(16);  // as training shares one: the rows are built in parallel
   for (const char* p : {"original", "observation_dropout:p=0.5"}) {
     ModelInput in(64);
+    in.roads = &roads;
     build_model_input(batch, parse_perturbation(p), 0, in);
     const torch::Tensor got = net->patches(in).contiguous();
     ASSERT_EQ(got.size(0), batch.size());

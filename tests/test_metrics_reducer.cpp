@@ -274,16 +274,26 @@ TEST(Reducer, SpilledCellsGiveTheBytesOfInMemoryOnes) {
   std::mt19937 rng(7);
   Reducer spilled(models, perts, small), held(models, perts, all);
   Reducer part_a(models, perts, small), part_b(models, perts, small);
+  // The join matches trajectories by key, so its parts and their reference hold each key once.
   Reducer cv({models[0]}, perts, small), lstm({models[1]}, perts, small), cv_held({models[0]}, perts, all);
+  Reducer unique(models, perts, all);
+  TrajectoryKey previous;
   for (int i = 0; i < 3000; ++i) {
-    // Scenarios interleave and return, so one id is interned more than once.
-    const TrajectoryKey key{"scene" + std::to_string((i * 7919) % 401), i, static_cast<uint8_t>(1 + i % 3),
-                            static_cast<uint8_t>(i % 9)};
+    // Scenarios interleave and return, so one id is interned more than once; a
+    // few keys repeat, so the stable sort's ties keep the order of arrival.
+    TrajectoryKey key{"scene" + std::to_string((i * 7919) % 401), i, static_cast<uint8_t>(1 + i % 3),
+                      static_cast<uint8_t>(i % 9)};
+    const bool repeated = i % 500 == 7;
+    if (repeated) key = previous;
+    previous = key;
     std::vector<TrajectoryMetrics> row(models.size() * perts.size());
     for (auto& c : row) c = random_cell(rng);
     spilled.add(key, row);
     held.add(key, row);
-    (i % 5 < 2 ? part_a : part_b).add(key, row);
+    // A repeated key goes to its first's part: ties keep their order of arrival.
+    ((repeated ? i - 1 : i) % 5 < 2 ? part_a : part_b).add(key, row);
+    if (repeated) continue;
+    unique.add(key, row);
     cv.add(key, std::span(row).first(perts.size()));
     cv_held.add(key, std::span(row).first(perts.size()));
     lstm.add(key, std::span(row).last(perts.size()));
@@ -291,13 +301,14 @@ TEST(Reducer, SpilledCellsGiveTheBytesOfInMemoryOnes) {
   EXPECT_TRUE(spilled.spilled());
   EXPECT_FALSE(held.spilled());
   const RunOutputs want = held.render("{}");
-  auto same = [&](const Reducer& r, const char* what) {
+  auto same_as = [](const Reducer& r, const RunOutputs& want, const char* what) {
     const RunOutputs got = r.render("{}");
     EXPECT_EQ(got.summary_json, want.summary_json) << what;
     EXPECT_EQ(got.per_trajectory_csv, want.per_trajectory_csv) << what;
     EXPECT_EQ(got.histograms_csv, want.histograms_csv) << what;
     EXPECT_EQ(got.table_md, want.table_md) << what;
   };
+  auto same = [&](const Reducer& r, const char* what) { same_as(r, want, what); };
   same(spilled, "spilled");
   std::string streamed;
   spilled.write_per_trajectory_csv([&](const std::string& rows) { streamed += rows; });
@@ -306,11 +317,12 @@ TEST(Reducer, SpilledCellsGiveTheBytesOfInMemoryOnes) {
   same(Reducer::from_bytes(spilled.to_bytes(), "spilled"), "from bytes");
   part_b.merge(part_a);
   same(part_b, "merged");
+  const RunOutputs want_unique = unique.render("{}");
   cv.add_models(lstm);
   EXPECT_TRUE(cv.spilled());
-  same(cv, "joined");
+  same_as(cv, want_unique, "joined");
   cv_held.add_models(lstm);
-  same(cv_held, "joined in memory");
+  same_as(cv_held, want_unique, "joined in memory");
 
   // A spill directory that cannot take the file: one line naming it.
   ReducerOptions nowhere = small;

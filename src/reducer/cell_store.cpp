@@ -17,9 +17,11 @@ namespace {
 
 static_assert(std::is_trivially_copyable_v<TrajectoryMetrics>);
 constexpr std::size_t kScanBytes = 1 << 20;  // a scan's read block
+constexpr std::size_t kReserveAtMost = std::size_t{64} << 20;  // larger budgets grow as needed
 
-std::string spill_error(const std::string& dir, const char* what) {
-  return "the reducer's spill file in " + dir + ": " + what + ": " + std::strerror(errno);
+// `err`: the errno of the failed call, or 0 when it moved no bytes.
+std::string spill_error(const std::string& dir, const char* what, int err) {
+  return "the reducer's spill file in " + dir + ": " + what + ": " + (err ? std::strerror(err) : "no bytes moved");
 }
 
 }  // namespace
@@ -33,7 +35,8 @@ CellStore::CellStore(CellStore&& o) noexcept
       spill_dir_(std::move(o.spill_dir_)),
       mem_(std::move(o.mem_)),
       disk_rows_(std::exchange(o.disk_rows_, 0)),
-      fd_(std::exchange(o.fd_, -1)) {}
+      fd_(std::exchange(o.fd_, -1)),
+      failed_(o.failed_) {}
 
 CellStore& CellStore::operator=(CellStore&& o) noexcept {
   if (this != &o) {
@@ -44,6 +47,7 @@ CellStore& CellStore::operator=(CellStore&& o) noexcept {
     mem_ = std::move(o.mem_);
     disk_rows_ = std::exchange(o.disk_rows_, 0);
     fd_ = std::exchange(o.fd_, -1);
+    failed_ = o.failed_;
   }
   return *this;
 }
@@ -58,6 +62,7 @@ void CellStore::close_file() {
 
 void CellStore::reset(std::size_t row_cells) {
   close_file();
+  failed_ = false;
   mem_.clear();
   mem_.shrink_to_fit();
   row_cells_ = row_cells;
@@ -66,9 +71,10 @@ void CellStore::reset(std::size_t row_cells) {
 // The memory rows are one allocation of the budget's size, reserved up front
 // (pages count only once written), so it never doubles on the way to the budget.
 void CellStore::append(const TrajectoryMetrics* rows, std::size_t n_rows) {
+  check_usable();
   if (row_cells_ == 0) return;
   const std::size_t budget_rows = std::max<std::size_t>(1, budget_bytes_ / (row_cells_ * sizeof(TrajectoryMetrics)));
-  if (mem_.capacity() == 0 && budget_rows < std::size_t{1} << 40) mem_.reserve(budget_rows * row_cells_);
+  if (mem_.capacity() == 0 && budget_bytes_ <= kReserveAtMost) mem_.reserve(budget_rows * row_cells_);
   while (n_rows > 0) {
     const std::size_t held = mem_.size() / row_cells_;
     if (held >= budget_rows) {
@@ -90,7 +96,10 @@ void CellStore::spill() {
     if (fd_ < 0) {  // a file system without O_TMPFILE
       std::string name = spill_dir_ + "/trajrobust-reducer-XXXXXX";
       fd_ = ::mkostemp(name.data(), O_CLOEXEC);
-      if (fd_ < 0) throw Error(spill_error(spill_dir_, "cannot create it"));
+      if (fd_ < 0) {
+        failed_ = true;
+        throw Error(spill_error(spill_dir_, "cannot create it", errno));
+      }
       ::unlink(name.c_str());
     }
   }
@@ -100,7 +109,11 @@ void CellStore::spill() {
   while (left > 0) {
     const ssize_t n = ::pwrite(fd_, p, left, at);
     if (n < 0 && errno == EINTR) continue;
-    if (n <= 0) throw Error(spill_error(spill_dir_, "cannot write it"));
+    if (n <= 0) {
+      const int err = n < 0 ? errno : 0;
+      failed_ = true;  // the rows in memory and on disk no longer make the whole
+      throw Error(spill_error(spill_dir_, "cannot write it", err));
+    }
     p += n;
     at += n;
     left -= static_cast<std::size_t>(n);
@@ -115,7 +128,7 @@ void read_exactly(int fd, char* p, std::size_t size, off_t at, const std::string
   while (size > 0) {
     const ssize_t n = ::pread(fd, p, size, at);
     if (n < 0 && errno == EINTR) continue;
-    if (n <= 0) throw Error(spill_error(dir, "cannot read it back"));
+    if (n <= 0) throw Error(spill_error(dir, "cannot read it back", n < 0 ? errno : 0));
     p += n;
     at += n;
     size -= static_cast<std::size_t>(n);
@@ -124,7 +137,12 @@ void read_exactly(int fd, char* p, std::size_t size, off_t at, const std::string
 
 }  // namespace
 
+void CellStore::check_usable() const {
+  if (failed_) throw Error("the reducer's spill file in " + spill_dir_ + ": an earlier write failed, so its cells are incomplete");
+}
+
 void CellStore::scan(const std::function<void(std::size_t, const TrajectoryMetrics*, std::size_t)>& fn) const {
+  check_usable();
   const std::size_t row_bytes = row_cells_ * sizeof(TrajectoryMetrics);
   if (row_bytes == 0) return;
   if (disk_rows_ > 0) {
@@ -140,6 +158,7 @@ void CellStore::scan(const std::function<void(std::size_t, const TrajectoryMetri
 }
 
 void CellStore::read_row(std::size_t row, TrajectoryMetrics* out) const {
+  check_usable();
   if (row >= disk_rows_) {
     std::copy_n(mem_.begin() + static_cast<std::ptrdiff_t>((row - disk_rows_) * row_cells_), row_cells_, out);
     return;

@@ -28,6 +28,8 @@ class CellStore {
   std::size_t rows() const { return disk_rows_ + mem_.size() / (row_cells_ ? row_cells_ : 1); }
   bool spilled() const { return fd_ >= 0; }
 
+  // Throws Error naming the spill directory when the file cannot take the rows;
+  // the store is then unusable (every later call throws), never silently short.
   void append(const TrajectoryMetrics* rows, std::size_t n_rows);
   // Every row in order, handed to `fn(first_row, cells, n_rows)` a block at a time.
   void scan(const std::function<void(std::size_t, const TrajectoryMetrics*, std::size_t)>& fn) const;
@@ -39,12 +41,14 @@ class CellStore {
  private:
   void spill();
   void close_file();
+  void check_usable() const;  // throws after a failed spill
 
   std::size_t row_cells_, budget_bytes_;
   std::string spill_dir_;
   std::vector<TrajectoryMetrics> mem_;  // the rows after disk_rows_
   std::size_t disk_rows_ = 0;
   int fd_ = -1;
+  bool failed_ = false;  // a spill failed: every later use throws
 };
 
 }  // namespace trajrobust

@@ -213,6 +213,7 @@ void Reducer::merge(const Reducer& other) {
   if (names(models_) != names(other.models_) || names(perts_) != names(other.perts_) ||
       options_.bin_width != other.options_.bin_width)
     throw Error("cannot merge reductions of different models, perturbations or histogram bins");
+  if (&other == this) throw Error("internal: a reduction merged into itself");
   for (const Key& k : other.keys_) keys_.push_back({intern(other.scenario(k)), k.agent_id, k.type, k.trajectory_type});
   other.cells_->scan([&](std::size_t, const TrajectoryMetrics* rows, std::size_t n) { cells_->append(rows, n); });
 }

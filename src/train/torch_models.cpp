@@ -69,15 +69,19 @@ MotionCnnNetImpl::MotionCnnNetImpl(const MotionCnnConfig& c) : config(c) {
   head = register_module("head", nn::Linear(in, c.head_outputs()));
 }
 
-// Each target's rows are its own raster's, so they are built on the cores in
-// parallel (training's main thread did this alone while libtorch waited) and
-// are the same bytes on any thread.
+// Each target's rows are its own raster's, so they are the same bytes on any
+// thread. Where the scenes' road indices are shared (training owns a cache for
+// the run) they are built on the cores in parallel: training's main thread did
+// this alone while libtorch waited. Without one (the torch backend inside a
+// sweep, whose batches already run in parallel) each worker would rebuild a
+// scene's index in its own per-thread cache, so the rows stay on this thread.
 torch::Tensor MotionCnnNetImpl::patches(const ModelInput& in) const {
   const int n = in.batch->size(), k = config.stem_kernel, side = raster::kSize / k;
   auto out = torch::empty({n, raster::kChannels * k * k, side, side});
   float* rows = out.data_ptr<float>();
   const std::size_t per = static_cast<std::size_t>(raster::kChannels) * k * k * side * side;
-  tbb::parallel_for(tbb::blocked_range<int>(0, n), [&](const tbb::blocked_range<int>& range) {
+  const std::size_t grain = in.roads ? 1 : static_cast<std::size_t>(std::max(n, 1));
+  tbb::parallel_for(tbb::blocked_range<int>(0, n, grain), [&](const tbb::blocked_range<int>& range) {
     std::vector<float> r(raster::kFloats);
     SceneContext ctx;
     for (int s = range.begin(); s < range.end(); ++s) {
