@@ -367,7 +367,9 @@ TEST(Int8Digits, OneDigitPointsAreRecordedLoadedAndSearched) {
   EXPECT_EQ(quant::read_range(two, point).digits, 2);
   EXPECT_NE(quant::read_range(one, point).scale, quant::read_range(two, point).scale);  // the one-digit method's range
   for (const auto& q : quant::plan_of(one, "one"))
-    if (!q.point.empty() && q.point != point) EXPECT_EQ(quant::read_range(one, q.point).digits, 2) << q.point;
+    if (!q.point.empty() && q.point != point) {
+      EXPECT_EQ(quant::read_range(one, q.point).digits, 2) << q.point;
+    }
   {  // The engine reads the point in one digit: close to, not equal to, the two-digit file's predictions.
     BatchReader reader(list_shards({dir.file("val")}), 16);
     AgentBatch batch(16);
@@ -428,7 +430,9 @@ TEST(Int8Digits, OneDigitPointsAreRecordedLoadedAndSearched) {
     ASSERT_GE(r.trials.size(), 30u);
     std::vector<std::string> kept;
     for (std::size_t i = 0; i < r.trials.size(); ++i) {
-      if (i > 0) EXPECT_GE(r.trials[i - 1].macs, r.trials[i].macs);
+      if (i > 0) {
+        EXPECT_GE(r.trials[i - 1].macs, r.trials[i].macs);
+      }
       if (r.trials[i].one_digit) {
         EXPECT_LE(r.trials[i].error, budget);
         kept.push_back(r.trials[i].point);
@@ -440,7 +444,9 @@ TEST(Int8Digits, OneDigitPointsAreRecordedLoadedAndSearched) {
     EXPECT_EQ(kept, r.one_digit);
     for (const auto& p : kept) EXPECT_EQ(quant::read_range(file, p).digits, 1) << p;
     EXPECT_EQ(meta(file)["calibration"]["digit_search"]["trials"].size(), r.trials.size());
-    if (budget > 0.01) EXPECT_FALSE(kept.empty()) << "a 5% budget kept every point at two digits";
+    if (budget > 0.01) {
+      EXPECT_FALSE(kept.empty()) << "a 5% budget kept every point at two digits";
+    }
   }
 }
 

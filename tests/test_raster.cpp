@@ -229,11 +229,12 @@ TEST_F(Raster, ACanvasReusedAcrossTargetsHoldsTheFreshRasterAndBoundsIt) {
           tight += (r.c1 - r.c0) * (r.r1 - r.r0) < raster::kSize * raster::kSize;
           for (int row = 0; row < raster::kSize; ++row)
             for (int col = 0; col < raster::kSize; ++col)
-              if (row < r.r0 || row >= r.r1 || col < r.c0 || col >= r.c1)
+              if (row < r.r0 || row >= r.r1 || col < r.c0 || col >= r.c1) {
                 ASSERT_EQ(canvas.data[static_cast<std::size_t>(ch) * raster::kPixels + static_cast<std::size_t>(row) * raster::kSize +
                                       static_cast<std::size_t>(col)],
                           0.f)
                     << "channel " << ch << " pixel " << row << "," << col << " outside what was reported";
+              }
         }
         ++checked;
       }

@@ -117,6 +117,11 @@ class Reducer {
   Order canonical_order() const;
   // Cell (model, pert) of every trajectory, in canonical order.
   std::vector<TrajectoryMetrics> column(std::size_t model, std::size_t pert, const Order& order) const;
+  // fn(model, pert, original, perturbed) for every pair, model-major, both
+  // columns in canonical order (for the original itself, perturbed is original).
+  using PairFn = std::function<void(std::size_t, std::size_t, const std::vector<TrajectoryMetrics>&,
+                                    const std::vector<TrajectoryMetrics>&)>;
+  void for_each_pair(const Order& order, const PairFn& fn) const;
   void write_per_trajectory_csv(const Order& order, const std::function<void(const std::string&)>& sink) const;
 
   std::vector<ReducerColumn> models_, perts_;

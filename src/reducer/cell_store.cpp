@@ -19,9 +19,11 @@ static_assert(std::is_trivially_copyable_v<TrajectoryMetrics>);
 constexpr std::size_t kScanBytes = 1 << 20;  // a scan's read block
 constexpr std::size_t kReserveAtMost = std::size_t{64} << 20;  // larger budgets grow as needed
 
-// `err`: the errno of the failed call, or 0 when it moved no bytes.
-std::string spill_error(const std::string& dir, const char* what, int err) {
-  return "the reducer's spill file in " + dir + ": " + what + ": " + (err ? std::strerror(err) : "no bytes moved");
+// `err`: the errno of the failed call, 0 when it moved no bytes, -1 for no call.
+std::string spill_error(const std::string& dir, const char* what, int err = -1) {
+  const std::string head = "the reducer's spill file in " + dir + ": " + what;
+  if (err < 0) return head;
+  return head + ": " + (err ? std::strerror(err) : "no bytes moved");
 }
 
 }  // namespace
@@ -29,43 +31,8 @@ std::string spill_error(const std::string& dir, const char* what, int err) {
 CellStore::CellStore(std::size_t row_cells, std::size_t budget_bytes, std::string spill_dir)
     : row_cells_(row_cells), budget_bytes_(budget_bytes), spill_dir_(std::move(spill_dir)) {}
 
-CellStore::CellStore(CellStore&& o) noexcept
-    : row_cells_(o.row_cells_),
-      budget_bytes_(o.budget_bytes_),
-      spill_dir_(std::move(o.spill_dir_)),
-      mem_(std::move(o.mem_)),
-      disk_rows_(std::exchange(o.disk_rows_, 0)),
-      fd_(std::exchange(o.fd_, -1)),
-      failed_(o.failed_) {}
-
-CellStore& CellStore::operator=(CellStore&& o) noexcept {
-  if (this != &o) {
-    close_file();
-    row_cells_ = o.row_cells_;
-    budget_bytes_ = o.budget_bytes_;
-    spill_dir_ = std::move(o.spill_dir_);
-    mem_ = std::move(o.mem_);
-    disk_rows_ = std::exchange(o.disk_rows_, 0);
-    fd_ = std::exchange(o.fd_, -1);
-    failed_ = o.failed_;
-  }
-  return *this;
-}
-
-CellStore::~CellStore() { close_file(); }
-
-void CellStore::close_file() {
+CellStore::~CellStore() {
   if (fd_ >= 0) ::close(fd_);
-  fd_ = -1;
-  disk_rows_ = 0;
-}
-
-void CellStore::reset(std::size_t row_cells) {
-  close_file();
-  failed_ = false;
-  mem_.clear();
-  mem_.shrink_to_fit();
-  row_cells_ = row_cells;
 }
 
 // The memory rows are one allocation of the budget's size, reserved up front
@@ -138,7 +105,7 @@ void read_exactly(int fd, char* p, std::size_t size, off_t at, const std::string
 }  // namespace
 
 void CellStore::check_usable() const {
-  if (failed_) throw Error("the reducer's spill file in " + spill_dir_ + ": an earlier write failed, so its cells are incomplete");
+  if (failed_) throw Error(spill_error(spill_dir_, "an earlier write failed, so its cells are incomplete"));
 }
 
 void CellStore::scan(const std::function<void(std::size_t, const TrajectoryMetrics*, std::size_t)>& fn) const {

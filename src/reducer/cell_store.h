@@ -18,14 +18,11 @@ class CellStore {
  public:
   // `budget_bytes`: cells held in memory before they go to a file in `spill_dir`.
   CellStore(std::size_t row_cells, std::size_t budget_bytes, std::string spill_dir);
-  CellStore(CellStore&& o) noexcept;
-  CellStore& operator=(CellStore&& o) noexcept;
   CellStore(const CellStore&) = delete;
   CellStore& operator=(const CellStore&) = delete;
   ~CellStore();
 
   std::size_t row_cells() const { return row_cells_; }
-  std::size_t rows() const { return disk_rows_ + mem_.size() / (row_cells_ ? row_cells_ : 1); }
   bool spilled() const { return fd_ >= 0; }
 
   // Throws Error naming the spill directory when the file cannot take the rows;
@@ -35,12 +32,9 @@ class CellStore {
   void scan(const std::function<void(std::size_t, const TrajectoryMetrics*, std::size_t)>& fn) const;
   // Row `row`'s cells into out[0, row_cells).
   void read_row(std::size_t row, TrajectoryMetrics* out) const;
-  // Empties the store for rows of another width (its file, if any, goes).
-  void reset(std::size_t row_cells);
 
  private:
   void spill();
-  void close_file();
   void check_usable() const;  // throws after a failed spill
 
   std::size_t row_cells_, budget_bytes_;

@@ -382,6 +382,19 @@ std::vector<TrajectoryMetrics> Reducer::column(std::size_t model, std::size_t pe
   return col;
 }
 
+void Reducer::for_each_pair(const Order& order, const PairFn& fn) const {
+  for (std::size_t mi = 0; mi < models_.size(); ++mi) {
+    const auto original = column(mi, 0, order);
+    for (std::size_t pi = 0; pi < perts_.size(); ++pi) {
+      if (pi == 0) {
+        fn(mi, pi, original, original);
+        continue;
+      }
+      fn(mi, pi, original, column(mi, pi, order));
+    }
+  }
+}
+
 void Reducer::write_per_trajectory_csv(const std::function<void(const std::string&)>& sink) const {
   write_per_trajectory_csv(canonical_order(), sink);
 }
@@ -392,33 +405,29 @@ void Reducer::write_per_trajectory_csv(const Order& order, const std::function<v
   constexpr std::size_t kChunk = 1 << 18;
   std::string csv = csv_row(per_trajectory_columns());
   std::vector<std::string> fields;
-  for (std::size_t mi = 0; mi < models_.size(); ++mi) {
-    const auto original = column(mi, 0, order);
-    for (std::size_t pi = 0; pi < perts_.size(); ++pi) {
-      const auto perturbed = pi == 0 ? std::vector<TrajectoryMetrics>() : column(mi, pi, order);
-      for (std::size_t k = 0; k < order.order.size(); ++k) {
-        const std::size_t t = order.order[k];
-        const auto& p = pi == 0 ? original[k] : perturbed[k];
-        const auto& o = original[k];
-        const bool scored = p.scored && o.scored;
-        const auto when_scored = [scored](std::string v) { return scored ? v : std::string(); };
-        fields = {models_[mi].name, perts_[pi].name, scenario(keys_[t]), std::to_string(keys_[t].agent_id),
-                  std::string(agent_type_name(static_cast<AgentType>(keys_[t].type))), scored ? "1" : "0",
-                  when_scored(fmt(p.min_ade)), when_scored(fmt(o.min_ade)),
-                  when_scored(fmt(static_cast<double>(p.min_ade) - static_cast<double>(o.min_ade))),
-                  when_scored(fmt(p.min_fde.back()))};
-        for (float f : p.min_fde) fields.push_back(when_scored(fmt(f)));
-        for (int8_t m : p.miss) fields.push_back(scored && m >= 0 ? std::to_string(m) : "");
-        fields.push_back(std::to_string(static_cast<int>(p.valid_future)));
-        fields.emplace_back(trajectory_type_name(keys_[t].trajectory_type));
-        csv += csv_row(fields);
-        if (csv.size() >= kChunk) {
-          sink(csv);
-          csv.clear();
-        }
+  for_each_pair(order, [&](std::size_t mi, std::size_t pi, const auto& original, const auto& perturbed) {
+    for (std::size_t k = 0; k < order.order.size(); ++k) {
+      const std::size_t t = order.order[k];
+      const auto& p = perturbed[k];
+      const auto& o = original[k];
+      const bool scored = p.scored && o.scored;
+      const auto when_scored = [scored](std::string v) { return scored ? v : std::string(); };
+      fields = {models_[mi].name, perts_[pi].name, scenario(keys_[t]), std::to_string(keys_[t].agent_id),
+                std::string(agent_type_name(static_cast<AgentType>(keys_[t].type))), scored ? "1" : "0",
+                when_scored(fmt(p.min_ade)), when_scored(fmt(o.min_ade)),
+                when_scored(fmt(static_cast<double>(p.min_ade) - static_cast<double>(o.min_ade))),
+                when_scored(fmt(p.min_fde.back()))};
+      for (float f : p.min_fde) fields.push_back(when_scored(fmt(f)));
+      for (int8_t m : p.miss) fields.push_back(scored && m >= 0 ? std::to_string(m) : "");
+      fields.push_back(std::to_string(static_cast<int>(p.valid_future)));
+      fields.emplace_back(trajectory_type_name(keys_[t].trajectory_type));
+      csv += csv_row(fields);
+      if (csv.size() >= kChunk) {
+        sink(csv);
+        csv.clear();
       }
     }
-  }
+  });
   if (!csv.empty()) sink(csv);
 }
 
@@ -435,125 +444,121 @@ RunOutputs Reducer::render(const std::string& config_json, bool with_per_traject
   // table.md cells: [model][pert] = (minADE, delta, pct) or a dash.
   std::vector<std::vector<nlohmann::ordered_json>> table(models_.size(), std::vector<nlohmann::ordered_json>(perts_.size()));
 
-  for (std::size_t mi = 0; mi < models_.size(); ++mi) {
-    const auto original = column(mi, 0, order);
-    for (std::size_t pi = 0; pi < perts_.size(); ++pi) {
-      const auto perturbed = pi == 0 ? std::vector<TrajectoryMetrics>() : column(mi, pi, order);
-      // Trajectories scored both on original and on perturbed input, in canonical order.
+  for_each_pair(order, [&](std::size_t mi, std::size_t pi, const auto& original, const auto& perturbed) {
+    // Trajectories scored both on original and on perturbed input, in canonical order.
+    double sum = 0, sum_orig = 0;
+    std::vector<double> deltas;
+    std::size_t excluded = 0;
+    struct TypeAcc {
+      std::size_t n = 0;
       double sum = 0, sum_orig = 0;
-      std::vector<double> deltas;
-      std::size_t excluded = 0;
-      struct TypeAcc {
-        std::size_t n = 0;
-        double sum = 0, sum_orig = 0;
-      };
-      std::array<TypeAcc, kAgentTypeCount> by_type{};
-      struct HorizonAcc {
-        std::size_t n = 0, n_orig = 0, miss = 0, miss_orig = 0;
-        double fde = 0, fde_orig = 0;
-      };
-      std::array<HorizonAcc, kHorizons.size()> by_h{};
-      std::array<TypeAcc, kTrajectoryTypeCount + 1> by_tt{};  // the last: unclassified
-      WaymoAccumulator waymo;
-      for (std::size_t k = 0; k < order.order.size(); ++k) {
-        const std::size_t t = order.order[k];
-        const auto& p = pi == 0 ? original[k] : perturbed[k];
-        const auto& o = original[k];
-        if (!p.scored || !o.scored) {
-          ++excluded;
-          continue;
-        }
-        sum += p.min_ade;
-        sum_orig += o.min_ade;
-        const double d = static_cast<double>(p.min_ade) - static_cast<double>(o.min_ade);
-        deltas.push_back(d);
-        auto& ta = by_type[keys_[t].type < kAgentTypeCount ? keys_[t].type : 0];
-        ++ta.n;
-        ta.sum += p.min_ade;
-        ta.sum_orig += o.min_ade;
-        auto& tt = by_tt[std::min<std::size_t>(keys_[t].trajectory_type, kTrajectoryTypeCount)];
-        ++tt.n;
-        tt.sum += p.min_ade;
-        tt.sum_orig += o.min_ade;
-        waymo.add(keys_[t].type, keys_[t].trajectory_type, p);
-        for (std::size_t h = 0; h < kHorizons.size(); ++h) {
-          if (p.miss[h] >= 0) {
-            ++by_h[h].n;
-            by_h[h].fde += p.min_fde[h];
-            by_h[h].miss += static_cast<std::size_t>(p.miss[h]);
-          }
-          if (o.miss[h] >= 0) {
-            ++by_h[h].n_orig;
-            by_h[h].fde_orig += o.min_fde[h];
-            by_h[h].miss_orig += static_cast<std::size_t>(o.miss[h]);
-          }
-        }
+    };
+    std::array<TypeAcc, kAgentTypeCount> by_type{};
+    struct HorizonAcc {
+      std::size_t n = 0, n_orig = 0, miss = 0, miss_orig = 0;
+      double fde = 0, fde_orig = 0;
+    };
+    std::array<HorizonAcc, kHorizons.size()> by_h{};
+    std::array<TypeAcc, kTrajectoryTypeCount + 1> by_tt{};  // the last: unclassified
+    WaymoAccumulator waymo;
+    for (std::size_t k = 0; k < order.order.size(); ++k) {
+      const std::size_t t = order.order[k];
+      const auto& p = perturbed[k];
+      const auto& o = original[k];
+      if (!p.scored || !o.scored) {
+        ++excluded;
+        continue;
       }
-      const std::size_t n = deltas.size();
-      const double mean = n ? sum / n : std::nan(""), mean_orig = n ? sum_orig / n : std::nan("");
-      const double delta = mean - mean_orig;
-      const double pct = mean_orig > 0 ? 100.0 * delta / mean_orig : std::nan("");
-      const DeltaStats ds = delta_stats(deltas, options_);
-      const std::size_t underflow = ds.underflow, overflow = ds.overflow;
-      const auto& counts = ds.counts;
-
-      nlohmann::ordered_json r;
-      r["model"] = models_[mi].name;
-      r["perturbation"] = perts_[pi].name;
-      r["count"] = n;
-      r["excluded"] = excluded;
-      r["min_ade"] = number(mean);
-      r["min_ade_original"] = number(mean_orig);
-      r["delta"] = number(delta);
-      r["pct_delta"] = number(pct);
-      r["median_delta"] = number(ds.median);
-      r["p25_delta"] = number(ds.p25);
-      r["p75_delta"] = number(ds.p75);
-      r["share_improved"] = number(ds.share_improved);
-      r["model_uses_perturbed_input"] = (models_[mi].bits & perts_[pi].bits) != 0;
-      nlohmann::ordered_json types;
-      for (AgentType at_ : kReportedTypes) {
-        const auto& ta = by_type[static_cast<int>(at_)];
-        const double m = ta.n ? ta.sum / ta.n : std::nan(""), mo = ta.n ? ta.sum_orig / ta.n : std::nan("");
-        types[std::string(agent_type_name(at_))] = {{"count", ta.n},
-                                                    {"min_ade", number(m)},
-                                                    {"min_ade_original", number(mo)},
-                                                    {"delta", number(m - mo)},
-                                                    {"pct_delta", number(mo > 0 ? 100.0 * (m - mo) / mo : std::nan(""))}};
-      }
-      r["by_type"] = types;
-      nlohmann::ordered_json ttypes;
-      for (std::size_t i = 0; i <= kTrajectoryTypeCount; ++i) {
-        const auto& ta = by_tt[i];
-        const double m = ta.n ? ta.sum / ta.n : std::nan(""), mo = ta.n ? ta.sum_orig / ta.n : std::nan("");
-        ttypes[std::string(trajectory_type_name(i < kTrajectoryTypeCount ? static_cast<uint8_t>(i) : kUnclassified))] = {
-            {"count", ta.n},
-            {"min_ade", number(m)},
-            {"min_ade_original", number(mo)},
-            {"delta", number(m - mo)},
-            {"pct_delta", number(mo > 0 ? 100.0 * (m - mo) / mo : std::nan(""))}};
-      }
-      r["by_trajectory_type"] = ttypes;
-      nlohmann::ordered_json horizons;
+      sum += p.min_ade;
+      sum_orig += o.min_ade;
+      const double d = static_cast<double>(p.min_ade) - static_cast<double>(o.min_ade);
+      deltas.push_back(d);
+      auto& ta = by_type[keys_[t].type < kAgentTypeCount ? keys_[t].type : 0];
+      ++ta.n;
+      ta.sum += p.min_ade;
+      ta.sum_orig += o.min_ade;
+      auto& tt = by_tt[std::min<std::size_t>(keys_[t].trajectory_type, kTrajectoryTypeCount)];
+      ++tt.n;
+      tt.sum += p.min_ade;
+      tt.sum_orig += o.min_ade;
+      waymo.add(keys_[t].type, keys_[t].trajectory_type, p);
       for (std::size_t h = 0; h < kHorizons.size(); ++h) {
-        const auto& a = by_h[h];
-        horizons[kHorizons[h].label] = {
-            {"count", a.n},
-            {"min_fde", number(a.n ? a.fde / a.n : std::nan(""))},
-            {"min_fde_original", number(a.n_orig ? a.fde_orig / a.n_orig : std::nan(""))},
-            {"miss_rate", number(a.n ? static_cast<double>(a.miss) / a.n : std::nan(""))},
-            {"miss_rate_original", number(a.n_orig ? static_cast<double>(a.miss_orig) / a.n_orig : std::nan(""))}};
+        if (p.miss[h] >= 0) {
+          ++by_h[h].n;
+          by_h[h].fde += p.min_fde[h];
+          by_h[h].miss += static_cast<std::size_t>(p.miss[h]);
+        }
+        if (o.miss[h] >= 0) {
+          ++by_h[h].n_orig;
+          by_h[h].fde_orig += o.min_fde[h];
+          by_h[h].miss_orig += static_cast<std::size_t>(o.miss[h]);
+        }
       }
-      r["by_horizon"] = horizons;
-      r["waymo"] = waymo_json(waymo);
-      r["histogram"] = {{"bin_lo", options_.hist_lo}, {"bin_width", options_.bin_width}, {"underflow", underflow},
-                        {"overflow", overflow}, {"counts", counts}};
-      results.push_back(r);
-      table[mi][pi] = r;
-
-      hist << histogram_csv_rows({models_[mi].name, perts_[pi].name}, options_, underflow, counts, overflow);
     }
-  }
+    const std::size_t n = deltas.size();
+    const double mean = n ? sum / n : std::nan(""), mean_orig = n ? sum_orig / n : std::nan("");
+    const double delta = mean - mean_orig;
+    const double pct = mean_orig > 0 ? 100.0 * delta / mean_orig : std::nan("");
+    const DeltaStats ds = delta_stats(deltas, options_);
+    const std::size_t underflow = ds.underflow, overflow = ds.overflow;
+    const auto& counts = ds.counts;
+
+    nlohmann::ordered_json r;
+    r["model"] = models_[mi].name;
+    r["perturbation"] = perts_[pi].name;
+    r["count"] = n;
+    r["excluded"] = excluded;
+    r["min_ade"] = number(mean);
+    r["min_ade_original"] = number(mean_orig);
+    r["delta"] = number(delta);
+    r["pct_delta"] = number(pct);
+    r["median_delta"] = number(ds.median);
+    r["p25_delta"] = number(ds.p25);
+    r["p75_delta"] = number(ds.p75);
+    r["share_improved"] = number(ds.share_improved);
+    r["model_uses_perturbed_input"] = (models_[mi].bits & perts_[pi].bits) != 0;
+    nlohmann::ordered_json types;
+    for (AgentType at_ : kReportedTypes) {
+      const auto& ta = by_type[static_cast<int>(at_)];
+      const double m = ta.n ? ta.sum / ta.n : std::nan(""), mo = ta.n ? ta.sum_orig / ta.n : std::nan("");
+      types[std::string(agent_type_name(at_))] = {{"count", ta.n},
+                                                  {"min_ade", number(m)},
+                                                  {"min_ade_original", number(mo)},
+                                                  {"delta", number(m - mo)},
+                                                  {"pct_delta", number(mo > 0 ? 100.0 * (m - mo) / mo : std::nan(""))}};
+    }
+    r["by_type"] = types;
+    nlohmann::ordered_json ttypes;
+    for (std::size_t i = 0; i <= kTrajectoryTypeCount; ++i) {
+      const auto& ta = by_tt[i];
+      const double m = ta.n ? ta.sum / ta.n : std::nan(""), mo = ta.n ? ta.sum_orig / ta.n : std::nan("");
+      ttypes[std::string(trajectory_type_name(i < kTrajectoryTypeCount ? static_cast<uint8_t>(i) : kUnclassified))] = {
+          {"count", ta.n},
+          {"min_ade", number(m)},
+          {"min_ade_original", number(mo)},
+          {"delta", number(m - mo)},
+          {"pct_delta", number(mo > 0 ? 100.0 * (m - mo) / mo : std::nan(""))}};
+    }
+    r["by_trajectory_type"] = ttypes;
+    nlohmann::ordered_json horizons;
+    for (std::size_t h = 0; h < kHorizons.size(); ++h) {
+      const auto& a = by_h[h];
+      horizons[kHorizons[h].label] = {
+          {"count", a.n},
+          {"min_fde", number(a.n ? a.fde / a.n : std::nan(""))},
+          {"min_fde_original", number(a.n_orig ? a.fde_orig / a.n_orig : std::nan(""))},
+          {"miss_rate", number(a.n ? static_cast<double>(a.miss) / a.n : std::nan(""))},
+          {"miss_rate_original", number(a.n_orig ? static_cast<double>(a.miss_orig) / a.n_orig : std::nan(""))}};
+    }
+    r["by_horizon"] = horizons;
+    r["waymo"] = waymo_json(waymo);
+    r["histogram"] = {{"bin_lo", options_.hist_lo}, {"bin_width", options_.bin_width}, {"underflow", underflow},
+                      {"overflow", overflow}, {"counts", counts}};
+    results.push_back(r);
+    table[mi][pi] = r;
+
+    hist << histogram_csv_rows({models_[mi].name, perts_[pi].name}, options_, underflow, counts, overflow);
+  });
   summary["results"] = results;
   out.summary_json = summary.dump(2) + "\n";
   out.histograms_csv = hist.str();
