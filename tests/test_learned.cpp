@@ -129,37 +129,113 @@ TEST_F(Learned, MotionCnnEngineEqualsTorch) {
     expect_engine_matches_torch("motioncnn", w, p);
 }
 
-// Training's MotionCNN input is built on the cores in parallel: each target's
-// rows must be its own raster's, laid out as one thread lays them out.
-TEST_F(Learned, MotionCnnPatchesBuiltInParallelAreEachTargetsRaster) {
+// Training's MotionCNN input is built on the cores in parallel, channels-last:
+// each target's image must be its own raster, pixel for pixel, as one thread
+// draws it.
+TEST_F(Learned, MotionCnnImagesBuiltInParallelAreEachTargetsRaster) {
   torchm::MotionCnnNet net(MotionCnnConfig::from_json(architecture("motioncnn")));
-  const int k = net->config.stem_kernel;
   BatchReader reader(list_shards({dir_->file("val")}), 64);
   AgentBatch batch(64);
   ASSERT_TRUE(reader.next(batch));
-  RoadSceneCache roads(16);  // as training shares one: the rows are built in parallel
+  RoadSceneCache roads(16);  // as training shares one: the images are built in parallel
   for (const char* p : {"original", "observation_dropout:p=0.5"}) {
     ModelInput in(64);
     in.roads = &roads;
     build_model_input(batch, parse_perturbation(p), 0, in);
-    const torch::Tensor got = net->patches(in).contiguous();
-    ASSERT_EQ(got.size(0), batch.size());
-    const std::size_t per = static_cast<std::size_t>(got.numel() / got.size(0));
-    std::vector<float> r(raster::kFloats), want(per);
+    const torch::Tensor images = net->images(in);
+    ASSERT_EQ(images.size(0), batch.size());
+    ASSERT_TRUE(images.is_contiguous(torch::MemoryFormat::ChannelsLast));
+    const torch::Tensor planar = images.contiguous();  // [B][25][224][224], as the rasterizer writes
+    std::vector<float> want(raster::kFloats);
     SceneContext ctx;
     int observed = 0;
     for (int s = 0; s < batch.size(); ++s) {
       std::fill(want.begin(), want.end(), 0.f);
       if (in.observed(s)) {
         ++observed;
-        rasterize(in, s, net->config.raster, ctx, r.data());
-        raster::space_to_depth(r.data(), want.data(), k);
+        rasterize(in, s, net->config.raster, ctx, want.data());
       }
-      EXPECT_EQ(std::memcmp(got.data_ptr<float>() + static_cast<std::size_t>(s) * per, want.data(), per * sizeof(float)), 0)
+      EXPECT_EQ(std::memcmp(planar.data_ptr<float>() + static_cast<std::size_t>(s) * raster::kFloats, want.data(),
+                            raster::kFloats * sizeof(float)),
+                0)
           << p << ": target " << s;
     }
     EXPECT_GT(observed, 1) << p;
   }
+}
+
+// A shipped-architecture LSTM at its random initialisation, with random inputs
+// and targets for n agents.
+struct RandomLstmCase {
+  RandomLstmCase(uint64_t seed, int64_t n)
+      : net((torch::manual_seed(seed), LstmConfig::from_json(architecture("lstm")))),
+        features(torch::randn({n, kHistorySteps, net->config.num_features()})),
+        start(torch::randn({n, 2})),
+        target(torch::randn({n, kFutureSteps, 2})) {}
+  torchm::LstmNet net;
+  torch::Tensor features, start, target;
+};
+
+// Equal up to float rounding of another summation order: relative to the largest entry.
+bool close_to_largest(const torch::Tensor& got, const torch::Tensor& want) {
+  return (got - want).abs().max().item<double>() <= 1e-5 * want.abs().max().item<double>() + 1e-7;
+}
+
+// The LSTM's decoder with its hand-written backward through time is libtorch's
+// own LSTM stepped 80 times, forward and backward (to float rounding).
+TEST_F(Learned, LstmDecoderIsLibtorchsLstmSteppedForwardAndBackward) {
+  RandomLstmCase c(5, 16);
+  auto& net = c.net;
+  const auto &features = c.features, &start = c.start, &target = c.target;
+  const std::vector<torch::Tensor> params = net->parameters();
+  const auto run = [&](const std::function<torch::Tensor()>& f, torch::Tensor& pos) {
+    for (auto& p : params) p.mutable_grad() = torch::Tensor();
+    pos = f();
+    (pos - target).pow(2).sum().backward();
+    std::vector<torch::Tensor> g;
+    for (const auto& p : params) g.push_back(p.grad().clone());
+    return g;
+  };
+  torch::Tensor want_pos, got_pos;
+  const auto want = run([&] { return net->forward_stepped(features, start); }, want_pos),
+             got = run([&] { return net->forward(features, start); }, got_pos);
+  EXPECT_TRUE(close_to_largest(got_pos, want_pos));
+  ASSERT_EQ(got.size(), want.size());
+  const auto names = net->named_parameters().keys();
+  for (std::size_t i = 0; i < got.size(); ++i) EXPECT_TRUE(close_to_largest(got[i], want[i])) << names[i];
+}
+
+// A data-parallel step: the gradients of slices run on threads at once, summed
+// in slice order, are the whole minibatch's to float rounding, and the same
+// bytes on every run.
+TEST_F(Learned, SlicedBackwardIsTheWholeBatchsGradientEveryRunAlike) {
+  const int64_t n = 32;
+  RandomLstmCase c(3, n);
+  auto& net = c.net;
+  const auto &features = c.features, &start = c.start, &target = c.target;
+  const auto loss = [&](int64_t b0, int64_t len) {
+    const auto pos = net->forward(features.narrow(0, b0, len), start.narrow(0, b0, len));
+    return (pos - target.narrow(0, b0, len)).pow(2).sum() / static_cast<double>(n);
+  };
+  const std::vector<torch::Tensor> params = net->parameters();
+  const auto step = [&](int parts, double& value) {
+    for (auto& p : params) p.mutable_grad() = torch::Tensor();
+    value = torchm::sliced_backward(params, n, parts, loss);
+    std::vector<torch::Tensor> g;
+    for (const auto& p : params) g.push_back(p.grad().clone());
+    return g;
+  };
+  double whole_loss = 0, loss2 = 0, loss2_again = 0, loss3 = 0;
+  const auto whole = step(1, whole_loss), two = step(2, loss2), again = step(2, loss2_again), three = step(3, loss3);
+  ASSERT_EQ(whole.size(), params.size());
+  for (std::size_t i = 0; i < params.size(); ++i) {
+    EXPECT_TRUE(close_to_largest(two[i], whole[i])) << "parameter " << i << ", 2 slices";
+    EXPECT_TRUE(close_to_largest(three[i], whole[i])) << "parameter " << i << ", 3 slices";
+    EXPECT_TRUE(torch::equal(two[i], again[i])) << "parameter " << i << ": two runs of 2 slices differ";
+  }
+  EXPECT_NEAR(loss2, whole_loss, 1e-5 * whole_loss);
+  EXPECT_NEAR(loss3, whole_loss, 1e-5 * whole_loss);
+  EXPECT_EQ(loss2, loss2_again);
 }
 
 TEST_F(Learned, MultipathEngineEqualsTorch) {

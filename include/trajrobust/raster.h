@@ -51,10 +51,6 @@ inline constexpr float kContextRadius = 160.f;
 inline float to_col(float x) { return kTargetCol + x / kMetresPerPixel; }
 inline float to_row(float y) { return kTargetRow - y / kMetresPerPixel; }
 
-// Space-to-depth by `block`: [25][224][224] -> [25*block*block][224/block][224/block],
-// channel (c*block + dy)*block + dx. A block x block convolution with stride block
-// on the raster is a matrix product on this (MotionCNN's patchify stem).
-void space_to_depth(const float* raster, float* out, int block);
 
 using Rgb = std::array<float, 3>;
 

@@ -24,6 +24,11 @@ struct TrainConfig {
   uint64_t seed = 0;
   std::string device = "cpu";
   int threads = 0;                      // 0: all cores
+  // The training benchmark's reference (bench/bench_train.cpp), how `reproduce`
+  // trained until 2026-12-18: one whole-minibatch step, libtorch threading each
+  // operation (the LSTM: OpenBLAS's own threads, its decoder libtorch's LSTM
+  // stepped 80 times), MotionCNN's tensors in NCHW.
+  bool libtorch_defaults = false;
   std::string data_label;               // what --data / --val said, for the provenance
   // Progress: (epoch, epochs, step, steps, running loss, seconds so far).
   std::function<void(int, int, int, int, double, double)> progress;

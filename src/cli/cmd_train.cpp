@@ -32,7 +32,7 @@ const CommandSpec kSpec{
      {"lr", "X", "learning rate (0: the architecture's default)", "0"},
      {"seed", "S", "seed", "0"},
      {"device", "D", "cpu, or cuda with a CUDA build of libtorch", "cpu"},
-     {"threads", "N", "libtorch threads (0: all cores; the LSTM trains on OpenBLAS's threads with 1)", "0"},
+     {"threads", "N", "cores to train on (0: all): MotionCNN's libtorch threads, the LSTM's and MultiPath++'s slices of each step", "0"},
      {"quiet", "", "no progress on stderr", ""}}};
 
 }  // namespace

@@ -2,19 +2,6 @@
 
 namespace trajrobust::raster {
 
-void space_to_depth(const float* raster, float* out, int block) {
-  const int n = kSize / block;
-  for (int c = 0; c < kChannels; ++c)
-    for (int dy = 0; dy < block; ++dy)
-      for (int dx = 0; dx < block; ++dx) {
-        float* dst = out + static_cast<std::size_t>((c * block + dy) * block + dx) * n * n;
-        for (int oy = 0; oy < n; ++oy) {
-          const float* src = raster + static_cast<std::size_t>(c) * kPixels + static_cast<std::size_t>(oy * block + dy) * kSize + dx;
-          for (int ox = 0; ox < n; ++ox) dst[oy * n + ox] = src[ox * block];
-        }
-      }
-}
-
 int roadgraph_type(MapKind kind, uint8_t subtype) {
   // WOMD tf.Example roadgraph_samples/type: 1-3 lane centres, 6-13 road lines,
   // 15-16 road edges, 17 stop sign, 18 crosswalk, 19 speed bump, 20 driveway.

@@ -59,10 +59,11 @@ using json = nlohmann::ordered_json;
 using study::Steps;
 using study::StudyLayout;
 
-// libtorch's CPU convolution gradients are summed in a thread-dependent order, so
-// MotionCNN's weights differ in the last bits between thread counts. Training
-// always runs on this many threads, whatever --threads says, so a study is the
-// same bytes with any --threads (and on a machine with fewer cores, only slower).
+// Training's bytes depend on its thread count: MotionCNN's convolution gradients
+// are summed in a thread-dependent order, and the LSTM's and MultiPath++'s steps
+// run as that many slices (torchm::sliced_backward). Training always runs on this
+// many threads, whatever --threads says, so a study is the same bytes with any
+// --threads (and on a machine with fewer cores, only slower).
 constexpr int kTrainThreads = 2;
 
 // The sweep of one evaluation, its built-in models only, alike on every rank:

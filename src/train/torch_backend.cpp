@@ -56,7 +56,7 @@ class TorchMotionCnn final : public Predictor {
     const int B = in.batch->size();
     if (B == 0) return;
     torch::NoGradGuard guard;
-    auto [pos, logits] = net_->forward(net_->patches(in));
+    auto [pos, logits] = net_->forward(net_->images(in));
     pos = pos.contiguous();
     const auto prob = torch::softmax(logits, 1).contiguous();
     copy_modes(pos.data_ptr<float>(), prob.data_ptr<float>(), B, out);

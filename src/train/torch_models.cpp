@@ -20,16 +20,152 @@ LstmNetImpl::LstmNetImpl(const LstmConfig& c) : config(c) {
   head = register_module("head", torch::nn::Linear(c.hidden, 2));
 }
 
+namespace {
+
+// The decoder's 80 steps as one autograd node with a hand-written backward
+// through time. libtorch's own LSTM, stepped 80 times, makes per step and layer
+// two matrix products forward and four backward, each weight gradient a product
+// over one minibatch's targets only, plus a dozen autograd nodes. Here each
+// layer's [input | h] meets its [W_ih | W_hh] in one product each way, and the
+// weight gradients are one product per layer over all 80 steps at the end.
+// Inputs: the start position, the encoder's (h, c) [layers, B, H], and per layer
+// weight_ih, weight_hh, bias_ih, bias_hh, then the head's weight and bias.
+// Output: positions [B, 80, 2] (scaled), each the last plus the head's step.
+struct LstmDecoderFn : torch::autograd::Function<LstmDecoderFn> {
+  static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& start, const torch::Tensor& h0, const torch::Tensor& c0,
+                        at::TensorList w) {
+    const int L = static_cast<int>(h0.size(0));
+    const int64_t B = start.size(0), H = h0.size(2), T = kFutureSteps;
+    const torch::Tensor head_w = w[4 * L], head_b = w[4 * L + 1];
+    // Saved per layer: the weights side by side; per step [x | h_prev], the gate
+    // activations (i, f, g, o), c and tanh(c); h; and the top layer's h.
+    std::vector<torch::Tensor> saved = {c0, head_w};
+    std::vector<torch::Tensor> wc(L), bias(L), xh(L), act(L), cell(L), tanh_c(L), hid(L);
+    for (int l = 0; l < L; ++l) {
+      wc[l] = torch::cat({w[4 * l], w[4 * l + 1]}, 1);  // [4H, in + H]
+      bias[l] = w[4 * l + 2] + w[4 * l + 3];
+      xh[l] = torch::empty({T, B, w[4 * l].size(1) + H});
+      act[l] = torch::empty({T, B, 4 * H});
+      cell[l] = torch::empty({T, B, H});
+      tanh_c[l] = torch::empty({T, B, H});
+      hid[l] = torch::empty({T, B, H});
+    }
+    auto positions = torch::empty({B, T, 2});
+    torch::Tensor p = start;
+    std::vector<torch::Tensor> h(L), c(L);
+    for (int l = 0; l < L; ++l) {
+      h[l] = h0[l];
+      c[l] = c0[l];
+    }
+    for (int64_t k = 0; k < T; ++k) {
+      torch::Tensor x = p;
+      for (int l = 0; l < L; ++l) {
+        const int64_t in = x.size(1);
+        torch::Tensor xh_k = xh[l][k], a = act[l][k], c_k = cell[l][k], tc = tanh_c[l][k], h_k = hid[l][k];
+        torch::Tensor x_part = xh_k.narrow(1, 0, in), h_part = xh_k.narrow(1, in, H);
+        x_part.copy_(x);
+        h_part.copy_(h[l]);
+        torch::addmm_out(a, bias[l], xh_k, wc[l].t());
+        a.narrow(1, 0, 2 * H).sigmoid_();  // i, f
+        a.narrow(1, 2 * H, H).tanh_();     // g
+        a.narrow(1, 3 * H, H).sigmoid_();  // o
+        torch::mul_out(c_k, a.narrow(1, H, H), c[l]);
+        c_k.addcmul_(a.narrow(1, 0, H), a.narrow(1, 2 * H, H));
+        torch::tanh_out(tc, c_k);
+        torch::mul_out(h_k, a.narrow(1, 3 * H, H), tc);
+        c[l] = c_k;
+        h[l] = h_k;
+        x = h_k;
+      }
+      p = torch::addmm(head_b, x, head_w.t()).add_(p);
+      positions.select(1, k).copy_(p);
+    }
+    for (int l = 0; l < L; ++l) saved.insert(saved.end(), {wc[l], xh[l], act[l], cell[l], tanh_c[l], hid[l]});
+    ctx->save_for_backward(saved);
+    return positions;
+  }
+
+  static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx, torch::autograd::variable_list grad) {
+    const auto s = ctx->get_saved_variables();
+    const torch::Tensor c0 = s[0], head_w = s[1];
+    const int L = static_cast<int>(c0.size(0));
+    const auto saved = [&](int l, int i) { return s[2 + 6 * static_cast<std::size_t>(l) + static_cast<std::size_t>(i)]; };
+    const torch::Tensor d_pos = grad[0].contiguous();  // [B, T, 2]
+    const int64_t B = d_pos.size(0), T = d_pos.size(1), H = c0.size(2);
+    std::vector<torch::Tensor> d_gates(L), dh(L), dc(L);
+    for (int l = 0; l < L; ++l) {
+      d_gates[l] = torch::empty({T, B, 4 * H});
+      dh[l] = torch::zeros({B, H});
+      dc[l] = torch::zeros({B, H});
+    }
+    torch::Tensor d_step = torch::empty({T, B, 2});  // the gradient of each step's head output
+    torch::Tensor carry = torch::zeros({B, 2});       // of the position before the step
+    for (int64_t k = T - 1; k >= 0; --k) {
+      const torch::Tensor dp = d_pos.select(1, k) + carry;
+      d_step[k].copy_(dp);
+      dh[L - 1].addmm_(dp, head_w);
+      for (int l = L - 1; l >= 0; --l) {
+        const torch::Tensor a = saved(l, 2)[k], tc = saved(l, 4)[k];
+        const torch::Tensor i = a.narrow(1, 0, H), f = a.narrow(1, H, H), g = a.narrow(1, 2 * H, H), o = a.narrow(1, 3 * H, H);
+        const torch::Tensor c_prev = k > 0 ? saved(l, 3)[k - 1] : c0[l];
+        const torch::Tensor dc_k = dc[l] + dh[l] * o * (1 - tc * tc);
+        torch::Tensor dg = d_gates[l][k];
+        torch::Tensor di = dg.narrow(1, 0, H), df = dg.narrow(1, H, H), dgg = dg.narrow(1, 2 * H, H), d_o = dg.narrow(1, 3 * H, H);
+        torch::mul_out(di, dc_k * g, i * (1 - i));
+        torch::mul_out(df, dc_k * c_prev, f * (1 - f));
+        torch::mul_out(dgg, dc_k * i, 1 - g * g);
+        torch::mul_out(d_o, dh[l] * tc, o * (1 - o));
+        dc[l] = dc_k * f;
+        const torch::Tensor wc = saved(l, 0);
+        const int64_t in = wc.size(1) - H;
+        const torch::Tensor dxh = torch::mm(dg, wc);  // [B, in + H]
+        dh[l] = dxh.narrow(1, in, H);
+        if (l > 0)
+          dh[l - 1] = dh[l - 1] + dxh.narrow(1, 0, in);
+        else
+          carry = dp + dxh.narrow(1, 0, in);
+      }
+    }
+    torch::autograd::variable_list out = {carry, torch::stack(dh), torch::stack(dc)};
+    for (int l = 0; l < L; ++l) {
+      const torch::Tensor wc = saved(l, 0);
+      const int64_t in = wc.size(1) - H;
+      const torch::Tensor dg = d_gates[l].view({T * B, 4 * H});
+      const torch::Tensor dw = torch::mm(dg.t(), saved(l, 1).view({T * B, in + H}));
+      const torch::Tensor db = dg.sum(0);
+      out.insert(out.end(), {dw.narrow(1, 0, in).contiguous(), dw.narrow(1, in, H).contiguous(), db, db.clone()});
+    }
+    const torch::Tensor ds = d_step.view({T * B, 2});
+    out.push_back(torch::mm(ds.t(), saved(L - 1, 5).view({T * B, H})));
+    out.push_back(ds.sum(0));
+    return out;
+  }
+};
+
+}  // namespace
+
 torch::Tensor LstmNetImpl::forward(const torch::Tensor& features, const torch::Tensor& start) {
   auto [enc_out, state] = encoder->forward(features);
   (void)enc_out;
-  torch::Tensor p = start;  // [B, 2], scaled
+  const auto params = decoder->named_parameters();
+  std::vector<torch::Tensor> w;
+  for (int l = 0; l < config.layers; ++l)
+    for (const char* name : {"weight_ih_l", "weight_hh_l", "bias_ih_l", "bias_hh_l"}) w.push_back(params[name + std::to_string(l)]);
+  w.push_back(head->weight);
+  w.push_back(head->bias);
+  const auto pos = LstmDecoderFn::apply(start, std::get<0>(state), std::get<1>(state), at::TensorList(w));
+  return pos / config.position_scale;
+}
+
+torch::Tensor LstmNetImpl::forward_stepped(const torch::Tensor& features, const torch::Tensor& start) {
+  auto [enc_out, state] = encoder->forward(features);
+  (void)enc_out;
+  torch::Tensor p = start;
   std::vector<torch::Tensor> steps;
   steps.reserve(kFutureSteps);
-  auto s = state;
   for (int k = 0; k < kFutureSteps; ++k) {
-    auto [out, next] = decoder->forward(p.unsqueeze(1), s);
-    s = next;
+    auto [out, next] = decoder->forward(p.unsqueeze(1), state);
+    state = next;
     p = p + head->forward(out.squeeze(1));
     steps.push_back(p);
   }
@@ -67,41 +203,49 @@ MotionCnnNetImpl::MotionCnnNetImpl(const MotionCnnConfig& c) : config(c) {
       in = c.stages[i].channels;
     }
   head = register_module("head", nn::Linear(in, c.head_outputs()));
+  channels_last();
 }
 
-// Each target's rows are its own raster's, so they are the same bytes on any
+void MotionCnnNetImpl::channels_last(bool on) {
+  torch::NoGradGuard guard;
+  for (auto& p : parameters())
+    if (p.dim() == 4) p.set_data(p.data().contiguous(on ? torch::MemoryFormat::ChannelsLast : torch::MemoryFormat::Contiguous));
+}
+
+// Each target's pixels are its own raster's, so they are the same bytes on any
 // thread. Where the scenes' road indices are shared (training owns a cache for
 // the run) they are built on the cores in parallel: training's main thread did
 // this alone while libtorch waited. Without one (the torch backend inside a
 // sweep, whose batches already run in parallel) each worker would rebuild a
-// scene's index in its own per-thread cache, so the rows stay on this thread.
-torch::Tensor MotionCnnNetImpl::patches(const ModelInput& in) const {
-  const int n = in.batch->size(), k = config.stem_kernel, side = raster::kSize / k;
-  auto out = torch::empty({n, raster::kChannels * k * k, side, side});
-  float* rows = out.data_ptr<float>();
-  const std::size_t per = static_cast<std::size_t>(raster::kChannels) * k * k * side * side;
-  const std::size_t grain = in.roads ? 1 : static_cast<std::size_t>(std::max(n, 1));
-  tbb::parallel_for(tbb::blocked_range<int>(0, n, grain), [&](const tbb::blocked_range<int>& range) {
-    std::vector<float> r(raster::kFloats);
+// scene's index in its own per-thread cache, so the rasters stay on this thread.
+torch::Tensor MotionCnnNetImpl::images(const ModelInput& in) const {
+  const int n = in.batch->size();
+  auto out = torch::empty({n, raster::kChannels, raster::kSize, raster::kSize}, torch::MemoryFormat::ChannelsLast);
+
+  float* pixels = out.data_ptr<float>();
+  auto build = [&](int begin, int end) {
+    RasterCanvas canvas;
     SceneContext ctx;
-    for (int s = range.begin(); s < range.end(); ++s) {
-      float* row = rows + static_cast<std::size_t>(s) * per;
+    for (int s = begin; s < end; ++s) {
+      float* image = pixels + static_cast<std::size_t>(s) * raster::kFloats;
       if (!in.observed(s)) {
-        std::fill(row, row + per, 0.f);
+        std::fill(image, image + raster::kFloats, 0.f);
         continue;
       }
-      rasterize(in, s, config.raster, ctx, r.data());
-      raster::space_to_depth(r.data(), row, k);
+      rasterize(in, s, config.raster, ctx, canvas);
+      to_channels_last(canvas, image);
     }
-  });
+  };
+  if (in.roads)
+    tbb::parallel_for(tbb::blocked_range<int>(0, n), [&](const tbb::blocked_range<int>& range) { build(range.begin(), range.end()); });
+  else
+    build(0, n);
   return out;
 }
 
-std::pair<torch::Tensor, torch::Tensor> MotionCnnNetImpl::forward(const torch::Tensor& patches) {
-  const int64_t B = patches.size(0), side = patches.size(2);
-  const auto w = stem_conv->weight.view({config.stem_channels, -1});  // [C, channels*k*k]
-  auto x = torch::matmul(w, patches.view({B, patches.size(1), side * side})).view({B, config.stem_channels, side, side});
-  x = torch::relu(stem_bn(x));
+std::pair<torch::Tensor, torch::Tensor> MotionCnnNetImpl::forward(const torch::Tensor& images) {
+  const int64_t B = images.size(0);
+  auto x = torch::relu(stem_bn(stem_conv(images)));
   for (auto& b : blocks) x = b->forward(x);
   x = x.mean({2, 3});
   const auto out = head->forward(x);
@@ -233,6 +377,34 @@ std::pair<torch::Tensor, torch::Tensor> LstmNetImpl::inputs(const ModelInput& in
     start[s][1] = y * config.position_scale;
   }
   return {features, start};
+}
+
+double sliced_backward(const std::vector<torch::Tensor>& params, int64_t n, int parts,
+                       const std::function<torch::Tensor(int64_t b0, int64_t len)>& slice_loss) {
+  if (parts <= 1) {
+    const auto loss = slice_loss(0, n);
+    loss.backward();
+    return loss.item<double>();
+  }
+  std::vector<std::vector<torch::Tensor>> grads(static_cast<std::size_t>(parts));
+  std::vector<double> losses(static_cast<std::size_t>(parts), 0.0);
+  tbb::parallel_for(0, parts, [&](int p) {
+    const int64_t b0 = n * p / parts, len = n * (p + 1) / parts - b0;
+    if (len == 0) return;
+    const auto loss = slice_loss(b0, len);
+    grads[static_cast<std::size_t>(p)] = torch::autograd::grad({loss}, params, {}, false, false, /*allow_unused=*/true);
+    losses[static_cast<std::size_t>(p)] = loss.item<double>();
+  });
+  torch::NoGradGuard guard;
+  for (std::size_t i = 0; i < params.size(); ++i) {
+    torch::Tensor sum;
+    for (const auto& g : grads)
+      if (!g.empty() && g[i].defined()) sum = sum.defined() ? sum + g[i] : g[i];
+    if (sum.defined()) params[i].mutable_grad() = sum;
+  }
+  double loss = 0;
+  for (double l : losses) loss += l;
+  return loss;
 }
 
 TensorFile to_tensors(torch::nn::Module& m) {

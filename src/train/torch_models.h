@@ -5,6 +5,8 @@
 
 #include <torch/torch.h>
 
+#include <functional>
+
 #include "trajrobust/model_config.h"
 #include "trajrobust/safetensors.h"
 
@@ -19,8 +21,12 @@ namespace trajrobust::torchm {
 // of the 80 future positions from the previous one.
 struct LstmNetImpl : torch::nn::Module {
   explicit LstmNetImpl(const LstmConfig& c);
-  // features [B, 11, 13], start [B, 2] (scaled agent-frame position) -> positions [B, 80, 2] in metres
+  // features [B, 11, 13], start [B, 2] (scaled agent-frame position) -> positions [B, 80, 2] in metres.
+  // The decoder's 80 steps are one autograd node with a hand-written backward.
   torch::Tensor forward(const torch::Tensor& features, const torch::Tensor& start);
+  // The same function with libtorch's own LSTM stepped 80 times: forward()'s
+  // exactness reference, and the training benchmark's.
+  torch::Tensor forward_stepped(const torch::Tensor& features, const torch::Tensor& start);
   // (features, start) of a minibatch, ready for forward().
   std::pair<torch::Tensor, torch::Tensor> inputs(const ModelInput& in) const;
   LstmConfig config;
@@ -42,12 +48,18 @@ TORCH_MODULE(ResBlock);
 
 struct MotionCnnNetImpl : torch::nn::Module {
   explicit MotionCnnNetImpl(const MotionCnnConfig& c);
-  // The raster after raster::space_to_depth(stem_kernel): [B, 25*k*k, 224/k, 224/k]
-  // -> (positions [B, modes, 80, 2] in metres, logits [B, modes]). The stem is the
-  // k x k, stride k convolution done as one matrix product (much faster on CPU).
-  std::pair<torch::Tensor, torch::Tensor> forward(const torch::Tensor& patches);
-  // Rasters of a minibatch, ready for forward().
-  torch::Tensor patches(const ModelInput& in) const;
+  // Rasters [B, 25, 224, 224] -> (positions [B, modes, 80, 2] in metres, logits
+  // [B, modes]). The convolutions' weights are kept channels-last, as images()
+  // lays out the rasters, so libtorch runs them on oneDNN (at 2 threads a
+  // training step of 32 rasters takes about half the time of NCHW's).
+  std::pair<torch::Tensor, torch::Tensor> forward(const torch::Tensor& images);
+  // Rasters of a minibatch, ready for forward(): [B, 25, 224, 224] in
+  // channels-last memory (each pixel's 25 channels side by side).
+  torch::Tensor images(const ModelInput& in) const;
+  // The convolutions' weights to channels-last again (after a load replaced
+  // them), or (false) to NCHW: libtorch's default layout, the training
+  // benchmark's reference.
+  void channels_last(bool on = true);
   MotionCnnConfig config;
   torch::nn::Conv2d stem_conv{nullptr};
   torch::nn::BatchNorm2d stem_bn{nullptr};
@@ -96,6 +108,15 @@ struct MultipathNetImpl : torch::nn::Module {
   Mlp head{nullptr};
 };
 TORCH_MODULE(MultipathNet);
+
+// A data-parallel backward pass: the gradients of a loss that is a sum over n
+// targets, into the parameters' .grad. `slice_loss(b0, len)` returns the loss of
+// targets [b0, b0 + len); the n targets run as `parts` slices, one thread each,
+// and the slices' gradients are summed in slice order, so the bytes depend on
+// `parts` and never on which thread ran a slice. parts <= 1: one backward on the
+// whole. Returns the loss.
+double sliced_backward(const std::vector<torch::Tensor>& params, int64_t n, int parts,
+                       const std::function<torch::Tensor(int64_t b0, int64_t len)>& slice_loss);
 
 // Module parameters and buffers <-> safetensors tensors (F32, same names).
 TensorFile to_tensors(torch::nn::Module& m);

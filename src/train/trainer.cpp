@@ -2,6 +2,9 @@
 // epoch, the best weights kept, and a checkpoint to resume from.
 #include "trajrobust/train.h"
 
+#include <dlfcn.h>
+#include <tbb/parallel_for.h>
+
 #include <chrono>
 #include <condition_variable>
 #include <exception>
@@ -75,6 +78,8 @@ void future_tensors(const ModelInput& in, torch::Tensor& future, torch::Tensor& 
   }
 }
 
+int all_cores() { return static_cast<int>(std::max(1u, std::thread::hardware_concurrency())); }
+
 // What differs between models in training: inputs, forward pass, loss.
 class Task {
  public:
@@ -88,39 +93,49 @@ class Task {
   // convolutions (MotionCNN: 147 s -> 326 s an epoch), while MultiPath++'s
   // nearest-segment features hide behind its small matrix products (21 s -> 13 s).
   virtual bool prefetch() const { return false; }
-  // libtorch's intra-op threads for `requested` (0: libtorch's default): the
-  // one owner of the cores while this model trains.
-  virtual int libtorch_threads(int requested) const { return requested; }
+  // How the cores share a step. Data-parallel: each core runs a slice of the
+  // minibatch forward and backward on one thread, and the slices' gradients are
+  // summed in slice order. That suits models of many small products, where
+  // threading each product leaves the cores spinning (the LSTM on OpenBLAS's two
+  // threads: half its CPU time in sched_yield). It needs a loss that is a sum
+  // over targets, and no batch statistics: MotionCNN's BatchNorm normalises over
+  // the whole minibatch, so it threads each convolution on oneDNN instead.
+  virtual bool data_parallel() const = 0;
+  // libtorch's intra-op threads under TrainConfig::libtorch_defaults.
+  virtual int reference_threads(int cores) const { return cores; }
   // Positions [B, M, 80, 2] (metres, agent frame) and mode logits [B, M] (zeros for one mode).
   virtual std::pair<torch::Tensor, torch::Tensor> forward(const std::vector<torch::Tensor>& x, torch::Device d) = 0;
-  // Training loss of a forward pass against the ground truth.
-  virtual torch::Tensor loss(const torch::Tensor& pos, const torch::Tensor& logits, const torch::Tensor& future,
-                             const torch::Tensor& valid) = 0;
+  // The training loss of the targets of x, summed over them: the trainer divides
+  // by the minibatch's valid steps. Forward and loss in one call with no state
+  // between calls, so slices of a minibatch can run on threads at once.
+  virtual torch::Tensor loss_sum(const std::vector<torch::Tensor>& x, const torch::Tensor& future, const torch::Tensor& valid,
+                                 torch::Device d) = 0;
   virtual void save(const std::string& path) = 0;
   virtual void load(const std::string& path) = 0;
 };
 
 class LstmTask final : public Task {
  public:
-  explicit LstmTask(const nlohmann::json& arch) : c_(LstmConfig::from_json(arch)), net_(c_) {}
+  LstmTask(const nlohmann::json& arch, bool stepped) : c_(LstmConfig::from_json(arch)), net_(c_), stepped_(stepped) {}
   torch::nn::Module& module() override { return *net_; }
-  // The LSTM's work is OpenBLAS's GEMMs, on OpenBLAS's own threads. libtorch's
-  // OpenMP threads around them only spin against those: on 2 libtorch threads an
-  // epoch of 400 scenes took 41 s against 9.4 s on 1, with the same weights.
-  int libtorch_threads(int) const override { return 1; }
+  bool data_parallel() const override { return true; }
+  // Whole-minibatch, the LSTM's work is OpenBLAS's GEMMs on OpenBLAS's own
+  // threads; libtorch's OpenMP threads around them only spin against those (an
+  // epoch of 400 scenes took 41 s on 2 libtorch threads, 9.4 s on 1).
+  int reference_threads(int) const override { return 1; }
   std::vector<torch::Tensor> inputs(const ModelInput& in) const override {
     const auto [features, start] = net_->inputs(in);
     return {features, start};
   }
   std::pair<torch::Tensor, torch::Tensor> forward(const std::vector<torch::Tensor>& x, torch::Device d) override {
-    auto pos = net_->forward(x[0].to(d), x[1].to(d)).unsqueeze(1);
+    auto pos = (stepped_ ? net_->forward_stepped(x[0].to(d), x[1].to(d)) : net_->forward(x[0].to(d), x[1].to(d))).unsqueeze(1);
     return {pos, torch::zeros({pos.size(0), 1}, pos.options())};
   }
-  // The mean L2 error over valid steps: ADE, which is what the study measures.
-  torch::Tensor loss(const torch::Tensor& pos, const torch::Tensor&, const torch::Tensor& future,
-                     const torch::Tensor& valid) override {
-    const auto err = (pos.squeeze(1) - future).pow(2).sum(-1).add(1e-9).sqrt();
-    return (err * valid).sum() / valid.sum().clamp_min(1.0);
+  // The L2 error over valid steps: ADE, which is what the study measures.
+  torch::Tensor loss_sum(const std::vector<torch::Tensor>& x, const torch::Tensor& future, const torch::Tensor& valid,
+                         torch::Device d) override {
+    const auto err = (forward(x, d).first.squeeze(1) - future).pow(2).sum(-1).add(1e-9).sqrt();
+    return (err * valid).sum();
   }
   void save(const std::string& p) override { torch::save(net_, p); }
   void load(const std::string& p) override { torch::load(net_, p); }
@@ -128,29 +143,40 @@ class LstmTask final : public Task {
  private:
   LstmConfig c_;
   torchm::LstmNet net_;
+  bool stepped_;
 };
 
 class MotionCnnTask final : public Task {
  public:
-  explicit MotionCnnTask(const nlohmann::json& arch) : c_(MotionCnnConfig::from_json(arch)), net_(c_) {}
+  MotionCnnTask(const nlohmann::json& arch, bool nchw) : c_(MotionCnnConfig::from_json(arch)), net_(c_), nchw_(nchw) {
+    if (nchw_) net_->channels_last(false);
+  }
   torch::nn::Module& module() override { return *net_; }
-  std::vector<torch::Tensor> inputs(const ModelInput& in) const override { return {net_->patches(in)}; }
+  std::vector<torch::Tensor> inputs(const ModelInput& in) const override {
+    return {nchw_ ? net_->images(in).contiguous() : net_->images(in)};
+  }
+  bool data_parallel() const override { return false; }
   std::pair<torch::Tensor, torch::Tensor> forward(const std::vector<torch::Tensor>& x, torch::Device d) override {
     return net_->forward(x[0].to(d));
   }
-  // MotionCNN's multimodal negative log-likelihood with unit variance, per valid step.
-  torch::Tensor loss(const torch::Tensor& pos, const torch::Tensor& logits, const torch::Tensor& future,
-                     const torch::Tensor& valid) override {
+  // MotionCNN's multimodal negative log-likelihood with unit variance.
+  torch::Tensor loss_sum(const std::vector<torch::Tensor>& x, const torch::Tensor& future, const torch::Tensor& valid,
+                         torch::Device d) override {
+    const auto [pos, logits] = forward(x, d);
     const auto err2 = ((pos - future.unsqueeze(1)).pow(2).sum(-1) * valid.unsqueeze(1)).sum(-1);  // [B, M]
     const auto ll = torch::log_softmax(logits, 1) - 0.5 * err2;
-    return -torch::logsumexp(ll, 1).sum() / valid.sum().clamp_min(1.0);
+    return -torch::logsumexp(ll, 1).sum();
   }
   void save(const std::string& p) override { torch::save(net_, p); }
-  void load(const std::string& p) override { torch::load(net_, p); }
+  void load(const std::string& p) override {
+    torch::load(net_, p);
+    net_->channels_last(!nchw_);
+  }
 
  private:
   MotionCnnConfig c_;
   torchm::MotionCnnNet net_;
+  bool nchw_;
 };
 
 class MultipathTask final : public Task {
@@ -162,36 +188,38 @@ class MultipathTask final : public Task {
     return {t.target, t.agents, t.agent_mask, t.segments, t.segment_mask};
   }
   bool prefetch() const override { return true; }
+  bool data_parallel() const override { return true; }
   std::pair<torch::Tensor, torch::Tensor> forward(const std::vector<torch::Tensor>& x, torch::Device d) override {
-    auto [mean, log_sigma, rho, logits] = net_->forward(x[0].to(d), x[1].to(d), x[2].to(d), x[3].to(d), x[4].to(d));
-    last_log_sigma_ = log_sigma;
-    last_rho_ = rho;
-    return {mean, logits};
+    auto out = run(x, d);
+    return {std::get<0>(out), std::get<3>(out)};
   }
-  // Gaussian-mixture negative log-likelihood over the valid steps (the last forward's covariances).
-  torch::Tensor loss(const torch::Tensor& mean, const torch::Tensor& logits, const torch::Tensor& future,
-                     const torch::Tensor& valid) override {
+  // Gaussian-mixture negative log-likelihood over the valid steps.
+  torch::Tensor loss_sum(const std::vector<torch::Tensor>& x, const torch::Tensor& future, const torch::Tensor& valid,
+                         torch::Device dev) override {
+    const auto [mean, log_sigma, rho, logits] = run(x, dev);
     const auto d = future.unsqueeze(1) - mean;  // [B, M, 80, 2]
-    const auto sx = last_log_sigma_.select(3, 0), sy = last_log_sigma_.select(3, 1);
+    const auto sx = log_sigma.select(3, 0), sy = log_sigma.select(3, 1);
     const auto zx = d.select(3, 0) / sx.exp(), zy = d.select(3, 1) / sy.exp();
-    const auto one_m_r2 = 1 - last_rho_.pow(2);
+    const auto one_m_r2 = 1 - rho.pow(2);
     const auto nll = std::log(2 * 3.14159265358979) + sx + sy + 0.5 * one_m_r2.log() +
-                     (zx.pow(2) + zy.pow(2) - 2 * last_rho_ * zx * zy) / (2 * one_m_r2);  // [B, M, 80]
+                     (zx.pow(2) + zy.pow(2) - 2 * rho * zx * zy) / (2 * one_m_r2);  // [B, M, 80]
     const auto ll = torch::log_softmax(logits, 1) - (nll * valid.unsqueeze(1)).sum(-1);
-    return -torch::logsumexp(ll, 1).sum() / valid.sum().clamp_min(1.0);
+    return -torch::logsumexp(ll, 1).sum();
   }
   void save(const std::string& p) override { torch::save(net_, p); }
   void load(const std::string& p) override { torch::load(net_, p); }
 
  private:
+  std::tuple<torch::Tensor, torch::Tensor, torch::Tensor, torch::Tensor> run(const std::vector<torch::Tensor>& x, torch::Device d) {
+    return net_->forward(x[0].to(d), x[1].to(d), x[2].to(d), x[3].to(d), x[4].to(d));
+  }
   MultipathConfig c_;
   torchm::MultipathNet net_;
-  torch::Tensor last_log_sigma_, last_rho_;
 };
 
-std::unique_ptr<Task> make_task(const std::string& model, const nlohmann::json& arch) {
-  if (model == "lstm") return std::make_unique<LstmTask>(arch);
-  if (model == "motioncnn") return std::make_unique<MotionCnnTask>(arch);
+std::unique_ptr<Task> make_task(const std::string& model, const nlohmann::json& arch, bool libtorch_defaults) {
+  if (model == "lstm") return std::make_unique<LstmTask>(arch, libtorch_defaults);
+  if (model == "motioncnn") return std::make_unique<MotionCnnTask>(arch, libtorch_defaults);
   if (model == "multipath" || model == "multipath_ens") return std::make_unique<MultipathTask>(arch);
   throw Error("--model: training '" + model + "' is not supported (lstm, motioncnn, multipath, multipath_ens)");
 }
@@ -421,20 +449,63 @@ nlohmann::ordered_json provenance(const TrainConfig& cfg, const Schedule& s, std
   return prov;
 }
 
+// OpenBLAS's own threads while a data-parallel model trains: one, so each
+// slice's products run on the slice's thread instead of on a second pool that
+// spins against it. Looked up at run time, as libtorch may use another BLAS.
+class SingleThreadedBlas {
+ public:
+  explicit SingleThreadedBlas(bool single) {
+    if (!single) return;
+    set_ = reinterpret_cast<void (*)(int)>(dlsym(RTLD_DEFAULT, "openblas_set_num_threads"));
+    const auto get = reinterpret_cast<int (*)()>(dlsym(RTLD_DEFAULT, "openblas_get_num_threads"));
+    if (!set_ || !get) {
+      set_ = nullptr;
+      return;
+    }
+    saved_ = get();
+    set_(1);
+  }
+  ~SingleThreadedBlas() {
+    if (set_) set_(saved_);
+  }
+  SingleThreadedBlas(const SingleThreadedBlas&) = delete;
+  SingleThreadedBlas& operator=(const SingleThreadedBlas&) = delete;
+
+ private:
+  void (*set_)(int) = nullptr;
+  int saved_ = 1;
+};
+
+// One step's gradients into the parameters' .grad, and its loss, in `parts`
+// slices of the minibatch (torchm::sliced_backward).
+double backward_step(Task& task, const std::vector<torch::Tensor>& params, const Minibatch& mb, torch::Device device,
+                     int parts) {
+  const auto future = mb.future.to(device), valid = mb.valid.to(device);
+  const auto steps = valid.sum().clamp_min(1.0);
+  return torchm::sliced_backward(params, future.size(0), parts, [&](int64_t b0, int64_t len) {
+    std::vector<torch::Tensor> x;
+    for (const auto& t : mb.x) x.push_back(t.narrow(0, b0, len));
+    return task.loss_sum(x, future.narrow(0, b0, len), valid.narrow(0, b0, len), device) / steps;
+  });
+}
+
 // Validation minADE on original input: the sweep's own metric
 // (compute_metrics, docs/metrics.md) on the predictions in the world frame,
-// averaged over the scored targets.
-double validate(Task& task, const std::vector<Sample>& val, int batch, int cap, torch::Device device, RoadSceneCache& roads) {
+// averaged over the scored targets. Data-parallel models validate `parts`
+// batches at a time; each batch's sum is added in batch order.
+double validate(Task& task, const std::vector<Sample>& val, int batch, int cap, torch::Device device, RoadSceneCache& roads,
+                int parts) {
   const Perturbation original = parse_perturbation("original");
   task.module().eval();
-  double ade_sum = 0;
-  std::size_t scored = 0;
-  torch::NoGradGuard guard;
   std::vector<std::size_t> all(val.size());
   std::iota(all.begin(), all.end(), std::size_t{0});
-  std::vector<TrajectoryMetrics> metrics(static_cast<std::size_t>(cap));
-  for (std::size_t b0 = 0; b0 < val.size(); b0 += static_cast<std::size_t>(batch)) {
-    const auto b = gather(val, all, b0, std::min(val.size(), b0 + static_cast<std::size_t>(batch)), cap);
+  const std::size_t per = static_cast<std::size_t>(batch), n_batches = (val.size() + per - 1) / per;
+  std::vector<std::pair<double, std::size_t>> sums(n_batches, {0.0, 0});  // (minADE sum, targets scored)
+  auto one = [&](std::size_t bi) {
+    torch::NoGradGuard guard;  // per thread
+    std::vector<TrajectoryMetrics> metrics(static_cast<std::size_t>(cap));
+    const std::size_t b0 = bi * per;
+    const auto b = gather(val, all, b0, std::min(val.size(), b0 + per), cap);
     ModelInput in(b.capacity());
     in.roads = &roads;
     build_model_input(b, original, 0, in);
@@ -446,9 +517,19 @@ double validate(Task& task, const std::vector<Sample>& val, int batch, int cap, 
     compute_metrics(b, in, pred, MetricCompat::kStandard, metrics.data());
     for (int s = 0; s < b.size(); ++s)
       if (metrics[static_cast<std::size_t>(s)].scored) {
-        ade_sum += metrics[static_cast<std::size_t>(s)].min_ade;
-        ++scored;
+        sums[bi].first += metrics[static_cast<std::size_t>(s)].min_ade;
+        ++sums[bi].second;
       }
+  };
+  if (parts > 1)
+    tbb::parallel_for(std::size_t{0}, n_batches, one);
+  else
+    for (std::size_t bi = 0; bi < n_batches; ++bi) one(bi);
+  double ade_sum = 0;
+  std::size_t scored = 0;
+  for (const auto& [sum, n] : sums) {
+    ade_sum += sum;
+    scored += n;
   }
   return ade_sum / static_cast<double>(std::max<std::size_t>(scored, 1));
 }
@@ -462,11 +543,15 @@ TrainResult torch_train_model(const TrainConfig& cfg) {
   if (arch.value("type", "") != model_type)
     throw Error("--architecture: '" + arch_name + "' is a " + arch.value("type", "?") + ", not a " + cfg.model);
   torch::manual_seed(cfg.seed);  // before the model's random initialisation
-  const auto task = make_task(cfg.model, arch);
+  const auto task = make_task(cfg.model, arch, cfg.libtorch_defaults);
   const Schedule schedule = resolve_schedule(cfg, arch, arch_name);
   if (cfg.augment_ratio < 0 || cfg.augment_ratio > 1) throw Error("--augment-ratio: must be in [0, 1]");
   const torch::Device device = resolve_device(cfg.device);
-  if (const int threads = task->libtorch_threads(cfg.threads); threads > 0) torch::set_num_threads(threads);
+  // The cores: libtorch's intra-op threads, or slices of each step (data-parallel).
+  const int cores = cfg.threads > 0 ? cfg.threads : all_cores();
+  const int parts = task->data_parallel() && !cfg.libtorch_defaults ? cores : 1;
+  torch::set_num_threads(cfg.libtorch_defaults ? task->reference_threads(cores) : task->data_parallel() ? 1 : cores);
+  const SingleThreadedBlas blas(parts > 1);
 
   const auto train = load_samples(cfg.train), val = load_samples(cfg.val);
   if (train.empty()) throw Error(cfg.train.front() + ": the training data has no tracks to predict");
@@ -481,7 +566,8 @@ TrainResult torch_train_model(const TrainConfig& cfg) {
   RoadSceneCache roads(std::min<std::size_t>(scenes, kMaxTrainingRoadScenes));
 
   task->module().to(device);
-  torch::optim::Adam opt(task->module().parameters(), torch::optim::AdamOptions(schedule.lr));
+  const std::vector<torch::Tensor> params = task->module().parameters();
+  torch::optim::Adam opt(params, torch::optim::AdamOptions(schedule.lr));
   const nlohmann::ordered_json prov = provenance(cfg, schedule, train.size(), val.size());
   nlohmann::ordered_json recipe = prov;
   recipe.erase("data");  // a path: the data is identified by its contents instead
@@ -528,18 +614,15 @@ TrainResult torch_train_model(const TrainConfig& cfg) {
       const std::unique_ptr<Minibatch> mb = prefetch.wait();
       if (j + 1 < n_steps) prefetch.submit([&prepare, plan, j] { return prepare(*plan, j + 1); });
       opt.zero_grad();
-      const auto [pos, logits] = task->forward(mb->x, device);
-      const auto loss = task->loss(pos, logits, mb->future.to(device), mb->valid.to(device));
-      loss.backward();
-      torch::nn::utils::clip_grad_norm_(task->module().parameters(), 1.0);
+      loss_sum += backward_step(*task, params, *mb, device, parts);
+      torch::nn::utils::clip_grad_norm_(params, 1.0);
       opt.step();
-      loss_sum += loss.item<double>();
       ++steps;
       if (cfg.progress)
         cfg.progress(epoch + 1, schedule.epochs, static_cast<int>(j + 1), static_cast<int>(n_steps), loss_sum / steps, seconds());
     }
 
-    const double val_ade = validate(*task, val, schedule.batch, cap, device, roads);
+    const double val_ade = validate(*task, val, schedule.batch, cap, device, roads, parts);
     const bool improved = val_ade < best;
     if (improved) {
       best = val_ade;
