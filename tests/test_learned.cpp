@@ -521,12 +521,13 @@ TEST_F(Learned, ATrainingStepThatThrowsStopsCleanlyAndTheCheckpointResumesFromMo
   EXPECT_EQ(epochs, (std::vector<int>{1, 2}));
 }
 
-// The LSTM's GEMMs run on OpenBLAS's own threads, so its training asks
-// libtorch for one thread whatever --threads says (spinning OpenMP threads took
-// the cores from OpenBLAS: 4x the epoch time on 400 scenes before the fix). The
-// check is on the thread count the run leaves behind, never on a clock; and the
-// thread count changes no byte of the weights.
-TEST_F(Learned, TheLstmTrainsOnOneLibtorchThreadWithTheSameWeights) {
+// The LSTM trains in data-parallel slices, one per core, each on one thread: it
+// asks libtorch for one thread whatever --threads says (spinning OpenMP threads
+// around OpenBLAS took 4x the epoch time on 400 scenes once). The check is on
+// the thread count the run leaves behind, never on a clock. The slice count
+// decides the bytes: the default (0) is the machine's cores, and slices running
+// at once give the same bytes every run.
+TEST_F(Learned, TheLstmTrainsInSlicesOnOneLibtorchThreadEachAndAllCoresIsTheDefault) {
   torch::set_num_threads(2);
   TrainConfig cfg = lstm_training("one_thread.safetensors");
   cfg.epochs = 1;
@@ -534,14 +535,21 @@ TEST_F(Learned, TheLstmTrainsOnOneLibtorchThreadWithTheSameWeights) {
   cfg.threads = 2;
   train_model(cfg);
   EXPECT_EQ(torch::get_num_threads(), 1);
-  for (const std::string threads : {"2", "0"}) {
-    const std::string out = dir_->file("threads_" + threads + ".safetensors");
+  const std::string cores = std::to_string(std::max(1u, std::thread::hardware_concurrency()));
+  for (const std::string& run : std::vector<std::string>{"2", "2_again", "0", cores + "_cores"}) {
+    const std::string threads = run.substr(0, run.find('_'));
     const auto r = testing::run_cli("train --quiet --model lstm --epochs 2 --batch 16 --seed 2 --threads " + threads +
-                                    " --data " + dir_->file("train") + " --val " + dir_->file("val") + " --out " + out);
+                                    " --data " + dir_->file("train") + " --val " + dir_->file("val") + " --out " +
+                                    dir_->file("threads_" + run + ".safetensors"));
     ASSERT_EQ(r.exit_code, 0) << r.err;
   }
-  const auto a = read_safetensors(dir_->file("threads_2.safetensors")), b = read_safetensors(dir_->file("threads_0.safetensors"));
-  for (const auto& [name, t] : a.tensors) EXPECT_EQ(t.data, b.tensors.at(name).data) << name;
+  const auto same = [&](const std::string& x, const std::string& y) {
+    const auto a = read_safetensors(dir_->file("threads_" + x + ".safetensors"));
+    const auto b = read_safetensors(dir_->file("threads_" + y + ".safetensors"));
+    for (const auto& [name, t] : a.tensors) EXPECT_EQ(t.data, b.tensors.at(name).data) << x << " vs " << y << ": " << name;
+  };
+  same("2", "2_again");
+  same("0", cores + "_cores");
 }
 
 // How many of a running program's threads are runnable at once (state R in
