@@ -180,6 +180,10 @@ struct KernelTable {
   // nq queries and nk <= kMaxAttentionKeys keys of dh floats (rows at the given strides).
   void (*attention_head)(const float* q, std::size_t ldq, int nq, const float* k, std::size_t ldk, const float* v,
                          std::size_t ldv, int nk, int dh, float scale, float* out, std::size_t ldo);
+  // Planar channels to interleaved (channels-last): out[p * channels + c] =
+  // planes[c * plane_stride + p] for p < pixels, c < channels. SIMD: 8 x 8
+  // transposes in registers. Exact (a copy).
+  void (*interleave)(const float* planes, std::size_t plane_stride, int channels, std::size_t pixels, float* out);
 };
 inline constexpr int kMaxAttentionKeys = 256;
 

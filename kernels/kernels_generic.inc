@@ -316,8 +316,48 @@ void attention_head(const float* q, std::size_t ldq, int nq, const float* k, std
   }
 }
 
+// Eight channels of eight pixels at a time, transposed in AVX2 registers (both
+// SIMD targets have them): rows r[k] = channel c + k become r[j] = pixel p + j.
+inline void transpose8(__m256* r) {
+  const __m256 t0 = _mm256_unpacklo_ps(r[0], r[1]), t1 = _mm256_unpackhi_ps(r[0], r[1]);
+  const __m256 t2 = _mm256_unpacklo_ps(r[2], r[3]), t3 = _mm256_unpackhi_ps(r[2], r[3]);
+  const __m256 t4 = _mm256_unpacklo_ps(r[4], r[5]), t5 = _mm256_unpackhi_ps(r[4], r[5]);
+  const __m256 t6 = _mm256_unpacklo_ps(r[6], r[7]), t7 = _mm256_unpackhi_ps(r[6], r[7]);
+  const __m256 s0 = _mm256_shuffle_ps(t0, t2, 0x44), s1 = _mm256_shuffle_ps(t0, t2, 0xEE);
+  const __m256 s2 = _mm256_shuffle_ps(t1, t3, 0x44), s3 = _mm256_shuffle_ps(t1, t3, 0xEE);
+  const __m256 s4 = _mm256_shuffle_ps(t4, t6, 0x44), s5 = _mm256_shuffle_ps(t4, t6, 0xEE);
+  const __m256 s6 = _mm256_shuffle_ps(t5, t7, 0x44), s7 = _mm256_shuffle_ps(t5, t7, 0xEE);
+  r[0] = _mm256_permute2f128_ps(s0, s4, 0x20);
+  r[1] = _mm256_permute2f128_ps(s1, s5, 0x20);
+  r[2] = _mm256_permute2f128_ps(s2, s6, 0x20);
+  r[3] = _mm256_permute2f128_ps(s3, s7, 0x20);
+  r[4] = _mm256_permute2f128_ps(s0, s4, 0x31);
+  r[5] = _mm256_permute2f128_ps(s1, s5, 0x31);
+  r[6] = _mm256_permute2f128_ps(s2, s6, 0x31);
+  r[7] = _mm256_permute2f128_ps(s3, s7, 0x31);
+}
+
+void interleave(const float* planes, std::size_t plane_stride, int channels, std::size_t pixels, float* out) {
+  const auto n = static_cast<std::size_t>(channels);
+  std::size_t p = 0;
+  for (; p + 8 <= pixels; p += 8) {
+    std::size_t c = 0;
+    for (; c + 8 <= n; c += 8) {
+      __m256 r[8];
+      for (std::size_t k = 0; k < 8; ++k) r[k] = _mm256_loadu_ps(planes + (c + k) * plane_stride + p);
+      transpose8(r);
+      for (std::size_t j = 0; j < 8; ++j) _mm256_storeu_ps(out + (p + j) * n + c, r[j]);
+    }
+    for (; c < n; ++c)
+      for (std::size_t j = 0; j < 8; ++j) out[(p + j) * n + c] = planes[c * plane_stride + p + j];
+  }
+  for (; p < pixels; ++p)
+    for (std::size_t c = 0; c < n; ++c) out[p * n + c] = planes[c * plane_stride + p];
+}
+
 }  // namespace
 
 const KernelTable kTable = {THIS_ISA, to_frame,   from_frame,   rotate, cv_extrapolate,
                             distances, masked_sum, add_gaussian, dropout, draw_box, tile_segment, tile_composite,
-                            GEMM_U8S8, quantize_u8, quantize2_u8, lstm_cell, softmax, mcg_combine, attention_head};
+                            GEMM_U8S8, quantize_u8, quantize2_u8, lstm_cell, softmax, mcg_combine, attention_head,
+                            interleave};

@@ -177,10 +177,17 @@ void attention_head(const float* q, std::size_t ldq, int nq, const float* k, std
   }
 }
 
+void interleave(const float* planes, std::size_t plane_stride, int channels, std::size_t pixels, float* out) {
+  const auto n = static_cast<std::size_t>(channels);
+  for (std::size_t c = 0; c < n; ++c)
+    for (std::size_t p = 0; p < pixels; ++p) out[p * n + c] = planes[c * plane_stride + p];
+}
+
 }  // namespace
 
 const KernelTable kTable = {Isa::kScalar, to_frame,   from_frame,   rotate, cv_extrapolate,
                             distances,    masked_sum, add_gaussian, dropout, draw_box, tile_segment, tile_composite,
-                            gemm_u8s8_scalar, quantize_u8, quantize2_u8, lstm_cell, softmax, mcg_combine, attention_head};
+                            gemm_u8s8_scalar, quantize_u8, quantize2_u8, lstm_cell, softmax, mcg_combine, attention_head,
+                            interleave};
 
 }  // namespace trajrobust::kernels::scalar

@@ -451,6 +451,25 @@ TEST_P(KernelsVsScalar, QuantisersAreExact) {
   }
 }
 
+// Planar to channels-last is a copy: every ISA gives the scalar twin's bytes,
+// and the scalar twin puts plane c's pixel p at p * channels + c.
+TEST_P(KernelsVsScalar, InterleaveIsAnExactTranspose) {
+  std::mt19937 rng(53);
+  std::uniform_real_distribution<float> u(-1.f, 1.f);
+  for (const auto& [channels, pixels] : std::vector<std::pair<int, std::size_t>>{{1, 1}, {3, 7}, {8, 8}, {9, 17}, {25, 101}, {25, 224}}) {
+    const std::size_t stride = pixels + 5;
+    std::vector<float> planes(static_cast<std::size_t>(channels) * stride);
+    for (auto& v : planes) v = u(rng);
+    std::vector<float> a(static_cast<std::size_t>(channels) * pixels, NAN), b(a.size(), NAN);
+    ref().interleave(planes.data(), stride, channels, pixels, a.data());
+    simd().interleave(planes.data(), stride, channels, pixels, b.data());
+    ASSERT_EQ(std::memcmp(a.data(), b.data(), a.size() * sizeof(float)), 0) << channels << " x " << pixels;
+    for (std::size_t p = 0; p < pixels; ++p)
+      for (int c = 0; c < channels; ++c)
+        ASSERT_EQ(a[p * static_cast<std::size_t>(channels) + static_cast<std::size_t>(c)], planes[static_cast<std::size_t>(c) * stride + p]);
+  }
+}
+
 TEST_P(KernelsVsScalar, LstmCellSoftmaxGatingAndAttention) {
   std::mt19937 rng(53);
   std::uniform_real_distribution<float> u(-1.f, 1.f);

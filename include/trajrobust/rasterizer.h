@@ -181,8 +181,8 @@ void for_each_row(const kernels::PixelRect& r, int channel, F&& f) {
 // the OpenCV ones mark every channel whole.
 void rasterize(const ModelInput& in, int slot, RasterBackend backend, SceneContext& ctx, RasterCanvas& canvas);
 // The canvas's raster channels-last, [224][224][25] (each pixel's channels side
-// by side, the layout libtorch's oneDNN convolutions train fastest on): zeros,
-// then only the touched rectangles spread in.
+// by side, the layout libtorch's oneDNN convolutions train fastest on), by the
+// interleave kernel: the canvas holds the whole raster, zeros included.
 void to_channels_last(const RasterCanvas& canvas, float* out);
 // `r` grown to cover `add` (empty rectangles add nothing).
 void grow(kernels::PixelRect& r, const kernels::PixelRect& add);

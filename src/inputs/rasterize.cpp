@@ -11,14 +11,7 @@
 namespace trajrobust {
 
 void to_channels_last(const RasterCanvas& canvas, float* out) {
-  std::fill(out, out + raster::kFloats, 0.f);
-  for (int c = 0; c < raster::kChannels; ++c)
-    for_each_row(canvas.touched[static_cast<std::size_t>(c)], c, [&](std::size_t at, std::size_t n) {
-      const std::size_t pixel = at - static_cast<std::size_t>(c) * raster::kPixels;
-      float* dst = out + pixel * raster::kChannels + static_cast<std::size_t>(c);
-      const float* src = canvas.data.data() + at;
-      for (std::size_t x = 0; x < n; ++x) dst[x * raster::kChannels] = src[x];
-    });
+  kernels::kernels().interleave(canvas.data.data(), raster::kPixels, raster::kChannels, raster::kPixels, out);
 }
 
 void grow(kernels::PixelRect& r, const kernels::PixelRect& add) {
