@@ -182,7 +182,8 @@ bool close_to_largest(const torch::Tensor& got, const torch::Tensor& want) {
 }
 
 // The LSTM's decoder with its hand-written backward through time is libtorch's
-// own LSTM stepped 80 times, forward and backward (to float rounding).
+// own LSTM stepped 80 times, forward and backward (to float rounding); its
+// inference pass is its training pass's bytes.
 TEST_F(Learned, LstmDecoderIsLibtorchsLstmSteppedForwardAndBackward) {
   RandomLstmCase c(5, 16);
   auto& net = c.net;
@@ -200,6 +201,10 @@ TEST_F(Learned, LstmDecoderIsLibtorchsLstmSteppedForwardAndBackward) {
   const auto want = run([&] { return net->forward_stepped(features, start); }, want_pos),
              got = run([&] { return net->forward(features, start); }, got_pos);
   EXPECT_TRUE(close_to_largest(got_pos, want_pos));
+  {  // without gradients (validation, --backend torch) one step's buffers serve: the same bytes
+    torch::NoGradGuard guard;
+    EXPECT_TRUE(torch::equal(net->forward(features, start), got_pos.detach()));
+  }
   ASSERT_EQ(got.size(), want.size());
   const auto names = net->named_parameters().keys();
   for (std::size_t i = 0; i < got.size(); ++i) EXPECT_TRUE(close_to_largest(got[i], want[i])) << names[i];

@@ -517,28 +517,22 @@ RunOutputs Reducer::render(const std::string& config_json, bool with_per_traject
     r["p75_delta"] = number(ds.p75);
     r["share_improved"] = number(ds.share_improved);
     r["model_uses_perturbed_input"] = (models_[mi].bits & perts_[pi].bits) != 0;
-    nlohmann::ordered_json types;
-    for (AgentType at_ : kReportedTypes) {
-      const auto& ta = by_type[static_cast<int>(at_)];
+    // One group's minADE before and after, its Δ and %Δ.
+    const auto group_json = [&](const TypeAcc& ta) {
       const double m = ta.n ? ta.sum / ta.n : std::nan(""), mo = ta.n ? ta.sum_orig / ta.n : std::nan("");
-      types[std::string(agent_type_name(at_))] = {{"count", ta.n},
-                                                  {"min_ade", number(m)},
-                                                  {"min_ade_original", number(mo)},
-                                                  {"delta", number(m - mo)},
-                                                  {"pct_delta", number(mo > 0 ? 100.0 * (m - mo) / mo : std::nan(""))}};
-    }
+      return nlohmann::ordered_json{{"count", ta.n},
+                                    {"min_ade", number(m)},
+                                    {"min_ade_original", number(mo)},
+                                    {"delta", number(m - mo)},
+                                    {"pct_delta", number(mo > 0 ? 100.0 * (m - mo) / mo : std::nan(""))}};
+    };
+    nlohmann::ordered_json types;
+    for (AgentType at_ : kReportedTypes) types[std::string(agent_type_name(at_))] = group_json(by_type[static_cast<int>(at_)]);
     r["by_type"] = types;
     nlohmann::ordered_json ttypes;
-    for (std::size_t i = 0; i <= kTrajectoryTypeCount; ++i) {
-      const auto& ta = by_tt[i];
-      const double m = ta.n ? ta.sum / ta.n : std::nan(""), mo = ta.n ? ta.sum_orig / ta.n : std::nan("");
-      ttypes[std::string(trajectory_type_name(i < kTrajectoryTypeCount ? static_cast<uint8_t>(i) : kUnclassified))] = {
-          {"count", ta.n},
-          {"min_ade", number(m)},
-          {"min_ade_original", number(mo)},
-          {"delta", number(m - mo)},
-          {"pct_delta", number(mo > 0 ? 100.0 * (m - mo) / mo : std::nan(""))}};
-    }
+    for (std::size_t i = 0; i <= kTrajectoryTypeCount; ++i)
+      ttypes[std::string(trajectory_type_name(i < kTrajectoryTypeCount ? static_cast<uint8_t>(i) : kUnclassified))] =
+          group_json(by_tt[i]);
     r["by_trajectory_type"] = ttypes;
     nlohmann::ordered_json horizons;
     for (std::size_t h = 0; h < kHorizons.size(); ++h) {

@@ -32,23 +32,33 @@ namespace {
 // weight_ih, weight_hh, bias_ih, bias_hh, then the head's weight and bias.
 // Output: positions [B, 80, 2] (scaled), each the last plus the head's step.
 struct LstmDecoderFn : torch::autograd::Function<LstmDecoderFn> {
-  static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& start, const torch::Tensor& h0, const torch::Tensor& c0,
-                        at::TensorList w) {
+  static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& start, const torch::Tensor& h0,
+                               const torch::Tensor& c0, at::TensorList w) {
+    std::vector<torch::Tensor> saved;
+    auto positions = decode(start, h0, c0, w, &saved);
+    ctx->save_for_backward(saved);
+    return positions;
+  }
+
+  // The forward pass. With `saved` (training), every step's [x | h_prev], gate
+  // activations (i, f, g, o), c, tanh(c) and h are kept for the backward, after
+  // c0, the head's weight and each layer's weights side by side: 80 steps'
+  // worth. Without it (inference: validation, --backend torch) one step's
+  // buffers are reused.
+  static torch::Tensor decode(const torch::Tensor& start, const torch::Tensor& h0, const torch::Tensor& c0, at::TensorList w,
+                              std::vector<torch::Tensor>* saved) {
     const int L = static_cast<int>(h0.size(0));
-    const int64_t B = start.size(0), H = h0.size(2), T = kFutureSteps;
+    const int64_t B = start.size(0), H = h0.size(2), T = kFutureSteps, slots = saved ? T : 1;
     const torch::Tensor head_w = w[4 * L], head_b = w[4 * L + 1];
-    // Saved per layer: the weights side by side; per step [x | h_prev], the gate
-    // activations (i, f, g, o), c and tanh(c); h; and the top layer's h.
-    std::vector<torch::Tensor> saved = {c0, head_w};
     std::vector<torch::Tensor> wc(L), bias(L), xh(L), act(L), cell(L), tanh_c(L), hid(L);
     for (int l = 0; l < L; ++l) {
       wc[l] = torch::cat({w[4 * l], w[4 * l + 1]}, 1);  // [4H, in + H]
       bias[l] = w[4 * l + 2] + w[4 * l + 3];
-      xh[l] = torch::empty({T, B, w[4 * l].size(1) + H});
-      act[l] = torch::empty({T, B, 4 * H});
-      cell[l] = torch::empty({T, B, H});
-      tanh_c[l] = torch::empty({T, B, H});
-      hid[l] = torch::empty({T, B, H});
+      xh[l] = torch::empty({slots, B, w[4 * l].size(1) + H});
+      act[l] = torch::empty({slots, B, 4 * H});
+      cell[l] = torch::empty({slots, B, H});
+      tanh_c[l] = torch::empty({slots, B, H});
+      hid[l] = torch::empty({slots, B, H});
     }
     auto positions = torch::empty({B, T, 2});
     torch::Tensor p = start;
@@ -59,9 +69,10 @@ struct LstmDecoderFn : torch::autograd::Function<LstmDecoderFn> {
     }
     for (int64_t k = 0; k < T; ++k) {
       torch::Tensor x = p;
+      const int64_t at = saved ? k : 0;  // one slot: each step overwrites the last (c in place, element-wise)
       for (int l = 0; l < L; ++l) {
         const int64_t in = x.size(1);
-        torch::Tensor xh_k = xh[l][k], a = act[l][k], c_k = cell[l][k], tc = tanh_c[l][k], h_k = hid[l][k];
+        torch::Tensor xh_k = xh[l][at], a = act[l][at], c_k = cell[l][at], tc = tanh_c[l][at], h_k = hid[l][at];
         torch::Tensor x_part = xh_k.narrow(1, 0, in), h_part = xh_k.narrow(1, in, H);
         x_part.copy_(x);
         h_part.copy_(h[l]);
@@ -80,8 +91,10 @@ struct LstmDecoderFn : torch::autograd::Function<LstmDecoderFn> {
       p = torch::addmm(head_b, x, head_w.t()).add_(p);
       positions.select(1, k).copy_(p);
     }
-    for (int l = 0; l < L; ++l) saved.insert(saved.end(), {wc[l], xh[l], act[l], cell[l], tanh_c[l], hid[l]});
-    ctx->save_for_backward(saved);
+    if (saved) {
+      *saved = {c0, head_w};
+      for (int l = 0; l < L; ++l) saved->insert(saved->end(), {wc[l], xh[l], act[l], cell[l], tanh_c[l], hid[l]});
+    }
     return positions;
   }
 
@@ -153,7 +166,9 @@ torch::Tensor LstmNetImpl::forward(const torch::Tensor& features, const torch::T
     for (const char* name : {"weight_ih_l", "weight_hh_l", "bias_ih_l", "bias_hh_l"}) w.push_back(params[name + std::to_string(l)]);
   w.push_back(head->weight);
   w.push_back(head->bias);
-  const auto pos = LstmDecoderFn::apply(start, std::get<0>(state), std::get<1>(state), at::TensorList(w));
+  const auto& [h0, c0] = state;
+  const auto pos = torch::GradMode::is_enabled() ? LstmDecoderFn::apply(start, h0, c0, at::TensorList(w))
+                                                 : LstmDecoderFn::decode(start, h0, c0, w, nullptr);
   return pos / config.position_scale;
 }
 
