@@ -243,6 +243,29 @@ TEST_F(Learned, SlicedBackwardIsTheWholeBatchsGradientEveryRunAlike) {
   EXPECT_EQ(loss2, loss2_again);
 }
 
+// The last minibatch of an epoch can hold fewer samples than there are slices
+// (a training split of 128 k + 1 targets at batch 128): the one slice's
+// gradients must still be ones the optimiser can zero.
+TEST_F(Learned, SlicedBackwardOfOneSampleOnTwoSlicesLeavesGradientsTheOptimiserCanZero) {
+  RandomLstmCase c(4, 1);
+  auto& net = c.net;
+  const auto loss = [&](int64_t b0, int64_t len) {
+    return (net->forward(c.features.narrow(0, b0, len), c.start.narrow(0, b0, len)) - c.target.narrow(0, b0, len)).pow(2).sum();
+  };
+  const std::vector<torch::Tensor> params = net->parameters();
+  torch::optim::Adam opt(params, torch::optim::AdamOptions(1e-3));
+  for (int step = 0; step < 2; ++step) {
+    ASSERT_NO_THROW(opt.zero_grad()) << "step " << step;
+    torchm::sliced_backward(params, 1, 2, loss);
+    for (const auto& p : params) {
+      if (p.grad().defined()) {
+        EXPECT_FALSE(p.grad().is_view());
+      }
+    }
+    opt.step();
+  }
+}
+
 TEST_F(Learned, MultipathEngineEqualsTorch) {
   for (const char* model : {"multipath", "multipath_ens"}) {
     const std::string w = random_weights(model);

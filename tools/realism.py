@@ -43,6 +43,7 @@ def rows(stats):
         ("turning (left, right, U-turns)", pct(a["turning"], a["targets"])),
         ("... turn begins after the current step", pct(a["turning_late"], a["turning"])),
         ("moving now: stop within 8 s", pct(a["stopping"], a["moving"])),
+        ("... braking begins after the current step", pct(a["stopping_late"], a["stopping"])),
         ("moving now: stop at a stop sign or red signal", pct(a["stopping_at_control"], a["moving"])),
         ("through a junction", pct(a["through_junction"], a["targets"])),
         ("vehicles through a junction", pct(veh.get("through_junction", 0), veh.get("targets", 0))),

@@ -14,7 +14,7 @@ struct GeneratorConfig {
   // Layout mix; the remaining share is plain roads (two arms, no junction control).
   double four_way_probability = 0.45;
   double t_junction_probability = 0.30;
-  double signalised_probability = 0.6;      // of junctions; the others are all-way stops
+  double signalised_probability = 0.7;      // of junctions; the others are all-way stops
   double freeway_probability = 0.25;        // of plain roads
   double curved_arm_probability = 0.45;
   double median_probability = 0.3;

@@ -37,14 +37,19 @@ Pose2 Polyline::at(double s) const {
   return {pts_[i] + (pts_[i + 1] - pts_[i]) * f, normalized(tangents_[i] * (1.0 - f) + tangents_[i + 1] * f)};
 }
 
-double Polyline::max_curvature() const {
-  double best = 0;
+std::vector<double> Polyline::curvatures() const {
+  std::vector<double> k(pts_.size(), 0.0);
   for (size_t i = 1; i + 1 < pts_.size(); ++i) {
     const Vec2 a = pts_[i] - pts_[i - 1], b = pts_[i + 1] - pts_[i];
     const double turn = std::abs(std::atan2(cross(a, b), dot(a, b)));
-    best = std::max(best, turn / (0.5 * (norm(a) + norm(b))));
+    k[i] = turn / (0.5 * (norm(a) + norm(b)));
   }
-  return best;
+  return k;
+}
+
+double Polyline::max_curvature() const {
+  const std::vector<double> k = curvatures();
+  return k.empty() ? 0.0 : *std::max_element(k.begin(), k.end());
 }
 
 Polyline Polyline::reversed() const {

@@ -50,6 +50,7 @@ class Polyline {
   double length() const { return cum_.empty() ? 0.0 : cum_.back(); }
   double s_at_vertex(size_t i) const { return cum_[i]; }
   Pose2 at(double s) const;  // s is clamped to [0, length]
+  std::vector<double> curvatures() const;  // per vertex, 1/m, unsigned; 0 at the ends
   double max_curvature() const;
   Polyline reversed() const;
 

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <optional>
 
 namespace trajrobust::synth {
 
@@ -23,6 +24,15 @@ constexpr double kParkingWidth = 2.4;
 constexpr double kMinArmTurn = 10.0 * kDegree, kMaxJunctionArmTurn = 40.0 * kDegree;
 constexpr double kMaxPlainArmTurn = 60.0 * kDegree;
 constexpr double kFreewayMinRadius = 400.0;   // keeps freeway curves drivable near the limit
+constexpr double kSurfaceMinRadius = 40.0;    // of an arm's centreline; its outer lanes and sidewalks stay clear of the centre
+// Bends begin anywhere in the first half of an arm, so most of them lie ahead of the
+// vehicles seen in a scene rather than under their history.
+constexpr double kMaxBendStartShare = 0.5;
+constexpr double kMinBendLength = 20.0, kMaxBendLength = 70.0;
+constexpr double kSCurveProbability = 0.35;   // of curved arms: a bend and one back the other way
+constexpr double kMaxSCurveTurn = 30.0 * kDegree, kMaxSCurveGap = 30.0;
+constexpr double kMinSCurveReturn = 0.6;      // the second bend turns back this share of the first or more
+constexpr double kCurveZoneMerge = 10.0;      // curve caps closer than this become one zone
 constexpr double kMinCrosswalkHalf = 1.5, kMaxCrosswalkHalf = 2.2, kCrosswalkGap = 1.0;
 constexpr double kMinSidewalkGap = 2.0, kMaxSidewalkGap = 3.0;
 constexpr double kMidblockMinS = 25.0, kMidblockMaxS = 60.0;
@@ -116,6 +126,7 @@ class NetworkBuilder {
 
  private:
   void draw_layout();
+  void draw_bends(Arm& arm, bool freeway, double max_turn, double sign);
   void size_junction();
   int add_lane(Lane lane);
   void build_arm_lanes();
@@ -150,6 +161,9 @@ void NetworkBuilder::draw_layout() {
   const RoadStyle minor = draw_style(rng_, cfg_, freeway);
   const double jitter = plain ? 0.0 : cfg_.arm_angle_jitter_deg * kDegree;
   const double max_turn = plain ? kMaxPlainArmTurn : kMaxJunctionArmTurn;
+  // A junction's single bends all turn the same way round it, so neighbouring arms
+  // never bend towards each other and cross.
+  const double pinwheel = rng_.sign();
   for (int a = 0; a < n_arms; ++a) {
     Arm& arm = net_.arms[static_cast<size_t>(a)];
     // A plain road's arms are exactly opposite so that its lanes continue straight through.
@@ -159,15 +173,35 @@ void NetworkBuilder::draw_layout() {
     arm.signal_group = on_major ? 0 : 1;
     const double min_length = arm.speed_limit * kArmCoverSeconds + kArmLengthMargin;
     arm.length = std::max(rng_.uniform(kMinArmLength, kMaxArmLength), min_length);
-    if (rng_.bernoulli(cfg_.curved_arm_probability)) {
-      double k = rng_.uniform(kMinArmTurn, max_turn) / arm.length;
-      if (freeway) k = std::min(k, 1.0 / kFreewayMinRadius);
-      arm.curvature = k * rng_.sign();
-    }
+    if (rng_.bernoulli(cfg_.curved_arm_probability)) draw_bends(arm, freeway, max_turn, plain ? rng_.sign() : pinwheel);
   }
   net_.next_ccw.resize(static_cast<size_t>(n_arms));
   for (int a = 0; a < n_arms; ++a) net_.next_ccw[static_cast<size_t>(a)] = (a + 1) % n_arms;
   net_.sidewalk_gap = rng_.uniform(kMinSidewalkGap, kMaxSidewalkGap);
+}
+
+// One bend, or an S-curve (a bend and one back), somewhere along the arm; the arm
+// runs straight before, between and after them.
+void NetworkBuilder::draw_bends(Arm& arm, bool freeway, double max_turn, double sign) {
+  const double min_radius = freeway ? kFreewayMinRadius : kSurfaceMinRadius;
+  double s = rng_.uniform(0, kMaxBendStartShare * arm.length);
+  auto bend = [&](double turn, double turn_sign) {
+    const double wanted = std::max(rng_.uniform(kMinBendLength, kMaxBendLength), turn * min_radius);
+    const double length = std::min(wanted, arm.length - s);
+    const Bend b{s, length, turn_sign * std::min(turn / std::max(length, 1.0), 1.0 / min_radius)};
+    s += length;
+    return b;
+  };
+  if (!rng_.bernoulli(kSCurveProbability)) {
+    arm.bends[0] = bend(rng_.uniform(kMinArmTurn, max_turn), sign);
+    return;
+  }
+  const double first = rng_.uniform(kMinArmTurn, std::min(max_turn, kMaxSCurveTurn));
+  const double back = first * rng_.uniform(kMinSCurveReturn, 1.0);
+  const double first_sign = rng_.sign();
+  arm.bends[0] = bend(first, first_sign);
+  s = std::min(s + rng_.uniform(0, kMaxSCurveGap), arm.length);
+  arm.bends[1] = bend(back, -first_sign);
 }
 
 // The junction must be wide enough that neighbouring arms' sidewalks meet
@@ -345,12 +379,28 @@ void NetworkBuilder::build_crosswalks() {
   }
 }
 
+// A speed cap over each stretch of a lane where its curvature would push the lateral
+// acceleration at the cap above the nominal one: drivers brake for the bend ahead,
+// not for the whole lane.
 void NetworkBuilder::add_speed_caps() {
   for (Lane& lane : net_.lanes) {
-    const double k = lane.path.max_curvature();
-    if (k <= 0) continue;
-    const double v = std::sqrt(kNominalLateralAccel / k);
-    if (v < lane.speed_limit * kCurveCapFactor) lane.zones.push_back({0.0, lane.path.length(), v});
+    const std::vector<double> k = lane.path.curvatures();
+    const double limit = lane.speed_limit * kCurveCapFactor;
+    std::optional<SpeedZone> zone;
+    for (size_t i = 0; i < k.size(); ++i) {
+      if (k[i] <= 0) continue;
+      const double v = std::sqrt(kNominalLateralAccel / k[i]);
+      if (v >= limit) continue;
+      const double s = lane.path.s_at_vertex(i);
+      if (zone && s - zone->s_end > kCurveZoneMerge) {
+        lane.zones.push_back(*zone);
+        zone.reset();
+      }
+      if (!zone) zone = SpeedZone{s, s, v};
+      zone->s_end = s;
+      zone->v_max = std::min(zone->v_max, v);
+    }
+    if (zone) lane.zones.push_back(*zone);
   }
 }
 
@@ -463,12 +513,24 @@ RoadNetwork NetworkBuilder::build() {
 
 Pose2 Arm::frame(double s) const {
   constexpr double kStraightCurvature = 1e-9;
-  const Vec2 dir = unit(theta);
-  const Vec2 origin = dir * start_radius;
-  if (s <= 0 || std::abs(curvature) < kStraightCurvature) return {origin + dir * s, dir};
-  const double h = theta + curvature * s;
-  return {origin + Vec2{(std::sin(h) - std::sin(theta)) / curvature, -(std::cos(h) - std::cos(theta)) / curvature},
-          unit(h)};
+  Vec2 p = unit(theta) * start_radius;
+  double h = theta, done = 0;
+  if (s > 0)
+    for (const Bend& b : bends) {
+      if (b.length <= 0) continue;
+      if (s <= b.s_begin) break;
+      p = p + unit(h) * (b.s_begin - done);
+      const double len = std::min(s, b.s_begin + b.length) - b.s_begin;
+      if (std::abs(b.curvature) < kStraightCurvature) {
+        p = p + unit(h) * len;
+      } else {
+        const double h1 = h + b.curvature * len;
+        p = p + Vec2{(std::sin(h1) - std::sin(h)) / b.curvature, -(std::cos(h1) - std::cos(h)) / b.curvature};
+        h = h1;
+      }
+      done = b.s_begin + len;
+    }
+  return {p + unit(h) * (s - done), unit(h)};
 }
 
 double Arm::lane_offset(LaneRole role, int index) const {

@@ -23,9 +23,15 @@ enum class Light : uint8_t { kGreen, kYellow, kRed };
 // One road leaving the junction. s runs outward from the junction boundary;
 // lateral offsets are measured to the left of the outward direction, so
 // outgoing lanes (right-hand traffic) have negative offsets.
+// A stretch of constant curvature on an arm; the arm runs straight between its bends.
+struct Bend {
+  double s_begin = 0, length = 0;
+  double curvature = 0;  // 1/m, positive turning left (counter-clockwise) going outward
+};
+
 struct Arm {
   double theta = 0;         // outward direction at the junction boundary
-  double curvature = 0;     // 1/m, constant along the arm
+  std::array<Bend, 2> bends{};  // in order of s, not overlapping; unused ones have length 0
   double start_radius = 0;  // junction centre to s = 0
   double length = 0;
   int n_out = 1, n_in = 1;
@@ -35,8 +41,10 @@ struct Arm {
   RoadLineType centre_line = RoadLineType::kSolidDoubleYellow;
   int signal_group = 0;
 
-  // Centreline pose at s; s < 0 extends straight into the junction.
+  // Centreline pose at s, straight between and beyond the bends; s < 0 extends
+  // straight into the junction.
   Pose2 frame(double s) const;
+  double total_turn() const { return bends[0].curvature * bends[0].length + bends[1].curvature * bends[1].length; }
   Vec2 point(double s, double offset) const {
     const Pose2 f = frame(s);
     return f.p + left_normal(f.t) * offset;

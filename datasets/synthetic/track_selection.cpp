@@ -13,17 +13,23 @@ constexpr double kStationarySpeed = 0.5;
 constexpr double kStationaryWeight = 0.3;
 constexpr double kHardError = 3.0;               // m of CV error for difficulty 2
 constexpr int kHardShareDivisor = 3;             // the hardest third
+// Like WOMD's mined "interesting" agents, selection favours a path that leaves the
+// straight line (turns, bends, lane changes, nudges) over a change of speed along it:
+// the along-heading part of the error counts this much.
+constexpr double kLongitudinalWeight = 0.4;
 }  // namespace
 
-double constant_velocity_error(const AgentTrack& track) {
+CvError constant_velocity_error(const AgentTrack& track) {
   constexpr auto c = static_cast<size_t>(kCurrentStep);
-  if (!track.valid[c]) return -1;
+  if (!track.valid[c]) return {};
   for (size_t t = kSteps - 1; t > c; --t) {
     if (!track.valid[t]) continue;
     const double dt = static_cast<double>(t - c) * kStepSeconds;
-    return std::hypot(track.x[c] + track.vx[c] * dt - track.x[t], track.y[c] + track.vy[c] * dt - track.y[t]);
+    const double ex = track.x[t] - (track.x[c] + track.vx[c] * dt), ey = track.y[t] - (track.y[c] + track.vy[c] * dt);
+    const double hx = std::cos(track.heading[c]), hy = std::sin(track.heading[c]);
+    return {std::hypot(ex, ey), std::abs(ex * hy - ey * hx), std::abs(ex * hx + ey * hy)};
   }
-  return -1;
+  return {};
 }
 
 void select_tracks_to_predict(std::vector<AgentTrack>& agents, const std::vector<uint8_t>& parked, Rng& rng,
@@ -41,9 +47,11 @@ void select_tracks_to_predict(std::vector<AgentTrack>& agents, const std::vector
     int history = 0, future = 0;
     for (int t = 0; t < kSteps; ++t) (t <= kCurrentStep ? history : future) += a.valid[static_cast<size_t>(t)];
     if (history < kMinHistoryValid || future < kMinFutureValid) continue;
-    const double error = constant_velocity_error(a);
+    const CvError cv = constant_velocity_error(a);
+    const double error = cv.total;
     const double speed = std::hypot(a.vx[kCurrentStep], a.vy[kCurrentStep]);
-    const double score = (error + jitter) * (speed < kStationarySpeed ? kStationaryWeight : 1.0);
+    const double score =
+        (cv.lateral + kLongitudinalWeight * cv.longitudinal + jitter) * (speed < kStationarySpeed ? kStationaryWeight : 1.0);
     cands.push_back({i, error, score});
     peds += a.type == AgentType::kPedestrian;
     cyclists += a.type == AgentType::kCyclist;

@@ -17,6 +17,9 @@ constexpr double kLookahead = 120.0;          // m searched ahead for leaders, l
 constexpr double kMinDesiredSpeed = 1.0;
 constexpr double kYellowComfortDecel = 3.0;   // stop at yellow if this suffices
 constexpr double kStopSpeed = 0.3;
+constexpr double kMinStopOnset = 0.45, kMaxStopOnset = 0.9;  // of the comfortable deceleration
+// Slower or closer than this to where it must stand, IDM brings the vehicle to rest and holds it.
+constexpr double kStopHoldSpeed = 1.0, kStopHoldDistance = 5.0;
 constexpr double kStopLineReach = 2.5;        // front this close to the line counts as at it
 constexpr double kStopLineSlack = 0.5;        // vehicles halt this far before the line
 constexpr double kMinStopWait = 1.0, kMaxStopWait = 2.5;
@@ -40,6 +43,11 @@ constexpr double kOutgoingLaneChangeStart = 15.0, kLaneChangeExitMargin = 10.0;
 constexpr double kGhostLateral = 1.0;         // a lane changer still blocks its old lane this far out
 constexpr double kCyclistEdgeClearance = 0.8;
 constexpr double kCyclistLateralRate = 0.4;   // m/s
+// Drift within the lane: a driver's bias, moves to a new offset over 2-5 s, held 1-6 s,
+// kept clear of the lane's edges.
+constexpr double kWanderBiasSd = 0.2, kWanderSd = 0.25;
+constexpr double kMinWanderMove = 2.0, kMaxWanderMove = 5.0, kMinWanderHold = 1.0, kMaxWanderHold = 6.0;
+constexpr double kWanderEdgeClearance = 0.15;
 constexpr double kMinSlopeSpeed = 1.0;        // lane-change slope is taken against at least this speed
 constexpr double kObservedRadius = 80.0;      // around the junction, where target counts apply
 constexpr double kInitialShare = 0.55;        // of the target count placed at the start; arrivals add the rest
@@ -59,7 +67,7 @@ constexpr double kSdcMinFactor = 0.9, kSdcMaxFactor = 1.0;
 constexpr double kSdcMinReach = 0.7, kSdcMaxReach = 1.1;  // share of the distance to the junction at the current step
 constexpr double kParkedMinS = 15.0, kParkedMaxS = 90.0, kParkedSpacing = 6.5;
 // Turn preferences where a lane allows several (straight, left, right).
-constexpr std::array<double, 3> kVehicleTurnWeights = {0.5, 0.25, 0.25};
+constexpr std::array<double, 3> kVehicleTurnWeights = {0.4, 0.3, 0.3};
 constexpr std::array<double, 3> kCyclistTurnWeights = {0.75, 0.05, 0.2};
 
 struct Occupant {
@@ -100,6 +108,7 @@ class TrafficSim {
   double acceleration(size_t i, double t);
   double lane_accel(const Vehicle& me, int lane_id, double s, int self, double v0) const;
   void integrate(Vehicle& me, double a);
+  void drift(Vehicle& me);
   void consider_lane_change(size_t i, double t);
   void spawn_arrivals(double t);
   void record(int step);
@@ -122,6 +131,11 @@ class TrafficSim {
 Vehicle TrafficSim::make_vehicle(AgentType type, bool allow_truck) {
   Vehicle v = draw_vehicle(type, allow_truck, rng_);
   v.next_lc_check = rng_.uniform(0, kLaneChangeInterval) - cfg_.warmup_seconds;
+  v.stop_onset = v.comfort_decel * rng_.uniform(kMinStopOnset, kMaxStopOnset);
+  if (type == AgentType::kVehicle) {
+    v.wander_bias = rng_.normal(0, kWanderBiasSd);
+    v.wander_wait = rng_.uniform(0, kMaxWanderHold);
+  }
   TruthTrack track;
   track.type = type;
   track.length = v.length;
@@ -401,6 +415,12 @@ double TrafficSim::acceleration(size_t i, double t) {
   const double half = me.length / 2;
   double acc = idm_accel(me, v0, kNoGap, 0);
   auto follow = [&](double gap, double lead_v) { acc = std::min(acc, idm_accel(me, v0, gap, me.v - lead_v)); };
+  // Stand `distance` m ahead (front bumper): late, steady braking, then IDM to rest.
+  auto stop_at = [&](double distance) {
+    if (me.v < kStopHoldSpeed || distance < kStopHoldDistance) return follow(distance + me.min_gap, 0.0);
+    const double need = me.v * me.v / (2 * distance);
+    if (need >= me.stop_onset) acc = std::min(acc, -std::min(need, kMaxBrake));
+  };
   double base = -me.s;  // from my centre to the start of the lane being scanned
   for (size_t k = me.leg; k < me.route.size() && base < kLookahead; ++k) {
     const int id = me.route[k];
@@ -409,14 +429,14 @@ double TrafficSim::acceleration(size_t i, double t) {
       if (const double d = base + z.s_begin - half; d > 0) acc = std::min(acc, approach_accel(me, z.v_max * me.zone_factor, d));
     if (k == me.leg + 1) {
       const double line = base - half;  // front bumper to the stop line
-      if (must_stop(me, ln, line, t)) follow(line - kStopLineSlack + me.min_gap, 0.0);
+      if (must_stop(me, ln, line, t)) stop_at(line - kStopLineSlack);
     }
     for (const Crossing& c : ln.crossings) {
       const double d = base + c.s - half;
       if (d < -me.length || d > kLookahead) continue;
       if (d < std::max(kCrosswalkBusyMinDistance, me.v * kCrosswalkBusySeconds)) busy_[static_cast<size_t>(c.crosswalk)] = 1;
       const double gap = d - kCrosswalkClearance;
-      if (gap > 0 && me.v * me.v / (2 * gap) < kMaxYieldDecel && pedestrian_conflict(c)) follow(gap + me.min_gap, 0.0);
+      if (gap > 0 && me.v * me.v / (2 * gap) < kMaxYieldDecel && pedestrian_conflict(c)) stop_at(gap);
     }
     const Occupant* leader = nullptr;
     for (const Occupant& o : occ_[static_cast<size_t>(id)])
@@ -426,7 +446,12 @@ double TrafficSim::acceleration(size_t i, double t) {
       }
     if (leader) {
       const Vehicle& l = veh_[static_cast<size_t>(leader->veh)];
-      follow(base + leader->s - (me.length + l.length) / 2, l.v);
+      const double gap = base + leader->s - (me.length + l.length) / 2;
+      // A standing queue is a place to stop at, like a line; a moving leader is followed.
+      if (l.v < kStopHoldSpeed && gap > me.min_gap)
+        stop_at(gap - me.min_gap);
+      else
+        follow(gap, l.v);
       break;  // nothing beyond the first leader matters
     }
     // Merging: connectors feeding the same lane; whoever is closer to the merge goes first.
@@ -473,6 +498,7 @@ void TrafficSim::integrate(Vehicle& me, double a) {
     me.lat_dot = std::abs(diff) <= step ? 0.0 : std::copysign(kCyclistLateralRate, diff);
     me.lat = std::abs(diff) <= step ? me.lat_target : me.lat + std::copysign(step, diff);
   }
+  if (me.type == AgentType::kVehicle) drift(me);
   while (me.active && me.s > lane(me.lane()).path.length()) {
     if (me.leg + 1 >= me.route.size()) {
       me.active = false;  // left the map
@@ -482,6 +508,32 @@ void TrafficSim::integrate(Vehicle& me, double a) {
     ++me.leg;
     enter_lane(me);
   }
+}
+
+void TrafficSim::drift(Vehicle& me) {
+  // Slow vehicles drift slowly, and a standing one not at all.
+  const double pace = std::min(1.0, me.v / kMinLaneChangeSpeed);
+  if (me.wander_duration > 0) {
+    me.wander_elapsed += kDt * pace;
+    const double u = std::min(1.0, me.wander_elapsed / me.wander_duration);
+    const double span = me.wander_to - me.wander_from;
+    me.wander = me.wander_from + span * smoothstep(u);
+    me.wander_dot = span * smoothstep_rate(u) / me.wander_duration * pace;
+    if (u >= 1) {
+      me.wander_duration = 0;
+      me.wander_dot = 0;
+      me.wander_wait = rng_.uniform(kMinWanderHold, kMaxWanderHold);
+    }
+    return;
+  }
+  me.wander_wait -= kDt;
+  if (me.wander_wait > 0 || pace < 1) return;
+  const double lane_width = net_.arms[static_cast<size_t>(lane(me.lane()).arm)].lane_width;
+  const double room = std::max(0.0, (lane_width - me.width) / 2 - kWanderEdgeClearance);
+  me.wander_from = me.wander;
+  me.wander_to = std::clamp(rng_.normal(me.wander_bias, kWanderSd), -room, room);
+  me.wander_elapsed = 0;
+  me.wander_duration = rng_.uniform(kMinWanderMove, kMaxWanderMove);
 }
 
 double TrafficSim::lane_accel(const Vehicle& me, int lane_id, double s, int self, double v0) const {
@@ -598,8 +650,9 @@ void TrafficSim::record(int step) {
     if (!me.active) continue;
     const Pose2 p = lane(me.lane()).path.at(me.s);
     const Vec2 n = left_normal(p.t);
-    const double yaw = angle_of(p.t) + std::atan2(me.lat_dot, std::max(me.v, kMinSlopeSpeed));
-    truth_[static_cast<size_t>(me.truth)].set(step, p.p + n * me.lat, yaw, p.t * me.v + n * me.lat_dot);
+    const double lat = me.lat + me.wander, lat_dot = me.lat_dot + me.wander_dot;
+    const double yaw = angle_of(p.t) + std::atan2(lat_dot, std::max(me.v, kMinSlopeSpeed));
+    truth_[static_cast<size_t>(me.truth)].set(step, p.p + n * lat, yaw, p.t * me.v + n * lat_dot);
   }
   peds_->record(step, step * kDt, truth_);
 }

@@ -25,7 +25,15 @@ struct Vehicle {
   double s = 0, v = 0, accel = 0;
   double speed_factor = 1, fixed_speed = 0;  // desired = limit × factor, or fixed (cyclists)
   double headway = 1.4, max_accel = 1.5, comfort_decel = 2, min_gap = 2, zone_factor = 1;
+  // For a stop line or a yield ahead the driver holds speed until stopping there takes
+  // this deceleration, then brakes at a steady rate to stand at it (IDM alone would
+  // start braking softly ten seconds out, which a history shows).
+  double stop_onset = 1.5;
   double lat = 0, lat_dot = 0, lat_target = 0;  // offset from the lane centre, left positive
+  // Drift within the lane on top of lat (drivers do not hold the centreline): eased moves
+  // from one offset to the next, around a bias of the driver's own.
+  double wander = 0, wander_dot = 0, wander_bias = 0;
+  double wander_from = 0, wander_to = 0, wander_elapsed = 0, wander_duration = 0, wander_wait = 0;
   int lc_from = -1;
   double lc_elapsed = 0, lc_duration = 0, lc_start_lat = 0, next_lc_check = 0;
   bool yellow_go = false, active = true;

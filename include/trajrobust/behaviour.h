@@ -37,6 +37,7 @@ struct BehaviourThresholds {
   static constexpr float kStopSpeed = 0.5f;                // m/s: stopped
   static constexpr float kControlRadius = 10.0f;           // m from a stop sign or a signal's stop point
   static constexpr float kStraightHistory = 0.08726646f;   // rad (5 degrees) over the history's last second
+  static constexpr float kSteadyHistory = 0.5f;            // m/s of speed lost over the history's last second
   static constexpr float kJunctionRadius = 3.0f;           // m from a fork point
   static constexpr float kJunctionBeyond = 10.0f;          // m past it by the last valid state
   static constexpr int kAccelHalfSpan = 5;                 // steps: acceleration over 1 s, centred
@@ -51,6 +52,7 @@ struct TypeBehaviour {
   uint64_t turning_late = 0;     // ... whose heading changed < 5 deg over the history's last second
   uint64_t moving = 0;           // valid and at least kMovingSpeed at the current step
   uint64_t stopping = 0;         // moving, and stopped at some valid future step
+  uint64_t stopping_late = 0;    // ... whose speed fell < kSteadyHistory over the history's last second
   uint64_t stopping_at_control = 0;  // ... within kControlRadius of a stop sign or of a signal in a stop state then
   uint64_t through_junction = 0;     // a future state within kJunctionRadius of a fork, the last kJunctionBeyond past it
   Histogram speed{0.f, 40.f, 0.1f};        // m/s, every valid step

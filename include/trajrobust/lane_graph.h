@@ -55,8 +55,8 @@ class LaneGraph {
   // The same among segments whose direction is within acos(min_cos) of the unit
   // vector (dir_x, dir_y): the lane a road user heading that way would be on.
   Nearest nearest_aligned(float x, float y, float dir_x, float dir_y, float min_cos) const;
-  // The length of a lane's polyline, m.
-  float length(int lane) const;
+  // The length of a lane's polyline, m (summed once, in build).
+  float length(int lane) const { return length_[static_cast<std::size_t>(lane)]; }
 
  private:
   std::vector<uint32_t> feature_, begin_;  // begin_: lanes + 1 entries into a compacted point list
@@ -65,6 +65,7 @@ class LaneGraph {
   Nearest nearest_where(float x, float y, Accept accept) const;
 
   std::vector<float> box_;                 // per lane: min x, min y, max x, max y
+  std::vector<float> length_;              // per lane, m
   std::vector<uint32_t> succ_begin_;
   std::vector<int> succ_, pred_count_;
 };

@@ -15,12 +15,15 @@ void LaneGraph::build(std::span<const float> px, std::span<const float> py, std:
   px_.clear();
   py_.clear();
   box_.clear();
+  length_.clear();
   for (std::size_t f = 0; f < kind.size(); ++f) {
     const uint32_t b = offsets[f], e = offsets[f + 1];
     if (kind[f] != static_cast<uint8_t>(MapKind::kLane) || e - b < 2) continue;
     feature_.push_back(static_cast<uint32_t>(f));
     float lo_x = px[b], lo_y = py[b], hi_x = px[b], hi_y = py[b];
+    float len = 0;
     for (uint32_t p = b; p < e; ++p) {
+      if (p > b) len += std::hypot(px[p] - px[p - 1], py[p] - py[p - 1]);
       px_.push_back(px[p]);
       py_.push_back(py[p]);
       lo_x = std::min(lo_x, px[p]);
@@ -30,6 +33,7 @@ void LaneGraph::build(std::span<const float> px, std::span<const float> py, std:
     }
     begin_.push_back(static_cast<uint32_t>(px_.size()));
     box_.insert(box_.end(), {lo_x, lo_y, hi_x, hi_y});
+    length_.push_back(len);
   }
 
   // Successors: lanes sorted by their first point's x, so each lane's end
@@ -107,12 +111,6 @@ LaneGraph::Nearest LaneGraph::nearest_aligned(float x, float y, float dir_x, flo
     const float dot = sx * dir_x + sy * dir_y;
     return len2 > 0 && dot > 0 && dot * dot >= min_cos * min_cos * len2;
   });
-}
-
-float LaneGraph::length(int lane) const {
-  float len = 0;
-  for (uint32_t p = point_begin(lane); p + 1 < point_end(lane); ++p) len += std::hypot(px_[p + 1] - px_[p], py_[p + 1] - py_[p]);
-  return len;
 }
 
 }  // namespace trajrobust

@@ -57,6 +57,7 @@ void TypeBehaviour::merge(const TypeBehaviour& o) {
   turning_late += o.turning_late;
   moving += o.moving;
   stopping += o.stopping;
+  stopping_late += o.stopping_late;
   stopping_at_control += o.stopping_at_control;
   through_junction += o.through_junction;
   speed.merge(o.speed);
@@ -136,12 +137,12 @@ void measure_target(const Shard& sh, const SceneMap& m, uint32_t a, TypeBehaviou
   const uint8_t type = classify_track(x, y, h, vx, vy, ok);
   ++out.trajectory_types[type == kUnclassified ? kTrajectoryTypeCount : type];
 
-  // When the turn begins: the heading over the history's last second.
+  // When the turn or the stop begins: the heading and speed over the history's last second.
   constexpr int c = kCurrentStep;
+  int b = 0;
+  while (b < c && !ok[b]) ++b;  // the earliest valid history step
   if (is_turn(type)) {
     ++out.turning;
-    int b = 0;
-    while (b < c && !ok[b]) ++b;  // the earliest valid history step
     if (b < c && std::abs(wrap_angle(h[c] - h[b])) < T::kStraightHistory) ++out.turning_late;
   }
 
@@ -158,6 +159,7 @@ void measure_target(const Shard& sh, const SceneMap& m, uint32_t a, TypeBehaviou
       }
     }
     out.stopping += stopped;
+    out.stopping_late += stopped && b < c && speed_at(vx, vy, b) - speed_at(vx, vy, c) < T::kSteadyHistory;
     out.stopping_at_control += at_control;
   }
 
@@ -236,6 +238,8 @@ nlohmann::ordered_json type_json(const TypeBehaviour& t) {
   j["moving"] = t.moving;
   j["stopping"] = t.stopping;
   j["stopping_share"] = nan_null(share(t.stopping, t.moving));
+  j["stopping_late"] = t.stopping_late;
+  j["stopping_late_share"] = nan_null(share(t.stopping_late, t.stopping));
   j["stopping_at_control"] = t.stopping_at_control;
   j["stopping_at_control_share"] = nan_null(share(t.stopping_at_control, t.moving));
   j["through_junction"] = t.through_junction;
@@ -302,7 +306,8 @@ std::string BehaviourSummary::to_text() const {
     os << "\n  turning           " << pct(t.turning, t.targets) << " of targets; the turn begins after the current step for "
        << pct(t.turning_late, t.turning) << " of them\n"
        << "  moving now        " << pct(t.moving, t.targets) << " of targets; of those, " << pct(t.stopping, t.moving)
-       << " stop within 8 s, " << pct(t.stopping_at_control, t.moving) << " at a stop sign or a red signal\n"
+       << " stop within 8 s (braking begins after the current step for " << pct(t.stopping_late, t.stopping) << " of them), "
+       << pct(t.stopping_at_control, t.moving) << " at a stop sign or a red signal\n"
        << "  through junction  " << pct(t.through_junction, t.targets) << " of targets\n";
     os.precision(2);
     const auto quantiles = [&](const char* label, const Histogram& h) {

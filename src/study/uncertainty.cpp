@@ -45,13 +45,7 @@ Interval percentile_interval(std::vector<double>& v) {
   v.erase(std::remove_if(v.begin(), v.end(), [](double x) { return std::isnan(x); }), v.end());
   if (v.empty()) return {std::nan(""), std::nan("")};
   std::sort(v.begin(), v.end());
-  const auto at = [&](double q) {
-    const double pos = q * static_cast<double>(v.size() - 1);
-    const auto lo = static_cast<std::size_t>(std::floor(pos));
-    const std::size_t hi = std::min(lo + 1, v.size() - 1);
-    return v[lo] + (v[hi] - v[lo]) * (pos - static_cast<double>(lo));
-  };
-  return {at((1 - kIntervalLevel) / 2), at((1 + kIntervalLevel) / 2)};
+  return {percentile(v, (1 - kIntervalLevel) / 2), percentile(v, (1 + kIntervalLevel) / 2)};
 }
 
 // A cell's three statistics over the resamples, gathered per resample and reduced at the end.

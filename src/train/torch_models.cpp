@@ -415,7 +415,9 @@ double sliced_backward(const std::vector<torch::Tensor>& params, int64_t n, int 
     torch::Tensor sum;
     for (const auto& g : grads)
       if (!g.empty() && g[i].defined()) sum = sum.defined() ? sum + g[i] : g[i];
-    if (sum.defined()) params[i].mutable_grad() = sum;
+    // A gradient from one slice alone (a minibatch smaller than the slices, or a parameter
+    // one slice never used) can be a view, which the optimiser's zero_grad cannot detach.
+    if (sum.defined()) params[i].mutable_grad() = sum.is_view() ? sum.clone() : sum;
   }
   double loss = 0;
   for (double l : losses) loss += l;
