@@ -177,7 +177,9 @@ void kill_test(const KillCase& c, TempDir& dir) {
       ++outcomes["none"];
       continue;
     }
-    if (!c.file) EXPECT_TRUE(lists_its_files(out)) << where;
+    if (!c.file) {
+      EXPECT_TRUE(lists_its_files(out)) << where;
+    }
     const Files now = holding(out);
     if (now == prev) ++outcomes["previous"];
     else if (now == next) ++outcomes[code == 0 ? "new (finished first)" : "new"];
@@ -294,7 +296,9 @@ void expect_study_whole(const fs::path& run, const std::string& where) {
     }
   if (fs::exists(run / "eval"))
     for (const auto& e : fs::directory_iterator(run / "eval"))
-      if (e.is_directory() && e.path().filename().string()[0] != '.') EXPECT_TRUE(lists_its_files(e.path())) << where;
+      if (e.is_directory() && e.path().filename().string()[0] != '.') {
+        EXPECT_TRUE(lists_its_files(e.path())) << where;
+      }
 }
 
 TEST_F(Faults, KilledReproduceResumesToTheUninterruptedBytes) {

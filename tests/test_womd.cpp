@@ -140,8 +140,9 @@ TEST(Womd, BuiltRecordsRoundTripThroughShards) {
   testing::TempDir dir;
   std::vector<Scene> scenes;
   std::vector<std::vector<uint8_t>> payloads;
+  // Seed 33's first five scenes hold every map kind (a speed bump is in one scene of ten).
   for (uint64_t i = 0; i < 5; ++i) {
-    scenes.push_back(synth::generate_scene(31, i));
+    scenes.push_back(synth::generate_scene(33, i));
     payloads.push_back(womd::encode_scenario(scenes.back(), {.unknown_fields = true}));
   }
   const std::string file = write_records(dir, "built.tfrecord", payloads);
