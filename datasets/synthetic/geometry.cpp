@@ -47,11 +47,6 @@ std::vector<double> Polyline::curvatures() const {
   return k;
 }
 
-double Polyline::max_curvature() const {
-  const std::vector<double> k = curvatures();
-  return k.empty() ? 0.0 : *std::max_element(k.begin(), k.end());
-}
-
 Polyline Polyline::reversed() const {
   std::vector<Vec2> r(pts_.rbegin(), pts_.rend());
   return Polyline(r);

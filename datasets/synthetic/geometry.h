@@ -51,7 +51,6 @@ class Polyline {
   double s_at_vertex(size_t i) const { return cum_[i]; }
   Pose2 at(double s) const;  // s is clamped to [0, length]
   std::vector<double> curvatures() const;  // per vertex, 1/m, unsigned; 0 at the ends
-  double max_curvature() const;
   Polyline reversed() const;
 
  private:
