@@ -99,20 +99,87 @@ void conv_u8s8(const ConvS8& conv, const ImageU8& in, const ConvEpilogue& e, Ima
   kt.gemm_u8s8(a, conv.w, o);
 }
 
+std::vector<int32_t> planar_tap_sums(const ConvS8& conv) {
+  const int ntaps = conv.in * conv.k, n_pad = conv.w.n_pad;
+  std::vector<int32_t> sums(static_cast<std::size_t>(ntaps) * n_pad, 0);
+  for (int t = 0; t < ntaps; ++t)
+    for (int j = 0; j < conv.w.n; ++j)
+      for (int q = 0; q < conv.k; ++q) sums[static_cast<std::size_t>(t) * n_pad + j] += packed_weight(conv.w, j, t * conv.k + q);
+  return sums;
+}
+
 std::size_t planar_bytes(int channels, int h, int w) {
   return static_cast<std::size_t>(channels) * h * w + 4 * static_cast<std::size_t>(kGemmRowBlock) * 4 + static_cast<std::size_t>(w) * 4;
 }
 
-void conv_planar_u8s8(const ConvS8& conv, const uint8_t* planes, int h, int w, const ConvEpilogue& e, ImageU8& out) {
+void conv_planar_u8s8(const ConvS8& conv, const uint8_t* planes, int h, int w, const ConvEpilogue& e, ImageU8& out,
+                      const PixelRect* live, uint8_t fill) {
   if (!conv.planar || conv.k % 4 != 0 || conv.pad != 0 || conv.in * conv.k > kMaxTaps || out.c != conv.out)
     throw Error("internal: planar convolution shapes do not fit");
   const auto& kt = kernels();
+  const int ntaps = conv.in * conv.k;
   int32_t taps[kMaxTaps];
   for (int c = 0; c < conv.in; ++c)
     for (int ky = 0; ky < conv.k; ++ky) taps[c * conv.k + ky] = (c * h + ky) * w;
+  // With `live`: the accumulators start from what the skipped taps add
+  // (fill x their weights).
+  const int n_pad = conv.w.n_pad;
+  constexpr int kMaxInit = 256;
+  thread_local std::vector<int32_t> own_sums;
+  const std::vector<int32_t>* tap_sum = &conv.tap_sum;
+  if (live) {
+    if (n_pad > kMaxInit) throw Error("internal: planar convolution has too many output channels to skip taps");
+    if (tap_sum->size() != static_cast<std::size_t>(ntaps) * n_pad) {
+      own_sums = planar_tap_sums(conv);
+      tap_sum = &own_sums;
+    }
+  }
+  // A whole channel's sum (its k taps), [in][n_pad]: the usual skip is every row of a channel.
+  thread_local std::vector<int32_t> channel_sum;
+  if (live) {
+    channel_sum.assign(static_cast<std::size_t>(conv.in) * n_pad, 0);
+    for (int t = 0; t < ntaps; ++t)
+      for (int j = 0; j < n_pad; ++j)
+        channel_sum[static_cast<std::size_t>(t / conv.k) * n_pad + j] += (*tap_sum)[static_cast<std::size_t>(t) * n_pad + j];
+  }
   for (int oy = 0; oy < out.h; ++oy) {
-    const GemmA a{planes + static_cast<std::size_t>(oy) * conv.stride * w, static_cast<std::size_t>(conv.stride), out.w, taps,
-                  conv.in * conv.k};
+    GemmA a{planes + static_cast<std::size_t>(oy) * conv.stride * w, static_cast<std::size_t>(conv.stride), out.w, taps, ntaps};
+    int32_t kept_off[kMaxTaps], kept_first[kMaxTaps];
+    alignas(64) int32_t init[kMaxInit];
+    if (live) {
+      // The sums to add: rows [n_pad] of tap_sum (a tap) or channel_sum (a whole channel).
+      int kept = 0, skipped = 0;
+      const int32_t* skipped_sum[kMaxTaps];
+      for (int c = 0; c < conv.in; ++c) {
+        const int r0 = live[c].empty() ? 0 : live[c].r0 - oy * conv.stride, r1 = live[c].empty() ? 0 : live[c].r1 - oy * conv.stride;
+        if (r1 <= 0 || r0 >= conv.k) {
+          skipped_sum[skipped++] = channel_sum.data() + static_cast<std::size_t>(c) * n_pad;
+          continue;
+        }
+        for (int ky = 0; ky < conv.k; ++ky) {
+          const int t = c * conv.k + ky;
+          if (ky >= r0 && ky < r1) {
+            kept_off[kept] = taps[t];
+            kept_first[kept] = t * conv.k;
+            ++kept;
+          } else {
+            skipped_sum[skipped++] = tap_sum->data() + static_cast<std::size_t>(t) * n_pad;
+          }
+        }
+      }
+      // 16 channels at a time in a local block (a fixed-length loop the compiler vectorises).
+      for (int j0 = 0; j0 < n_pad; j0 += 16) {
+        int32_t block[16] = {};
+        for (int q = 0; q < skipped; ++q)
+          for (int l = 0; l < 16; ++l) block[l] += skipped_sum[q][j0 + l];
+        for (int l = 0; l < 16; ++l) init[j0 + l] = block[l] * static_cast<int32_t>(fill);
+      }
+      a.tap_offset = kept_off;
+      a.taps = kept;
+      a.tap_first = kept_first;
+      a.tap_k = conv.k;
+      a.acc_init = init;
+    }
     GemmOut o = epilogue(conv, e, out, oy);
     o.map = RowMap::dense(static_cast<std::size_t>(out.c));
     kt.gemm_u8s8(a, conv.w, o);

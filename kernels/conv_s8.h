@@ -37,7 +37,11 @@ struct ConvS8 {
   std::vector<float> scale, bias;  // per output channel: input scale x weight scale (x batch-norm), folded bias
   std::vector<float> scale_lo;     // scale / 127: a two-digit input's low digit
   int32_t in_zero = 0;             // the input's zero point
+  // Planar only: each tap's (channel, kernel row's) weight sum per output
+  // channel, [in * k][w.n_pad] (planar_tap_sums); empty: computed per call.
+  std::vector<int32_t> tap_sum;
 };
+std::vector<int32_t> planar_tap_sums(const ConvS8& conv);
 
 // What the convolution writes: relu, an optional u8 residual image the same
 // size as the output, and the output's range (scale, zero; its digits are
@@ -54,7 +58,13 @@ struct ConvEpilogue {
 // in (NHWC, in.pad >= conv.pad) -> out (already reset to the output's size).
 void conv_u8s8(const ConvS8& conv, const ImageU8& in, const ConvEpilogue& e, ImageU8& out);
 // A planar input: `planes` [in][h][w] u8 with slack (planar_bytes); conv.k % 4 == 0, no padding.
+// With `live` ([in] rectangles), channel c holds `fill` everywhere outside
+// live[c]: the taps reading such rows are skipped and their exact sums
+// (fill x their weights) start the accumulators instead, so the output is
+// the same bytes as without `live`, for less work where the input is sparse
+// (MotionCNN's raster: a target's boxes, or no road).
 std::size_t planar_bytes(int channels, int h, int w);
-void conv_planar_u8s8(const ConvS8& conv, const uint8_t* planes, int h, int w, const ConvEpilogue& e, ImageU8& out);
+void conv_planar_u8s8(const ConvS8& conv, const uint8_t* planes, int h, int w, const ConvEpilogue& e, ImageU8& out,
+                      const PixelRect* live = nullptr, uint8_t fill = 0);
 
 }  // namespace trajrobust::kernels

@@ -22,12 +22,6 @@ namespace {
 
 constexpr int kBlockN = 16, kBlockK = 4;
 
-inline int8_t packed_at(const PackedS8& w, int j, int t) {
-  return w.data[(static_cast<std::size_t>(j / kBlockN) * (w.k_pad / kBlockK) + static_cast<std::size_t>(t / kBlockK)) *
-                    (kBlockN * kBlockK) +
-                static_cast<std::size_t>(j % kBlockN) * kBlockK + static_cast<std::size_t>(t % kBlockK)];
-}
-
 inline std::size_t row_at(const RowMap& strides, const RowMap& shape, int i) {
   if (shape.group == 0) return static_cast<std::size_t>(i) * strides.ld;
   return static_cast<std::size_t>(i / shape.group) * strides.group_stride + static_cast<std::size_t>(i % shape.group) * strides.ld;
@@ -76,24 +70,22 @@ PackedS8 pack_s8(const int8_t* w, int n, int k) {
   for (int j = 0; j < n; ++j)
     for (int t = 0; t < k; ++t) {
       const int8_t v = w[static_cast<std::size_t>(j) * k + t];
-      const std::size_t at = (static_cast<std::size_t>(j / kBlockN) * (p.k_pad / kBlockK) + static_cast<std::size_t>(t / kBlockK)) *
-                                 (kBlockN * kBlockK) +
-                             static_cast<std::size_t>(j % kBlockN) * kBlockK + static_cast<std::size_t>(t % kBlockK);
-      p.data[at] = v;
+      p.data[packed_index(p.k_pad, j, t)] = v;
       p.col_sum[static_cast<std::size_t>(j)] += v;
     }
   return p;
 }
 
 void gemm_u8s8_scalar(const GemmA& a, const PackedS8& w, const GemmOut& o) {
-  const int k_tap = w.k / a.taps;
+  const int k_tap = a.tap_first ? a.tap_k : w.k / a.taps;
   const auto dot = [&](const uint8_t* data, int i, int j) {
     int32_t acc = 0;
     const std::size_t at = a.group ? static_cast<std::size_t>(i / a.group) * a.group_stride + static_cast<std::size_t>(i % a.group) * a.row_stride
                                    : static_cast<std::size_t>(i) * a.row_stride;
     for (int t = 0; t < a.taps; ++t) {
       const uint8_t* row = data + at + (a.tap_offset ? a.tap_offset[t] : 0);
-      for (int q = 0; q < k_tap; ++q) acc += static_cast<int32_t>(row[q]) * packed_at(w, j, t * k_tap + q);
+      const int first = a.tap_first ? a.tap_first[t] : t * k_tap;
+      for (int q = 0; q < k_tap; ++q) acc += static_cast<int32_t>(row[q]) * packed_weight(w, j, first + q);
     }
     return acc;
   };
@@ -101,7 +93,7 @@ void gemm_u8s8_scalar(const GemmA& a, const PackedS8& w, const GemmOut& o) {
     if (!row_kept(o.map, i)) continue;
     for (int j = 0; j < w.n; ++j) {
       const int32_t lo = a.lo ? dot(a.lo, i, j) : 0;
-      epilogue_one(o, w, i, j, dot(a.data, i, j), a.lo ? &lo : nullptr);
+      epilogue_one(o, w, i, j, (a.acc_init ? a.acc_init[j] : 0) + dot(a.data, i, j), a.lo ? &lo : nullptr);
     }
   }
 }
@@ -151,6 +143,9 @@ struct Ops {
   static constexpr int kMaxBlocks = 1;
   static constexpr int rows_for(int, int) { return 3; }
   static Acc zero() { return {_mm256_setzero_si256(), _mm256_setzero_si256()}; }
+  static Acc load_acc(const int32_t* p) {
+    return {_mm256_loadu_si256(reinterpret_cast<const __m256i*>(p)), _mm256_loadu_si256(reinterpret_cast<const __m256i*>(p + 8))};
+  }
   static W load_w(const int8_t* p) {
     return {_mm256_load_si256(reinterpret_cast<const __m256i*>(p)), _mm256_load_si256(reinterpret_cast<const __m256i*>(p + 32))};
   }

@@ -16,8 +16,10 @@ constexpr int kBlockBytes = 16 * 4;  // one 16-channel x 4-input weight block
 
 struct Prep {
   int32_t off[kMaxTaps];
+  int32_t step[kMaxTaps];  // where tap t's weights start in each block, in 4-input steps
   int taps = 1, kq_tap = 0;
   std::size_t w_stride = 0;  // bytes between 16-channel blocks
+  const int32_t* init = nullptr;  // GemmA::acc_init
 };
 
 // The rows a tile reads: row i at data + (i / group) * group_stride + (i % group) * rs.
@@ -50,9 +52,10 @@ inline void tile(const Rows& src, int src0, const PackedS8& w, const GemmOut& ou
 #pragma GCC unroll 24
     for (int r = 0; r < MR; ++r)
 #pragma GCC unroll 4
-      for (int j = 0; j < NR; ++j) acc[d][r][j] = Ops::zero();
-  const int8_t* wb = w.data.data() + static_cast<std::size_t>(nb0) * p.w_stride;
+      for (int j = 0; j < NR; ++j) acc[d][r][j] = d == 0 && p.init ? Ops::load_acc(p.init + (nb0 + j) * 16) : Ops::zero();
+  const int8_t* wg = w.data.data() + static_cast<std::size_t>(nb0) * p.w_stride;
   for (int t = 0; t < p.taps; ++t) {
+    const int8_t* wb = wg + static_cast<std::size_t>(p.step[t]) * kBlockBytes;
     const uint8_t* q[kBases];
 #pragma GCC unroll 8
     for (int b = 0; b < kBases; ++b) q[b] = row_base[b] + p.off[t];
@@ -124,7 +127,7 @@ void group(const GemmA& a, const PackedS8& w, const GemmOut& o, const Prep& p, i
   for (; i0 + MR <= a.m; i0 += MR) tile<D, MR, NR>(src, i0, w, o, p, i0, MR, nb0);
   if (i0 == a.m) return;
   const int rows = a.m - i0;
-  if (a.taps > 1) {  // the caller keeps gemm_readable_rows(m) rows readable
+  if (a.taps > 1 || a.tap_first) {  // the caller keeps gemm_readable_rows(m) rows readable
     tile<D, MR, NR>(src, i0, w, o, p, i0, rows, nb0);
     return;
   }
@@ -163,8 +166,12 @@ void gemm(const GemmA& a, const PackedS8& w, const GemmOut& o) {
   if (a.m <= 0 || w.n <= 0) return;
   Prep p;
   p.taps = a.taps;
-  for (int t = 0; t < a.taps; ++t) p.off[t] = a.tap_offset ? a.tap_offset[t] : 0;
-  p.kq_tap = (a.taps > 1 ? w.k / a.taps : w.k_pad) / kStep;
+  p.kq_tap = (a.tap_first ? a.tap_k : a.taps > 1 ? w.k / a.taps : w.k_pad) / kStep;
+  for (int t = 0; t < a.taps; ++t) {
+    p.off[t] = a.tap_offset ? a.tap_offset[t] : 0;
+    p.step[t] = a.tap_first ? a.tap_first[t] / kStep : t * p.kq_tap;
+  }
+  p.init = a.acc_init;
   p.w_stride = static_cast<std::size_t>(w.k_pad / kStep) * kBlockBytes;
   if (a.lo) gemm_digits<2>(a, w, o, p);
   else gemm_digits<1>(a, w, o, p);

@@ -5,6 +5,7 @@ struct Avx512Ops {
   using W = __m512i;
   static constexpr int kMaxBlocks = 4;
   static Acc zero() { return _mm512_setzero_si512(); }
+  static Acc load_acc(const int32_t* p) { return _mm512_loadu_si512(p); }
   static W load_w(const int8_t* p) { return _mm512_load_si512(p); }
   // Four activation bytes in every 32-bit lane.
   static __m512i broadcast4(const uint8_t* a4) {

@@ -51,6 +51,13 @@ struct PackedS8 {
 };
 // From row-major weights w[n][k].
 PackedS8 pack_s8(const int8_t* w, int n, int k);
+// Where weight (channel j, input t) lives in PackedS8::data: blocks of 16
+// channels x 4 inputs, a channel block's K steps contiguous.
+inline std::size_t packed_index(int k_pad, int j, int t) {
+  return (static_cast<std::size_t>(j / 16) * static_cast<std::size_t>(k_pad / 4) + static_cast<std::size_t>(t / 4)) * 64 +
+         static_cast<std::size_t>(j % 16) * 4 + static_cast<std::size_t>(t % 4);
+}
+inline int8_t packed_weight(const PackedS8& w, int j, int t) { return w.data[packed_index(w.k_pad, j, t)]; }
 // Activations for gemm_u8s8 are u8 in [0, kMaxActivation]: 7 bits, so the
 // AVX2 / AVX-512BW path (vpmaddubsw: pairs of u8 x s8 summed into int16)
 // cannot saturate and every ISA gives the same exact int32 results.
@@ -68,7 +75,7 @@ struct RowMap {
 
 // The activation operand: row i, tap t, input byte q is data[i * row_stride +
 // tap_offset[t] + q] (taps == 1: tap_offset may be null; taps <= kMaxTaps). Every row must have
-// w.k_pad / taps readable bytes per tap; with taps > 1, rows up to m rounded up
+// w.k_pad / taps readable bytes per tap; with taps > 1 or tap_first, rows up to m rounded up
 // to kGemmRowBlock must be readable too (gemm_readable_rows).
 struct GemmA {
   const uint8_t* data = nullptr;
@@ -84,6 +91,15 @@ struct GemmA {
   // (tiles address rows three at a time). 0: no groups.
   int group = 0;
   std::size_t group_stride = 0;
+  // Some of the weights' taps only (a planar convolution skipping input rows
+  // that hold one code throughout): tap t reads `tap_k` inputs (a multiple of
+  // 4) against the weights from input tap_first[t] of each channel's K. Null:
+  // tap t takes inputs t * (k / taps) on, every tap present.
+  const int32_t* tap_first = nullptr;
+  int tap_k = 0;
+  // Each channel's starting value of the (high-digit) sum, [w.n_pad]: what the
+  // skipped taps contribute, so every c[i][j] stays the full exact sum. Null: 0.
+  const int32_t* acc_init = nullptr;
 };
 inline constexpr int32_t kLowZero = 64;  // the low digit's zero point
 inline constexpr int kMaxTaps = 128;

@@ -423,6 +423,79 @@ TEST_P(KernelsVsScalar, Int8GemmImplicitConvolutionMatchesDirect) {
   }
 }
 
+// Some of the taps only, each against its own stretch of the weights, with
+// the accumulators started from per-channel values (what a planar convolution
+// skipping constant input rows does): every ISA gives the definition's sums,
+// also with no tap at all, tails of rows, and channels that are not a
+// multiple of 16; and with two digits and the u8 epilogue, the same bytes.
+TEST_P(KernelsVsScalar, Int8GemmTapSubsetStartsFromGivenSums) {
+  std::mt19937 rng(53);
+  const int taps_all = 12, k_tap = 4, k = taps_all * k_tap, stride = 4;
+  for (const int m : {56, 7, 25})
+    for (const int n : {16, 24, 40}) {
+      std::vector<int8_t> w(static_cast<std::size_t>(n) * k);
+      for (auto& v : w) v = static_cast<int8_t>(static_cast<int>(rng() % 256) - 128);
+      const PackedS8 p = pack_s8(w.data(), n, k);
+      // Tap t reads row i's bytes at i * stride + t * 1000 (planes 1000 bytes apart).
+      std::vector<uint8_t> a(static_cast<std::size_t>(taps_all) * 1000 + gemm_readable_rows(m) * stride + 64), a_lo(a.size());
+      for (auto& v : a) v = static_cast<uint8_t>(rng() % (kMaxActivation + 1));
+      for (auto& v : a_lo) v = static_cast<uint8_t>(rng() % (kMaxActivation + 1));
+      for (const std::vector<int>& kept : {std::vector<int>{0, 3, 4, 10}, std::vector<int>{}, std::vector<int>{11}}) {
+        int32_t off[kMaxTaps], first[kMaxTaps];
+        for (std::size_t q = 0; q < kept.size(); ++q) {
+          off[q] = kept[q] * 1000;
+          first[q] = kept[q] * k_tap;
+        }
+        std::vector<int32_t> init(static_cast<std::size_t>(p.n_pad));
+        for (auto& v : init) v = static_cast<int32_t>(rng() % 20001) - 10000;
+        GemmA ga{a.data(), static_cast<std::size_t>(stride), m, off, static_cast<int>(kept.size())};
+        ga.tap_first = first;
+        ga.tap_k = k_tap;
+        ga.acc_init = init.data();
+        std::vector<int32_t> ref_c(static_cast<std::size_t>(m) * n), got(ref_c.size(), -7);
+        GemmOut o;
+        o.kind = GemmOut::kS32;
+        o.map = RowMap::dense(static_cast<std::size_t>(n));
+        o.data = ref_c.data();
+        ref().gemm_u8s8(ga, p, o);
+        o.data = got.data();
+        simd().gemm_u8s8(ga, p, o);
+        for (int i = 0; i < m; ++i)
+          for (int j = 0; j < n; ++j) {
+            int32_t s = init[static_cast<std::size_t>(j)];
+            for (const int t : kept)
+              for (int q = 0; q < k_tap; ++q)
+                s += a[static_cast<std::size_t>(i) * stride + static_cast<std::size_t>(t) * 1000 + q] * w[static_cast<std::size_t>(j) * k + t * k_tap + q];
+            ASSERT_EQ(ref_c[static_cast<std::size_t>(i) * n + j], s) << m << "x" << n << " taps " << kept.size() << " at " << i << "," << j;
+            ASSERT_EQ(got[static_cast<std::size_t>(i) * n + j], s) << m << "x" << n << " taps " << kept.size() << " at " << i << "," << j;
+          }
+        // Two digits into u8 (the low digit's sums start from 0).
+        std::vector<float> scale(static_cast<std::size_t>(n), 1e-3f), scale_lo(static_cast<std::size_t>(n), 1e-3f / 127.f);
+        GemmA g2 = ga;
+        g2.lo = a_lo.data();
+        GemmOut u;
+        u.kind = GemmOut::kU8;
+        u.map = RowMap::dense(static_cast<std::size_t>(n));
+        u.scale = scale.data();
+        u.scale_lo = scale_lo.data();
+        u.a_zero = 11;
+        u.out_scale = 0.05f;
+        u.out_inv_scale = 20.f;
+        u.out_inv_lo = 20.f * 127.f;
+        u.out_zero = 60;
+        std::vector<uint8_t> rh(ref_c.size()), rl(ref_c.size()), gh(ref_c.size(), 1), gl(ref_c.size(), 1);
+        u.data = rh.data();
+        u.data_lo = rl.data();
+        ref().gemm_u8s8(g2, p, u);
+        u.data = gh.data();
+        u.data_lo = gl.data();
+        simd().gemm_u8s8(g2, p, u);
+        ASSERT_EQ(rh, gh) << m << "x" << n << " taps " << kept.size();
+        ASSERT_EQ(rl, gl) << m << "x" << n << " taps " << kept.size();
+      }
+    }
+}
+
 // The activation quantisers are exact (same bytes on every ISA): ragged
 // lengths, NaN, infinities and values far outside the range.
 TEST_P(KernelsVsScalar, QuantisersAreExact) {

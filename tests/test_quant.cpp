@@ -206,6 +206,52 @@ TEST(Int8Conv, PlanarPatchifyMatchesDirect) {
   EXPECT_LE(worst, kRequantTolerance);
 }
 
+// A sparse planar input (MotionCNN's raster: each channel holds the zero code
+// outside its rectangle): skipping the rows outside the rectangles gives the
+// same bytes as reading every row, for one- and two-digit outputs, empty
+// rectangles, a whole one, and a fill code that is not the input's zero point.
+TEST(Int8Conv, PlanarSkipsConstantRowsWithTheSameBytes) {
+  std::mt19937 rng(61);
+  const int C = 7, H = 40, W = 32, K = 4;
+  for (const int out_c : {16, 24})
+    for (const int digits : {1, 2}) {
+      RandomConv rc = random_conv(rng, C, out_c, K, K, 0, true, 5);
+      rc.conv.scale_lo.clear();
+      for (float v : rc.conv.scale) rc.conv.scale_lo.push_back(v / 127.f);
+      const uint8_t fill = 9;
+      std::vector<kernels::PixelRect> live(C);
+      live[0] = {0, W, 0, H};     // whole
+      live[1] = {};               // empty
+      live[2] = {3, 17, 5, 13};   // rows 5-12: partly covers output rows 1 and 3
+      live[3] = {0, 4, 0, 1};     // one row
+      live[4] = {10, 11, 39, 40}; // the last row
+      live[5] = {0, W, 16, 24};   // whole output rows 4-5
+      live[6] = {};
+      std::vector<uint8_t> planes(kernels::planar_bytes(C, H, W), 0);
+      for (int c = 0; c < C; ++c)
+        for (int y = 0; y < H; ++y)
+          for (int x = 0; x < W; ++x) {
+            const kernels::PixelRect& r = live[static_cast<std::size_t>(c)];
+            const bool in = y >= r.r0 && y < r.r1 && x >= r.c0 && x < r.c1;
+            planes[(static_cast<std::size_t>(c) * H + y) * W + x] = in ? static_cast<uint8_t>(rng() % 128) : fill;
+          }
+      ConvEpilogue e;
+      e.relu = true;
+      e.out_scale = 0.2f;
+      ImageU8 all, skipped;
+      all.reset(H / K, W / K, out_c, 1, 0, digits);
+      skipped.reset(H / K, W / K, out_c, 1, 0, digits);
+      kernels::conv_planar_u8s8(rc.conv, planes.data(), H, W, e, all);
+      kernels::conv_planar_u8s8(rc.conv, planes.data(), H, W, e, skipped, live.data(), fill);
+      EXPECT_EQ(all.data, skipped.data) << out_c << " channels, " << digits << " digit(s)";
+      EXPECT_EQ(all.lo, skipped.lo) << out_c << " channels, " << digits << " digit(s)";
+      // The rectangles matter: claiming channel 0 is all fill changes the output.
+      live[0] = {};
+      kernels::conv_planar_u8s8(rc.conv, planes.data(), H, W, e, skipped, live.data(), fill);
+      EXPECT_NE(all.data, skipped.data);
+    }
+}
+
 // The range choice: ReLU outputs keep zero point 0; two digits cover the whole
 // observed range with headroom; one digit at most the observed range.
 TEST(Int8Ranges, TwoDigitsCoverEverythingOneDigitClipsTails) {

@@ -164,6 +164,7 @@ kernels::ConvS8 load_conv(const TensorFile& f, const std::string& conv, const st
     cv.scale_lo.push_back(cv.scale.back() / static_cast<float>(kernels::kMaxActivation));
     cv.bias.push_back(b.t[static_cast<std::size_t>(o)]);
   }
+  if (planar) cv.tap_sum = kernels::planar_tap_sums(cv);
   return cv;
 }
 
@@ -247,7 +248,9 @@ class Int8Net {
     // The raster itself is one digit (coverage in 1/127 steps); every image
     // after it has the digits of the point that reads it.
     ensure(stem_out, stem_size_, stem_size_, c_.stem_channels, 1, blocks_.front().in.digits);
-    kernels::conv_planar_u8s8(stem_, planes.u8.data(), raster::kSize, raster::kSize, requantise(blocks_.front().in, true), stem_out);
+    // Rows outside a channel's rectangle hold the zero code: the stem skips them.
+    kernels::conv_planar_u8s8(stem_, planes.u8.data(), raster::kSize, raster::kSize, requantise(blocks_.front().in, true), stem_out,
+                              planes.written.data(), zero_code);
     images.resize(blocks_.size());
     const kernels::ImageU8* x = &stem_out;
     for (std::size_t i = 0; i < blocks_.size(); ++i) {
