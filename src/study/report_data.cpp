@@ -99,6 +99,18 @@ const std::vector<TrajectoryValue>& trajectories_of(const Trajectories& t, const
   if (it == t.end()) throw Error(dir + "/per_trajectory.csv: no rows for " + m + " under " + p);
   return it->second;
 }
+// Whether the study trains model m (so it has one evaluation per seed); CV,
+// lane following and external models are evaluated once.
+bool trained_by_plan(const StudyLayout& L, const std::string& m) {
+  const auto& learned = L.plan->learned;
+  return std::find(learned.begin(), learned.end(), m) != learned.end();
+}
+// The per-trajectory change a - b, summarised.
+DeltaStats stats_of_difference(const std::vector<double>& a, const std::vector<double>& b) {
+  std::vector<double> deltas(a.size());
+  for (std::size_t i = 0; i < a.size(); ++i) deltas[i] = a[i] - b[i];
+  return delta_stats(deltas, ReducerOptions{});
+}
 // What the findings read, from one set of evaluations (a seed's, or the seeds' means);
 // the models that are not trained (CV, lane following) from `untrained`.
 StudyNumbers numbers_of(const StudyLayout& L, const EvalResult& base, const EvalResult& untrained,
@@ -108,8 +120,6 @@ StudyNumbers numbers_of(const StudyLayout& L, const EvalResult& base, const Eval
 
 Loaded load_evaluations(const StudyLayout& L) {
   Loaded d;
-  const auto& learned = L.plan->learned;
-  const auto is_learned_model = [&](const std::string& m) { return std::find(learned.begin(), learned.end(), m) != learned.end(); };
   // One variant's evaluations over the training seeds: the first's, then the others'.
   const auto seeds_of = [&](const std::string& variant, EvalResult& first, std::vector<Trajectories>& trajectories) {
     first = load_eval(L.eval_dir(variant));
@@ -134,7 +144,7 @@ Loaded load_evaluations(const StudyLayout& L) {
   const auto aligned = [&](const std::vector<Trajectories>& seeds, const std::string& variant, const std::string& m,
                            const std::string& p, const std::string& what) {
     std::vector<CellValues> values;
-    for (std::size_t j = 0; j < (is_learned_model(m) ? seeds.size() : 1); ++j)
+    for (std::size_t j = 0; j < (trained_by_plan(L, m) ? seeds.size() : 1); ++j)
       values.push_back(align.cell(trajectories_of(seeds[j], L.eval_dir(StudyLayout::seeded(variant, static_cast<int>(j))), m, p),
                                   what));
     return mean_of(values);
@@ -142,7 +152,7 @@ Loaded load_evaluations(const StudyLayout& L) {
   for (const auto& m : L.models)
     for (const auto& p : with_original(L.eval_perturbations())) {
       d.trajectories.base[{m, p}] = aligned(base, "base", m, p, m + " under " + p);
-      d.base_spread[{m, p}] = average_cell(d.base, is_learned_model(m) ? base_more : std::vector<EvalResult>{}, m, p);
+      d.base_spread[{m, p}] = average_cell(d.base, trained_by_plan(L, m) ? base_more : std::vector<EvalResult>{}, m, p);
     }
   // Each seed's own numbers for the findings (seed_numbers below).
   std::map<std::string, std::vector<EvalResult>> retrained_more;
@@ -162,18 +172,13 @@ Loaded load_evaluations(const StudyLayout& L) {
       const auto& mine = d.trajectories.retrained.at({m, p, "original"}).perturbed;
       const auto& theirs = d.trajectories.base.at({m, "original"}).perturbed;
       d.trajectories.vs_base[{m, p}] = {mine, theirs};
-      const auto share_of = [](const std::vector<double>& a, const std::vector<double>& b) {
-        std::vector<double> deltas(a.size());
-        for (std::size_t i = 0; i < a.size(); ++i) deltas[i] = a[i] - b[i];
-        return delta_stats(deltas, ReducerOptions{});
-      };
-      d.vs_base[{m, p}] = share_of(mine, theirs);
+      d.vs_base[{m, p}] = stats_of_difference(mine, theirs);
       if (L.seeds() < 2) continue;
       for (int j = 0; j < L.seeds(); ++j) {
         const std::string v = StudyLayout::seeded(p, j), b = StudyLayout::seeded("base", j);
         const auto one = align.cell(trajectories_of(retrained[j], L.eval_dir(v), m, "original"), what + " under original");
         const auto base_one = align.cell(trajectories_of(base[j], L.eval_dir(b), m, "original"), m + " under original");
-        share_better[j][{m, p}] = share_of(one.perturbed, base_one.perturbed).share_improved;
+        share_better[j][{m, p}] = stats_of_difference(one.perturbed, base_one.perturbed).share_improved;
       }
     }
   }
@@ -207,7 +212,6 @@ StudyCell cell(const EvalResult& e, const std::string& m, const std::string& p) 
 StudyNumbers numbers_of(const StudyLayout& L, const EvalResult& base, const EvalResult& untrained,
                         const std::map<std::string, const EvalResult*>& retrained,
                         const std::map<std::pair<std::string, std::string>, double>& share_better) {
-  const auto& learned = L.plan->learned;
   StudyNumbers n;
   // The findings are the study's statements about its own models.
   for (const auto& m : L.models)
@@ -215,7 +219,7 @@ StudyNumbers numbers_of(const StudyLayout& L, const EvalResult& base, const Eval
   for (const auto& p : L.plan->study) n.perturbations.push_back(p.label);
   for (const auto& m : n.models)
     for (const auto& p : with_original(n.perturbations))
-      n.base[{m, p}] = cell(std::find(learned.begin(), learned.end(), m) != learned.end() ? base : untrained, m, p);
+      n.base[{m, p}] = cell(trained_by_plan(L, m) ? base : untrained, m, p);
   for (const auto& [p, models] : L.retrained_in_order())
     for (const auto& m : models) {
       for (const auto& q : with_original(L.eval_perturbations())) n.retrained[{m, p, q}] = cell(*retrained.at(p), m, q);
