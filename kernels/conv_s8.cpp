@@ -99,13 +99,19 @@ void conv_u8s8(const ConvS8& conv, const ImageU8& in, const ConvEpilogue& e, Ima
   kt.gemm_u8s8(a, conv.w, o);
 }
 
-std::vector<int32_t> planar_tap_sums(const ConvS8& conv) {
+void set_skip_sums(ConvS8& conv) {
   const int ntaps = conv.in * conv.k, n_pad = conv.w.n_pad;
-  std::vector<int32_t> sums(static_cast<std::size_t>(ntaps) * n_pad, 0);
+  auto& tap = conv.skip_sums.tap;
+  auto& channel = conv.skip_sums.channel;
+  tap.assign(static_cast<std::size_t>(ntaps) * n_pad, 0);
+  channel.assign(static_cast<std::size_t>(conv.in) * n_pad, 0);
   for (int t = 0; t < ntaps; ++t)
     for (int j = 0; j < conv.w.n; ++j)
-      for (int q = 0; q < conv.k; ++q) sums[static_cast<std::size_t>(t) * n_pad + j] += packed_weight(conv.w, j, t * conv.k + q);
-  return sums;
+      for (int q = 0; q < conv.k; ++q) {
+        const int8_t v = packed_weight(conv.w, j, t * conv.k + q);
+        tap[static_cast<std::size_t>(t) * n_pad + j] += v;
+        channel[static_cast<std::size_t>(t / conv.k) * n_pad + j] += v;
+      }
 }
 
 std::size_t planar_bytes(int channels, int h, int w) {
@@ -125,45 +131,33 @@ void conv_planar_u8s8(const ConvS8& conv, const uint8_t* planes, int h, int w, c
   // (fill x their weights).
   const int n_pad = conv.w.n_pad;
   constexpr int kMaxInit = 256;
-  thread_local std::vector<int32_t> own_sums;
-  const std::vector<int32_t>* tap_sum = &conv.tap_sum;
-  if (live) {
-    if (n_pad > kMaxInit) throw Error("internal: planar convolution has too many output channels to skip taps");
-    if (tap_sum->size() != static_cast<std::size_t>(ntaps) * n_pad) {
-      own_sums = planar_tap_sums(conv);
-      tap_sum = &own_sums;
-    }
-  }
-  // A whole channel's sum (its k taps), [in][n_pad]: the usual skip is every row of a channel.
-  thread_local std::vector<int32_t> channel_sum;
-  if (live) {
-    channel_sum.assign(static_cast<std::size_t>(conv.in) * n_pad, 0);
-    for (int t = 0; t < ntaps; ++t)
-      for (int j = 0; j < n_pad; ++j)
-        channel_sum[static_cast<std::size_t>(t / conv.k) * n_pad + j] += (*tap_sum)[static_cast<std::size_t>(t) * n_pad + j];
-  }
+  const ConvS8::SkipSums& sums = conv.skip_sums;
+  if (live && (n_pad > kMaxInit || sums.tap.size() != static_cast<std::size_t>(ntaps) * n_pad ||
+               sums.channel.size() != static_cast<std::size_t>(conv.in) * n_pad))
+    throw Error("internal: planar convolution cannot skip rows (skip sums not set, or too many output channels)");
   for (int oy = 0; oy < out.h; ++oy) {
     GemmA a{planes + static_cast<std::size_t>(oy) * conv.stride * w, static_cast<std::size_t>(conv.stride), out.w, taps, ntaps};
     int32_t kept_off[kMaxTaps], kept_first[kMaxTaps];
     alignas(64) int32_t init[kMaxInit];
     if (live) {
-      // The sums to add: rows [n_pad] of tap_sum (a tap) or channel_sum (a whole channel).
+      // The sums to add: rows [n_pad] of skip_sums.tap (a tap) or .channel (a whole channel).
       int kept = 0, skipped = 0;
       const int32_t* skipped_sum[kMaxTaps];
+      const int row0 = oy * conv.stride;  // the input row of kernel row 0
       for (int c = 0; c < conv.in; ++c) {
-        const int r0 = live[c].empty() ? 0 : live[c].r0 - oy * conv.stride, r1 = live[c].empty() ? 0 : live[c].r1 - oy * conv.stride;
-        if (r1 <= 0 || r0 >= conv.k) {
-          skipped_sum[skipped++] = channel_sum.data() + static_cast<std::size_t>(c) * n_pad;
+        const PixelRect& r = live[c];
+        if (r.empty() || r.r1 <= row0 || r.r0 >= row0 + conv.k) {
+          skipped_sum[skipped++] = sums.channel.data() + static_cast<std::size_t>(c) * n_pad;
           continue;
         }
         for (int ky = 0; ky < conv.k; ++ky) {
           const int t = c * conv.k + ky;
-          if (ky >= r0 && ky < r1) {
+          if (row0 + ky >= r.r0 && row0 + ky < r.r1) {
             kept_off[kept] = taps[t];
             kept_first[kept] = t * conv.k;
             ++kept;
           } else {
-            skipped_sum[skipped++] = tap_sum->data() + static_cast<std::size_t>(t) * n_pad;
+            skipped_sum[skipped++] = sums.tap.data() + static_cast<std::size_t>(t) * n_pad;
           }
         }
       }

@@ -37,11 +37,15 @@ struct ConvS8 {
   std::vector<float> scale, bias;  // per output channel: input scale x weight scale (x batch-norm), folded bias
   std::vector<float> scale_lo;     // scale / 127: a two-digit input's low digit
   int32_t in_zero = 0;             // the input's zero point
-  // Planar only: each tap's (channel, kernel row's) weight sum per output
-  // channel, [in * k][w.n_pad] (planar_tap_sums); empty: computed per call.
-  std::vector<int32_t> tap_sum;
+  // Planar only, for skipping rows (conv_planar_u8s8's `live`): per output
+  // channel, each tap's (channel, kernel row's) weight sum, [in * k][w.n_pad],
+  // and each input channel's (its k taps'), [in][w.n_pad].
+  struct SkipSums {
+    std::vector<int32_t> tap, channel;
+  } skip_sums;
 };
-std::vector<int32_t> planar_tap_sums(const ConvS8& conv);
+// Fills conv.skip_sums from its packed weights (once, at load).
+void set_skip_sums(ConvS8& conv);
 
 // What the convolution writes: relu, an optional u8 residual image the same
 // size as the output, and the output's range (scale, zero; its digits are
@@ -58,7 +62,7 @@ struct ConvEpilogue {
 // in (NHWC, in.pad >= conv.pad) -> out (already reset to the output's size).
 void conv_u8s8(const ConvS8& conv, const ImageU8& in, const ConvEpilogue& e, ImageU8& out);
 // A planar input: `planes` [in][h][w] u8 with slack (planar_bytes); conv.k % 4 == 0, no padding.
-// With `live` ([in] rectangles), channel c holds `fill` everywhere outside
+// With `live` ([in] rectangles; conv.skip_sums set), channel c holds `fill` everywhere outside
 // live[c]: the taps reading such rows are skipped and their exact sums
 // (fill x their weights) start the accumulators instead, so the output is
 // the same bytes as without `live`, for less work where the input is sparse

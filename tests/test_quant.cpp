@@ -216,6 +216,7 @@ TEST(Int8Conv, PlanarSkipsConstantRowsWithTheSameBytes) {
   for (const int out_c : {16, 24})
     for (const int digits : {1, 2}) {
       RandomConv rc = random_conv(rng, C, out_c, K, K, 0, true, 5);
+      kernels::set_skip_sums(rc.conv);
       rc.conv.scale_lo.clear();
       for (float v : rc.conv.scale) rc.conv.scale_lo.push_back(v / 127.f);
       const uint8_t fill = 9;

@@ -164,7 +164,7 @@ kernels::ConvS8 load_conv(const TensorFile& f, const std::string& conv, const st
     cv.scale_lo.push_back(cv.scale.back() / static_cast<float>(kernels::kMaxActivation));
     cv.bias.push_back(b.t[static_cast<std::size_t>(o)]);
   }
-  if (planar) cv.tap_sum = kernels::planar_tap_sums(cv);
+  if (planar) kernels::set_skip_sums(cv);
   return cv;
 }
 
