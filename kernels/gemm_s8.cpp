@@ -265,6 +265,11 @@ static void store(const Ops::Acc& acc, const Ops::Acc* lo, const GemmOut& o, con
       for (int l = 0; l < cols; ++l) out_lo[l] = static_cast<uint8_t>(ql[l]);
   }
 }
+// No specialised row loops: every output goes through `store`.
+template <class RowsOut>
+static bool fast_rows(const Ops::Acc*, const Ops::Acc*, const RowsOut&, const GemmOut&, const Chan&, int) {
+  return false;
+}
 #include "kernels/gemm_s8.inc"
 }  // namespace trajrobust::kernels::gemm_avx2
 TRAJROBUST_TARGET_POP()

@@ -13,6 +13,7 @@ namespace {
 
 constexpr int kStep = 4;            // inputs per dot
 constexpr int kBlockBytes = 16 * 4;  // one 16-channel x 4-input weight block
+constexpr int kMaxTileRows = 24;     // the tallest tile (Ops::rows_for)
 
 struct Prep {
   int32_t off[kMaxTaps];
@@ -35,10 +36,39 @@ struct Rows {
   }
 };
 
+// The tile rows an epilogue writes (the map's kept rows), with their output
+// and residual offsets.
+struct RowsOut {
+  int n = 0;
+  int row[kMaxTileRows];
+  std::size_t out_at[kMaxTileRows], res_at[kMaxTileRows];
+};
+
+// The epilogue of one 16-channel block over a tile's rows: the ISA's
+// specialised loop where it has one for this output (fast_rows), else its
+// general `store` row by row.
+template <class Acc>
+void store_rows(const Acc* hi, const Acc* lo, const RowsOut& ro, const GemmOut& o, const PackedS8& w, int c0, int cols) {
+  const auto ch = chan(o, w, c0, cols);
+  if (fast_rows(hi, lo, ro, o, ch, c0)) return;
+  const bool u8 = o.kind == GemmOut::kU8, f32 = o.kind == GemmOut::kF32;
+  const std::size_t elem = u8 ? 1 : 4;
+  const std::ptrdiff_t out_lo = o.data_lo ? o.data_lo - static_cast<uint8_t*>(o.data) : 0;
+  const std::ptrdiff_t res_lo = o.residual_lo ? o.residual_lo - o.residual : 0;
+  for (int k = 0; k < ro.n; ++k) {
+    const int r = ro.row[k];
+    char* out = static_cast<char*>(o.data) + (ro.out_at[k] + static_cast<std::size_t>(c0)) * elem;
+    const uint8_t* res = (f32 || u8) && o.residual ? o.residual + ro.res_at[k] + static_cast<std::size_t>(c0) : nullptr;
+    store(hi[r], lo ? &lo[r] : nullptr, o, ch, cols, out, res, u8 && o.data_lo ? reinterpret_cast<uint8_t*>(out) + out_lo : nullptr,
+          res && o.residual_lo ? res + res_lo : nullptr);
+  }
+}
+
 // Output rows i0 .. i0 + rows, read from source rows src0 .. (src0 == i0 but for the tail copy).
 template <int D, int MR, int NR>
 inline void tile(const Rows& src, int src0, const PackedS8& w, const GemmOut& out_spec, const Prep& p, int i0, int rows, int nb0) {
   static_assert(MR % 3 == 0, "row bases go three rows apart");
+  static_assert(MR <= kMaxTileRows, "RowsOut holds kMaxTileRows rows");
   const GemmOut o = out_spec;  // a local copy: the stores below cannot alias it
   const std::size_t rs = src.rs;
   const std::ptrdiff_t lo_delta = src.lo_delta;
@@ -75,22 +105,19 @@ inline void tile(const Rows& src, int src0, const PackedS8& w, const GemmOut& ou
       for (int b = 0; b < kBases; ++b) q[b] += kStep;
     }
   }
-  const bool u8 = o.kind == GemmOut::kU8, f32 = o.kind == GemmOut::kF32;
-  const std::size_t elem = u8 ? 1 : 4;
-  const std::ptrdiff_t out_lo = o.data_lo ? o.data_lo - static_cast<uint8_t*>(o.data) : 0;
-  const std::ptrdiff_t res_lo = o.residual_lo ? o.residual_lo - o.residual : 0;
   // The rows' output and residual offsets (row_at's), from one division per tile and additions.
-  std::size_t out_at[MR], res_at[MR];
-  bool kept[MR];
+  RowsOut ro;
   {
     const int g = o.map.group, valid = o.map.valid;
     const std::size_t ld = o.map.ld, gs = o.map.group_stride, rld = o.res_map.ld, rgs = o.res_map.group_stride;
     int gi = g ? i0 / g : 0, gr = g ? i0 % g : i0;
     std::size_t oa = g ? gi * gs + gr * ld : gr * ld, ra = g ? gi * rgs + gr * rld : gr * rld;
     for (int r = 0; r < MR; ++r) {
-      kept[r] = r < rows && (g == 0 || gr < valid);
-      out_at[r] = oa;
-      res_at[r] = ra;
+      if (r < rows && (g == 0 || gr < valid)) {
+        ro.out_at[ro.n] = oa;
+        ro.res_at[ro.n] = ra;
+        ro.row[ro.n++] = r;
+      }
       if (g && ++gr == g) {
         gr = 0;
         ++gi;
@@ -102,19 +129,20 @@ inline void tile(const Rows& src, int src0, const PackedS8& w, const GemmOut& ou
       }
     }
   }
+  // The epilogue runs row by row from the accumulators parked in memory:
+  // unrolled over all MR rows it held every register and rebuilt its
+  // constants per row (two fifths of a 16-channel layer's time).
 #pragma GCC unroll 4
   for (int j = 0; j < NR; ++j) {
     const int c0 = (nb0 + j) * 16, cols = std::min(16, w.n - c0);
     if (cols <= 0) break;
-    const auto ch = chan(o, w, c0, cols);
+    typename Ops::Acc hi[MR], lo[MR];
 #pragma GCC unroll 24
     for (int r = 0; r < MR; ++r) {
-      if (!kept[r]) continue;
-      char* out = static_cast<char*>(o.data) + (out_at[r] + static_cast<std::size_t>(c0)) * elem;
-      const uint8_t* res = (f32 || u8) && o.residual ? o.residual + res_at[r] + static_cast<std::size_t>(c0) : nullptr;
-      store(acc[0][r][j], D == 2 ? &acc[D - 1][r][j] : nullptr, o, ch, cols, out, res,
-            u8 && o.data_lo ? reinterpret_cast<uint8_t*>(out) + out_lo : nullptr, res && o.residual_lo ? res + res_lo : nullptr);
+      hi[r] = acc[0][r][j];
+      if constexpr (D == 2) lo[r] = acc[1][r][j];
     }
+    store_rows(hi, D == 2 ? lo : nullptr, ro, o, w, c0, cols);
   }
 }
 

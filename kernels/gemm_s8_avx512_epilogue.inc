@@ -50,3 +50,68 @@ inline void store(__m512i acc, const __m512i* lo, const GemmOut& o, const Chan& 
     _mm_mask_storeu_epi8(out_lo, ch.mask, _mm512_cvtepi32_epi8(l));
   }
 }
+
+// The u8 epilogue over a tile's rows with its choices fixed at compile time:
+// the same operations as `store`, in the same order (so the same bytes), with
+// the constants built once per block instead of once per row.
+// Lo: a two-digit input; Res: 0 none, 1 a residual, 2 with its low digit.
+template <bool Lo, int Res, bool OutLo, bool Relu, class RowsOut>
+void u8_rows(const __m512i* hi, const __m512i* lo, const RowsOut& ro, const GemmOut& o, const Chan& ch, int c0) {
+  const __m512 res_scale = _mm512_set1_ps(o.res_scale), res_scale_lo = _mm512_set1_ps(o.res_scale_lo);
+  const __m512 inv_scale = _mm512_set1_ps(o.out_inv_scale), minus_scale = _mm512_set1_ps(-o.out_scale), inv_lo = _mm512_set1_ps(o.out_inv_lo);
+  const __m512i res_zero = _mm512_set1_epi32(o.res_zero), low_zero = _mm512_set1_epi32(kLowZero), zero = _mm512_set1_epi32(o.out_zero),
+                top = _mm512_set1_epi32(kMaxActivation), none = _mm512_setzero_si512();
+  uint8_t* out = static_cast<uint8_t*>(o.data) + c0;
+  const std::ptrdiff_t out_lo = OutLo ? o.data_lo - static_cast<uint8_t*>(o.data) : 0;
+  const uint8_t* res = Res ? o.residual + c0 : nullptr;
+  const std::ptrdiff_t res_lo = Res == 2 ? o.residual_lo - o.residual : 0;
+  for (int k = 0; k < ro.n; ++k) {
+    const int r = ro.row[k];
+    __m512 v = _mm512_fmadd_ps(ch.scale, _mm512_cvtepi32_ps(_mm512_sub_epi32(hi[r], ch.colsum_z)), ch.bias);
+    if constexpr (Lo) v = _mm512_fmadd_ps(ch.scale_lo, _mm512_cvtepi32_ps(_mm512_sub_epi32(lo[r], ch.colsum_lo)), v);
+    if constexpr (Res != 0) {
+      const uint8_t* rp = res + ro.res_at[k];
+      const __m512i rv = _mm512_cvtepu8_epi32(_mm_maskz_loadu_epi8(ch.mask, rp));
+      v = _mm512_fmadd_ps(res_scale, _mm512_cvtepi32_ps(_mm512_sub_epi32(rv, res_zero)), v);
+      if constexpr (Res == 2) {
+        const __m512i rl = _mm512_cvtepu8_epi32(_mm_maskz_loadu_epi8(ch.mask, rp + res_lo));
+        v = _mm512_fmadd_ps(res_scale_lo, _mm512_cvtepi32_ps(_mm512_sub_epi32(rl, low_zero)), v);
+      }
+    }
+    if constexpr (Relu) v = _mm512_max_ps(v, _mm512_setzero_ps());
+    uint8_t* op = out + ro.out_at[k];
+    __m512i q = _mm512_add_epi32(_mm512_cvtps_epi32(_mm512_mul_ps(v, inv_scale)), zero);
+    q = _mm512_min_epi32(_mm512_max_epi32(q, none), top);
+    _mm_mask_storeu_epi8(op, ch.mask, _mm512_cvtepi32_epi8(q));
+    if constexpr (OutLo) {
+      const __m512 rem = _mm512_fmadd_ps(minus_scale, _mm512_cvtepi32_ps(_mm512_sub_epi32(q, zero)), v);
+      __m512i l = _mm512_add_epi32(_mm512_cvtps_epi32(_mm512_mul_ps(rem, inv_lo)), low_zero);
+      l = _mm512_min_epi32(_mm512_max_epi32(l, none), top);
+      _mm_mask_storeu_epi8(op + out_lo, ch.mask, _mm512_cvtepi32_epi8(l));
+    }
+  }
+}
+
+template <bool Lo, int Res, class RowsOut>
+void u8_rows_by(bool out_lo, bool relu, const __m512i* hi, const __m512i* lo, const RowsOut& ro, const GemmOut& o, const Chan& ch, int c0) {
+  if (out_lo) relu ? u8_rows<Lo, Res, true, true>(hi, lo, ro, o, ch, c0) : u8_rows<Lo, Res, true, false>(hi, lo, ro, o, ch, c0);
+  else relu ? u8_rows<Lo, Res, false, true>(hi, lo, ro, o, ch, c0) : u8_rows<Lo, Res, false, false>(hi, lo, ro, o, ch, c0);
+}
+
+// The u8 outputs (every convolution's) through u8_rows; false: use `store`.
+template <class RowsOut>
+bool fast_rows(const __m512i* hi, const __m512i* lo, const RowsOut& ro, const GemmOut& o, const Chan& ch, int c0) {
+  if (o.kind != GemmOut::kU8) return false;
+  const int res = o.residual ? (o.residual_lo ? 2 : 1) : 0;
+  const bool out_lo = o.data_lo != nullptr;
+  if (lo) {
+    if (res == 0) u8_rows_by<true, 0>(out_lo, o.relu, hi, lo, ro, o, ch, c0);
+    else if (res == 1) u8_rows_by<true, 1>(out_lo, o.relu, hi, lo, ro, o, ch, c0);
+    else u8_rows_by<true, 2>(out_lo, o.relu, hi, lo, ro, o, ch, c0);
+  } else {
+    if (res == 0) u8_rows_by<false, 0>(out_lo, o.relu, hi, lo, ro, o, ch, c0);
+    else if (res == 1) u8_rows_by<false, 1>(out_lo, o.relu, hi, lo, ro, o, ch, c0);
+    else u8_rows_by<false, 2>(out_lo, o.relu, hi, lo, ro, o, ch, c0);
+  }
+  return true;
+}

@@ -287,61 +287,68 @@ TEST_P(KernelsVsScalar, Int8GemmEpiloguesAreBitIdentical) {
     for (auto& v : res_lo) v = static_cast<uint8_t>(rng() % 128);
     std::vector<float> scale_lo(scale.size());
     for (std::size_t j = 0; j < scale.size(); ++j) scale_lo[j] = scale[j] / 127.f;
+    // Every combination the u8 epilogues specialise on: input digits,
+    // residual digits (0: none), output digits and relu.
     for (int digits : {1, 2})
-    for (GemmOut::Kind kind : {GemmOut::kF32, GemmOut::kU8}) {
-      for (bool with_res : {false, true}) {
-        GemmOut o;
-        o.kind = kind;
-        o.map = map;
-        o.scale = scale.data();
-        o.bias = bias.data();
-        o.a_zero = 37;
-        o.relu = with_res;
-        if (with_res) o.residual = res.data(), o.res_map = map, o.res_scale = 0.01f, o.res_zero = 5;
-        o.out_scale = 1.f / 40.f;
-        o.out_inv_scale = 40.f;
-        o.out_inv_lo = 40.f * 127.f;
-        o.out_zero = 20;
-        GemmA a = t.operand();
-        if (digits == 2) {
-          a.lo = a_lo.data();
-          o.scale_lo = scale_lo.data();
-          if (with_res) o.residual_lo = res_lo.data(), o.res_scale_lo = 0.01f / 127.f;
-        }
-        const std::size_t bytes = out_size * (kind == GemmOut::kU8 ? 1 : 4);
-        std::vector<char> ref_out(bytes, 0), out(bytes, 0);
-        std::vector<uint8_t> ref_lo(out_size, 0), got_lo(out_size, 0);
-        o.data = ref_out.data();
-        if (digits == 2 && kind == GemmOut::kU8) o.data_lo = ref_lo.data();
-        ref().gemm_u8s8(a, t.p, o);
-        o.data = out.data();
-        if (digits == 2 && kind == GemmOut::kU8) o.data_lo = got_lo.data();
-        simd().gemm_u8s8(a, t.p, o);
-        ASSERT_EQ(ref_out, out) << t.m << "x" << t.n << "x" << t.k << " kind " << kind << " residual " << with_res << " digits " << digits;
-        ASSERT_EQ(ref_lo, got_lo) << "low digits, " << t.m << "x" << t.n << "x" << t.k;
-        if (digits == 2) continue;  // the spot check below is the one-digit definition
-        // Spot-check the reference against the definition.
-        for (int i : {0, 9, 11, t.m - 1}) {
-          if (i >= t.m || i % 10 >= 8) continue;
-          const int j = t.n - 1;
-          const std::size_t at = static_cast<std::size_t>(i / 10) * map.group_stride + static_cast<std::size_t>(i % 10) * map.ld + j;
-          float v = std::fma(scale[j], static_cast<float>(t.naive(i, j) - 37 * t.p.col_sum[j]), bias[j]);
-          if (with_res) v = std::max(std::fma(0.01f, static_cast<float>(res[at] - 5), v), 0.f);
-          if (kind == GemmOut::kF32) {
-            float got;
-            std::memcpy(&got, ref_out.data() + at * 4, 4);
-            ASSERT_EQ(got, v) << t.m << "x" << t.n << " row " << i;
-          } else {
-            const int q = std::clamp(static_cast<int>(std::nearbyint(v * 40.f)) + 20, 0, kMaxActivation);
-            ASSERT_EQ(static_cast<uint8_t>(ref_out[at]), q);
-          }
-        }
-        // Rows the map skips are never written.
+    for (GemmOut::Kind kind : {GemmOut::kF32, GemmOut::kU8})
+    for (int res_digits : {0, 1, 2})
+    for (int out_digits : {1, 2})
+    for (bool relu : {false, true}) {
+      if (kind == GemmOut::kF32 && out_digits == 2) continue;
+      const bool with_res = res_digits > 0;
+      GemmOut o;
+      o.kind = kind;
+      o.map = map;
+      o.scale = scale.data();
+      o.bias = bias.data();
+      o.a_zero = 37;
+      o.relu = relu;
+      if (with_res) o.residual = res.data(), o.res_map = map, o.res_scale = 0.01f, o.res_zero = 5;
+      if (res_digits == 2) o.residual_lo = res_lo.data(), o.res_scale_lo = 0.01f / 127.f;
+      o.out_scale = 1.f / 40.f;
+      o.out_inv_scale = 40.f;
+      o.out_inv_lo = 40.f * 127.f;
+      o.out_zero = 20;
+      GemmA a = t.operand();
+      if (digits == 2) {
+        a.lo = a_lo.data();
+        o.scale_lo = scale_lo.data();
+      }
+      const std::size_t bytes = out_size * (kind == GemmOut::kU8 ? 1 : 4);
+      std::vector<char> ref_out(bytes, 0), out(bytes, 0);
+      std::vector<uint8_t> ref_lo(out_size, 0), got_lo(out_size, 0);
+      o.data = ref_out.data();
+      if (out_digits == 2) o.data_lo = ref_lo.data();
+      ref().gemm_u8s8(a, t.p, o);
+      o.data = out.data();
+      if (out_digits == 2) o.data_lo = got_lo.data();
+      simd().gemm_u8s8(a, t.p, o);
+      ASSERT_EQ(ref_out, out) << t.m << "x" << t.n << "x" << t.k << " kind " << kind << " residual digits " << res_digits << " digits "
+                              << digits << " out digits " << out_digits << " relu " << relu;
+      ASSERT_EQ(ref_lo, got_lo) << "low digits, " << t.m << "x" << t.n << "x" << t.k;
+      if (digits == 2 || res_digits == 2) continue;  // the spot check below is the one-digit definition
+      // Spot-check the reference against the definition.
+      for (int i : {0, 9, 11, t.m - 1}) {
+        if (i >= t.m || i % 10 >= 8) continue;
+        const int j = t.n - 1;
+        const std::size_t at = static_cast<std::size_t>(i / 10) * map.group_stride + static_cast<std::size_t>(i % 10) * map.ld + j;
+        float v = std::fma(scale[j], static_cast<float>(t.naive(i, j) - 37 * t.p.col_sum[j]), bias[j]);
+        if (with_res) v = std::fma(0.01f, static_cast<float>(res[at] - 5), v);
+        if (relu) v = std::max(v, 0.f);
         if (kind == GemmOut::kF32) {
-          float skipped;
-          std::memcpy(&skipped, out.data() + (8 * map.ld) * 4, 4);
-          ASSERT_EQ(skipped, 0.f);
+          float got;
+          std::memcpy(&got, ref_out.data() + at * 4, 4);
+          ASSERT_EQ(got, v) << t.m << "x" << t.n << " row " << i;
+        } else {
+          const int q = std::clamp(static_cast<int>(std::nearbyint(v * 40.f)) + 20, 0, kMaxActivation);
+          ASSERT_EQ(static_cast<uint8_t>(ref_out[at]), q);
         }
+      }
+      // Rows the map skips are never written.
+      if (kind == GemmOut::kF32) {
+        float skipped;
+        std::memcpy(&skipped, out.data() + (8 * map.ld) * 4, 4);
+        ASSERT_EQ(skipped, 0.f);
       }
     }
   }
