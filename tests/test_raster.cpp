@@ -5,6 +5,7 @@
 
 #include <tbb/parallel_for.h>
 
+#include <array>
 #include <cmath>
 #include <cstring>
 #include <random>
@@ -284,6 +285,50 @@ TEST(RoadIndex, ChordMergingDividesOnlyNearTheEdgeWithTheSameAnswers) {
   // Both answers were exercised many times over.
   EXPECT_GT(merged, 100000);
   EXPECT_GT(split, 100000);
+}
+
+// The greedy merge asks road::ChordSleeve before within_chord; a yes from the
+// sleeve skips within_chord, so it must never say yes where within_chord says
+// no (the segments, and every raster, would change). Long polylines with
+// noise below, at and above the tolerance, bends, points sliding back or past
+// the end, repeated points and large coordinates; every end is asked, merged
+// or not. The sleeve must also answer most of the chords that are within, or
+// the merge is quadratic again.
+TEST(RoadIndex, ChordSleeveNeverCertifiesAChordWithinChordRejects) {
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<float> unit(-1.f, 1.f);
+  constexpr int kPoints = 60;
+  long within = 0, certified = 0, asked = 0;
+  for (int trial = 0; trial < 20000; ++trial) {
+    float gx[kPoints], gy[kPoints];
+    const float scale = trial % 4 == 0 ? 5000.f : 200.f;
+    const float x0 = scale * unit(rng), y0 = scale * unit(rng), h = 3.2f * unit(rng);
+    const float noise = road::kMergeToleranceM * std::array<float, 5>{0.f, 0.3f, 0.98f, 1.05f, 2.f}[trial % 5];
+    const float bend = trial % 7 == 0 ? 2e-4f * unit(rng) : 0.f, step = trial % 11 == 0 ? 0.05f : 1.f;
+    float heading = h, x = x0, y = y0;
+    for (int p = 0; p < kPoints; ++p) {
+      const float back = trial % 13 == 0 && p % 9 == 4 ? -1.5f : 1.f;  // now and then a point behind the last
+      const float along = trial % 17 == 0 && p % 5 == 2 ? 0.f : step * back, across = noise * unit(rng);
+      heading += bend;
+      x += along * std::cos(heading);
+      y += along * std::sin(heading);
+      gx[p] = x - across * std::sin(heading);
+      gy[p] = y + across * std::cos(heading);
+    }
+    for (uint32_t a : {0u, 7u}) {
+      road::ChordSleeve sleeve(gx, gy, a);
+      for (uint32_t b = a + 2; b < kPoints; ++b) {
+        sleeve.add(b - 1);
+        const bool exact = road::within_chord(gx, gy, a, b), sure = sleeve.certainly_within(b);
+        ASSERT_TRUE(!sure || exact) << "trial " << trial << " chord " << a << " .. " << b << ": the sleeve certified a chord within_chord rejects";
+        ++asked;
+        within += exact;
+        certified += sure;
+      }
+    }
+  }
+  EXPECT_GT(within, asked / 10);
+  EXPECT_GT(certified, within * 9 / 10) << "the sleeve answers too few of the chords that are within";
 }
 
 TEST_F(Raster, OneRoadIndexPerSceneForEveryTargetAndPerturbation) {

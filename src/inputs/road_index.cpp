@@ -65,7 +65,12 @@ RoadScene::RoadScene(const Shard& sh, uint32_t scene_index) : impl_(std::make_un
         continue;
       }
       uint32_t end = p + 1;
-      while (end + 1 < p1 && usable(end + 1) && within_chord(gx, gy, p, end + 1)) ++end;
+      road::ChordSleeve sleeve(gx, gy, p);
+      while (end + 1 < p1 && usable(end + 1)) {
+        sleeve.add(end);  // the interior of the chord p .. end + 1
+        if (!sleeve.certainly_within(end + 1) && !within_chord(gx, gy, p, end + 1)) break;
+        ++end;
+      }
       add(p, end, false);
       p = end;
     }

@@ -76,5 +76,63 @@ inline bool within_chord(const float* gx, const float* gy, uint32_t a, uint32_t 
   return true;
 }
 
+// A certificate that spares within_chord its pass over the points for most
+// chords: the greedy merge asks within_chord(a, b) for b = a + 2, a + 3, ...,
+// each pass reading every point in between, so a long straight polyline cost
+// the square of its length. The sleeve keeps, point by point, the directions
+// from a that pass within the tolerance of every interior point (an interval
+// of angles) and the farthest interior point; a chord whose direction is
+// inside that interval and whose length passes that point, both by a margin
+// far above double rounding, is certainly within. It never says yes where
+// within_chord says no (RoadIndex.ChordSleeveNeverCertifiesAChordWithinChordRejects);
+// anything uncertain goes to within_chord, so the segments are the same.
+class ChordSleeve {
+ public:
+  ChordSleeve(const float* gx, const float* gy, uint32_t a) : gx_(gx), gy_(gy), a_(a) {}
+  // Point p joins the interior of the chords asked about next.
+  void add(uint32_t p) {
+    const double ex = gx_[p] - gx_[a_], ey = gy_[p] - gy_[a_];  // as within_chord forms them
+    const double r = std::sqrt(ex * ex + ey * ey);
+    if (!(r > kNear)) {  // near a (or not finite): any direction passes across, but not always along
+      blind_ = true;
+      return;
+    }
+    max_r_ = std::max(max_r_, r);
+    if (!has_ref_) {
+      ux_ = ex / r;
+      uy_ = ey / r;
+      has_ref_ = true;
+    }
+    const double phi = angle(ex, ey);
+    if (!(std::fabs(phi) < 1.0)) {  // far from the first point's direction: leave it to within_chord
+      blind_ = true;
+      return;
+    }
+    const double half = std::asin(kTolerance / r);  // at most 30 degrees, as r > 2 * tolerance
+    lo_ = std::max(lo_, phi - half);
+    hi_ = std::min(hi_, phi + half);
+  }
+  // True only if within_chord(gx, gy, a, b) is true, b's interior being the points added.
+  bool certainly_within(uint32_t b) const {
+    if (blind_ || !has_ref_) return false;
+    const double dx = gx_[b] - gx_[a_], dy = gy_[b] - gy_[a_];
+    const double len = std::sqrt(dx * dx + dy * dy);
+    if (!(len > max_r_ * (1 + kMargin) + kMargin)) return false;  // along <= len for every point
+    const double phi = angle(dx, dy);
+    // Each point's angle to the chord is at most its half-width less kMargin:
+    // across <= tolerance - r * kMargin * cos(30 deg), and along > 0.
+    return phi > lo_ + kMargin && phi < hi_ - kMargin;
+  }
+
+ private:
+  static constexpr double kTolerance = kMergeToleranceM, kNear = 2 * kTolerance, kMargin = 1e-7;
+  double angle(double ex, double ey) const { return std::atan2(ux_ * ey - uy_ * ex, ux_ * ex + uy_ * ey); }
+  const float* gx_;
+  const float* gy_;
+  uint32_t a_;
+  double ux_ = 1, uy_ = 0, lo_ = -10, hi_ = 10, max_r_ = 0;
+  bool has_ref_ = false, blind_ = false;
+};
+
 }  // namespace road
 }  // namespace trajrobust
