@@ -179,12 +179,13 @@ void nearest_segments(const ModelInput& in, int slot, float radius, SegmentQuery
   const auto nearer = [](const NearSegment& x, const NearSegment& y) {
     return x.d2 != y.d2 ? x.d2 < y.d2 : (x.feature != y.feature ? x.feature < y.feature : x.point < y.point);
   };
+  // The `limit` nearest by selection, then only they sorted: a partial_sort's
+  // heap over every candidate was a tenth of a MultiPath++ forward.
   if (out.size() > limit) {
-    std::partial_sort(out.begin(), out.begin() + static_cast<std::ptrdiff_t>(limit), out.end(), nearer);
+    std::nth_element(out.begin(), out.begin() + static_cast<std::ptrdiff_t>(limit - 1), out.end(), nearer);
     out.resize(limit);
-  } else {
-    std::sort(out.begin(), out.end(), nearer);
   }
+  std::sort(out.begin(), out.end(), nearer);
 }
 
 }  // namespace trajrobust
