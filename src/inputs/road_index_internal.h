@@ -92,7 +92,7 @@ class ChordSleeve {
   // Point p joins the interior of the chords asked about next.
   void add(uint32_t p) {
     const double ex = gx_[p] - gx_[a_], ey = gy_[p] - gy_[a_];  // as within_chord forms them
-    const double r = std::sqrt(ex * ex + ey * ey);
+    const double r2 = ex * ex + ey * ey, r = std::sqrt(r2);
     if (!(r > kNear)) {  // near a (or not finite): any direction passes across, but not always along
       blind_ = true;
       return;
@@ -103,14 +103,17 @@ class ChordSleeve {
       uy_ = ey / r;
       has_ref_ = true;
     }
-    const double phi = angle(ex, ey);
-    if (!(std::fabs(phi) < 1.0)) {  // far from the first point's direction: leave it to within_chord
+    double t;
+    if (!slope(ex, ey, t)) {  // far from the first point's direction: leave it to within_chord
       blind_ = true;
       return;
     }
-    const double half = std::asin(kTolerance / r);  // at most 30 degrees, as r > 2 * tolerance
-    lo_ = std::max(lo_, phi - half);
-    hi_ = std::min(hi_, phi + half);
+    // The directions within the tolerance of p: its angle phi +- alpha with
+    // sin(alpha) = tolerance / r (alpha <= 30 degrees), as tangents: |phi| <
+    // 0.9 keeps phi +- alpha inside (-pi/2, pi/2), where the tangent rises.
+    const double ta = kTolerance / std::sqrt(r2 - kTolerance * kTolerance);
+    lo_ = std::max(lo_, (t - ta) / (1 + t * ta));
+    hi_ = std::min(hi_, (t + ta) / (1 - t * ta));
   }
   // True only if within_chord(gx, gy, a, b) is true, b's interior being the points added.
   bool certainly_within(uint32_t b) const {
@@ -118,19 +121,29 @@ class ChordSleeve {
     const double dx = gx_[b] - gx_[a_], dy = gy_[b] - gy_[a_];
     const double len = std::sqrt(dx * dx + dy * dy);
     if (!(len > max_r_ * (1 + kMargin) + kMargin)) return false;  // along <= len for every point
-    const double phi = angle(dx, dy);
-    // Each point's angle to the chord is at most its half-width less kMargin:
-    // across <= tolerance - r * kMargin * cos(30 deg), and along > 0.
-    return phi > lo_ + kMargin && phi < hi_ - kMargin;
+    const double c = ux_ * dy - uy_ * dx, d = ux_ * dx + uy_ * dy;
+    if (!(d > 0)) return false;
+    // Inside the interval by kMargin radians: a tangent gap g spans at least
+    // g / (1 + t^2) radians for the larger t of its ends. Then each point's
+    // angle to the chord is at most its alpha less kMargin: across <=
+    // tolerance - r * kMargin * cos(30 deg), and along > 0.
+    const double t = c / d;
+    return t - lo_ > kMargin * (1 + std::max(t * t, lo_ * lo_)) && hi_ - t > kMargin * (1 + std::max(t * t, hi_ * hi_));
   }
 
  private:
-  static constexpr double kTolerance = kMergeToleranceM, kNear = 2 * kTolerance, kMargin = 1e-7;
-  double angle(double ex, double ey) const { return std::atan2(ux_ * ey - uy_ * ex, ux_ * ex + uy_ * ey); }
+  static constexpr double kTolerance = kMergeToleranceM, kNear = 2 * kTolerance, kMargin = 1e-7, kMaxSlope = 1.2601582;  // tan(0.9)
+  // The tangent of e's angle to the first point's direction, if that angle is within 0.9 rad.
+  bool slope(double ex, double ey, double& t) const {
+    const double c = ux_ * ey - uy_ * ex, d = ux_ * ex + uy_ * ey;
+    if (!(d > 0) || !(std::fabs(c) < kMaxSlope * d)) return false;
+    t = c / d;
+    return true;
+  }
   const float* gx_;
   const float* gy_;
   uint32_t a_;
-  double ux_ = 1, uy_ = 0, lo_ = -10, hi_ = 10, max_r_ = 0;
+  double ux_ = 1, uy_ = 0, lo_ = -1e300, hi_ = 1e300, max_r_ = 0;
   bool has_ref_ = false, blind_ = false;
 };
 
