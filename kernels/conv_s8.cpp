@@ -73,7 +73,12 @@ void conv_u8s8(const ConvS8& conv, const ImageU8& in, const ConvEpilogue& e, Ima
   for (int ky = 0; ky < conv.k; ++ky)
     for (int kx = 0; kx < conv.k; ++kx) taps[ky * conv.k + kx] = (ky * wp + kx) * in.c;
   const int ntaps = conv.k * conv.k;
-  if (conv.stride == 1) {
+  // Where the GEMM's tiles are three rows (two digits at 48 channels and more
+  // on AVX-512, every layer on AVX2), rows may come in groups of any size:
+  // then only the output pixels are computed, none of the padded grid's
+  // extra columns (1.29x the work at 7 x 7, 1.14x at 14 x 14).
+  const bool any_group = gemm_tile_rows(kt.isa, conv.out, in.digits()) <= 3;
+  if (conv.stride == 1 && !any_group) {
     // Every output row at once on the input's padded grid: row i is pixel
     // (i / wp, i % wp); the last wp - out.w columns of each grid row are dropped.
     const GemmA a = operand(in, in.data.data() + (static_cast<std::size_t>(shift) * wp + shift) * in.c, static_cast<std::size_t>(in.c),
@@ -84,11 +89,12 @@ void conv_u8s8(const ConvS8& conv, const ImageU8& in, const ConvEpilogue& e, Ima
     kt.gemm_u8s8(a, conv.w, o);
     return;
   }
-  // Other strides: every output pixel at once too, rows in groups of one
-  // output row (its width rounded up to a multiple of 3, the extra columns
-  // computed and dropped) whose pixels are `stride` input pixels apart, and
-  // `stride` input rows between groups: no im2col.
-  const int group = (out.w + 2) / 3 * 3;
+  // Other strides (and stride 1 with any grouping): every output pixel at
+  // once too, rows in groups of one output row (for taller tiles its width
+  // rounded up to a multiple of 3, the extra columns computed and dropped)
+  // whose pixels are `stride` input pixels apart, and `stride` input rows
+  // between groups: no im2col.
+  const int group = any_group ? out.w : (out.w + 2) / 3 * 3;
   GemmA a = operand(in, in.data.data() + (static_cast<std::size_t>(shift) * wp + shift) * in.c, static_cast<std::size_t>(conv.stride) * in.c,
                     out.h * group, ntaps > 1 ? taps : nullptr, ntaps);
   a.group = group;

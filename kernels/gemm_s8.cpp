@@ -275,6 +275,15 @@ static bool fast_rows(const Ops::Acc*, const Ops::Acc*, const RowsOut&, const Ge
 TRAJROBUST_TARGET_POP()
 
 namespace trajrobust::kernels {
+int gemm_tile_rows(Isa isa, int n, int digits) {
+  switch (isa) {
+    case Isa::kAvx512Vnni: return gemm_vnni::tile_rows(n, digits);
+    case Isa::kAvx512: return gemm_avx512::tile_rows(n, digits);
+    case Isa::kAvx2: return gemm_avx2::tile_rows(n, digits);
+    case Isa::kScalar: break;
+  }
+  return 1;  // the reference computes row by row
+}
 void gemm_u8s8_avx512vnni(const GemmA& a, const PackedS8& w, const GemmOut& o) { gemm_vnni::gemm(a, w, o); }
 void gemm_u8s8_avx512(const GemmA& a, const PackedS8& w, const GemmOut& o) { gemm_avx512::gemm(a, w, o); }
 void gemm_u8s8_avx2(const GemmA& a, const PackedS8& w, const GemmOut& o) { gemm_avx2::gemm(a, w, o); }

@@ -72,10 +72,13 @@ inline void tile(const Rows& src, int src0, const PackedS8& w, const GemmOut& ou
   const GemmOut o = out_spec;  // a local copy: the stores below cannot alias it
   const std::size_t rs = src.rs;
   const std::ptrdiff_t lo_delta = src.lo_delta;
-  constexpr int kBases = MR / 3;
+  // Three rows get a base each, so they may lie in different groups (any
+  // grouping); taller tiles take rows three at a time from one base.
+  constexpr bool kPerRow = MR == 3;
+  constexpr int kBases = kPerRow ? 3 : MR / 3;
   const uint8_t* row_base[kBases];
 #pragma GCC unroll 8
-  for (int b = 0; b < kBases; ++b) row_base[b] = src.at(src0 + 3 * b);
+  for (int b = 0; b < kBases; ++b) row_base[b] = src.at(src0 + (kPerRow ? b : 3 * b));
   typename Ops::Acc acc[D][MR][NR];
 #pragma GCC unroll 2
   for (int d = 0; d < D; ++d)
@@ -95,7 +98,7 @@ inline void tile(const Rows& src, int src0, const PackedS8& w, const GemmOut& ou
       for (int j = 0; j < NR; ++j) b[j] = Ops::load_w(wb + static_cast<std::size_t>(j) * p.w_stride);
 #pragma GCC unroll 24
       for (int r = 0; r < MR; ++r) {
-        const uint8_t* ar = q[r / 3] + static_cast<std::size_t>(r % 3) * rs;
+        const uint8_t* ar = kPerRow ? q[r] : q[r / 3] + static_cast<std::size_t>(r % 3) * rs;
 #pragma GCC unroll 2
         for (int d = 0; d < D; ++d)
 #pragma GCC unroll 4
@@ -146,10 +149,9 @@ inline void tile(const Rows& src, int src0, const PackedS8& w, const GemmOut& ou
   }
 }
 
-// All row tiles of one channel group of NR blocks.
-template <int D, int NR>
-void group(const GemmA& a, const PackedS8& w, const GemmOut& o, const Prep& p, int nb0) {
-  constexpr int MR = Ops::rows_for(NR, D);
+// All row tiles of one channel group of NR blocks, MR rows each.
+template <int D, int MR, int NR>
+void row_tiles(const GemmA& a, const PackedS8& w, const GemmOut& o, const Prep& p, int nb0) {
   const Rows src{a.data, a.row_stride, a.group, a.group_stride, D == 2 ? a.lo - a.data : 0};
   int i0 = 0;
   for (; i0 + MR <= a.m; i0 += MR) tile<D, MR, NR>(src, i0, w, o, p, i0, MR, nb0);
@@ -172,22 +174,46 @@ void group(const GemmA& a, const PackedS8& w, const GemmOut& o, const Prep& p, i
   tile<D, MR, NR>(copy, 0, w, o, p, i0, rows, nb0);
 }
 
-template <int D>
-void gemm_digits(const GemmA& a, const PackedS8& w, const GemmOut& o, const Prep& p) {
-  const int blocks = w.n_pad / 16;
-  // Balanced groups of at most kMaxBlocks blocks (96 channels: 3 + 3, not 4 + 2).
+// Taller tiles than three rows need groups of a multiple of three rows.
+template <int D, int NR>
+void group(const GemmA& a, const PackedS8& w, const GemmOut& o, const Prep& p, int nb0) {
+  constexpr int MR = Ops::rows_for(NR, D);
+  if constexpr (MR != 3) {
+    if (a.group % 3 != 0) return row_tiles<D, 3, NR>(a, w, o, p, nb0);
+  }
+  row_tiles<D, MR, NR>(a, w, o, p, nb0);
+}
+
+// The channel groups of w's 16-channel blocks: balanced groups of at most
+// kMaxBlocks blocks (96 channels: 3 + 3, not 4 + 2); f(first block, blocks).
+template <class F>
+void for_each_group(int blocks, F&& f) {
   const int groups = (blocks + Ops::kMaxBlocks - 1) / Ops::kMaxBlocks;
   int nb0 = 0;
   for (int g = 0; g < groups; ++g) {
     const int size = (blocks - nb0) / (groups - g);
+    f(nb0, size);
+    nb0 += size;
+  }
+}
+
+// The tallest tile gemm() runs for n output channels of `digits` digits.
+int tile_rows(int n, int digits) {
+  int rows = 0;
+  for_each_group((n + 15) / 16, [&](int, int size) { rows = std::max(rows, Ops::rows_for(std::min(size, Ops::kMaxBlocks), digits)); });
+  return rows;
+}
+
+template <int D>
+void gemm_digits(const GemmA& a, const PackedS8& w, const GemmOut& o, const Prep& p) {
+  for_each_group(w.n_pad / 16, [&](int nb0, int size) {
     switch (size) {
       case 1: group<D, 1>(a, w, o, p, nb0); break;
       case 2: if constexpr (Ops::kMaxBlocks >= 2) group<D, 2>(a, w, o, p, nb0); break;
       case 3: if constexpr (Ops::kMaxBlocks >= 3) group<D, 3>(a, w, o, p, nb0); break;
       default: if constexpr (Ops::kMaxBlocks >= 4) group<D, 4>(a, w, o, p, nb0); break;
     }
-    nb0 += size;
-  }
+  });
 }
 
 void gemm(const GemmA& a, const PackedS8& w, const GemmOut& o) {

@@ -86,9 +86,11 @@ struct GemmA {
   // Two-digit (14-bit) activations: the low digit, laid out exactly as `data`
   // (a ~ scale (hi - a_zero) + scale / 127 (lo - kLowZero)); null: one digit.
   const uint8_t* lo = nullptr;
-  // Rows in groups (a strided convolution's output rows): row i starts at
-  // (i / group) * group_stride + (i % group) * row_stride; group % 3 == 0
-  // (tiles address rows three at a time). 0: no groups.
+  // Rows in groups (a convolution's output rows): row i starts at
+  // (i / group) * group_stride + (i % group) * row_stride. Tiles taller than
+  // three rows address rows three at a time, so with group % 3 != 0 the GEMM
+  // runs three-row tiles only (gemm_tile_rows says when that costs nothing).
+  // 0: no groups.
   int group = 0;
   std::size_t group_stride = 0;
   // Some of the weights' taps only (a planar convolution skipping input rows
@@ -105,6 +107,9 @@ inline constexpr int32_t kLowZero = 64;  // the low digit's zero point
 inline constexpr int kMaxTaps = 128;
 inline constexpr int kGemmRowBlock = 72;  // a multiple of every ISA's tile height (24, 12, 9, 6, 3)
 inline int gemm_readable_rows(int m) { return (m + kGemmRowBlock - 1) / kGemmRowBlock * kGemmRowBlock; }
+// The tallest row tile `isa`'s gemm_u8s8 runs for n output channels with
+// `digits`-digit activations (1 for the scalar reference).
+int gemm_tile_rows(Isa isa, int n, int digits);
 
 // What gemm_u8s8 does with each exact int32 result c[i][j] (j < w.n), and
 // c_lo[i][j] of the low digit when a.lo is set:

@@ -386,6 +386,19 @@ TEST_P(KernelsVsScalar, Int8GemmImplicitConvolutionMatchesDirect) {
     o.data = got.data();
     simd().gemm_u8s8(a, p, o);
     ASSERT_EQ(ref_c, got);
+    // Stride 1 with rows in groups of the output's width (7, 9, 3: three-row
+    // tiles take any grouping; taller ones fall back to three rows).
+    {
+      GemmA g{img.data(), static_cast<std::size_t>(c), h * wd, taps, 9};
+      g.group = wd;
+      g.group_stride = static_cast<std::size_t>(wp * c);
+      GemmOut og = o;
+      og.map = RowMap{wd, wd, static_cast<std::size_t>(wd) * n, static_cast<std::size_t>(n)};
+      std::vector<int32_t> g1(ref_c.size());
+      og.data = g1.data();
+      simd().gemm_u8s8(g, p, og);
+      ASSERT_EQ(ref_c, g1) << "stride 1 in groups of " << wd << ", " << h << "x" << wd;
+    }
     // Stride 2 over the same image: rows in groups of one output row (width
     // rounded up to a multiple of 3), two input rows between groups.
     {

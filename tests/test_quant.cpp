@@ -3,6 +3,7 @@
 // quantiser, range choice, and whole models against their fp32 versions.
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
 #include <cstring>
 #include <random>
@@ -125,11 +126,14 @@ TEST(Int8Conv, ImplicitGemmMatchesDirectConvolution) {
 
 // Two digits through a convolution (what the models run): a stride-1 and a
 // stride-2 convolution and a two-digit residual, against the same arithmetic
-// in double on the reconstructed values.
+// in double on the reconstructed values. At 64 and 96 channels the AVX-512
+// tiles are three rows, so rows come in groups of the output's width (7 and
+// 14, not multiples of 3), without the padded grid's columns.
 TEST(Int8Conv, TwoDigitImagesThroughStride1And2) {
   std::mt19937 rng(67);
+  for (const std::array<int, 4> shape : {std::array<int, 4>{10, 9, 16, 32}, {14, 14, 64, 64}, {7, 7, 96, 96}, {14, 13, 64, 96}})
   for (int stride : {1, 2}) {
-    const int h = 10, w = 9, in = 16, out_c = 32;
+    const int h = shape[0], w = shape[1], in = shape[2], out_c = shape[3];
     RandomConv rc = random_conv(rng, in, out_c, 3, stride, 1, false, 0);
     for (float s : rc.conv.scale) rc.conv.scale_lo.push_back(s / 127.f);
     ImageU8 x;
@@ -172,7 +176,7 @@ TEST(Int8Conv, TwoDigitImagesThroughStride1And2) {
           worst = std::max(worst, std::abs(v - value(out, oy, ox, o, e.out_scale, 0)));
         }
     // Two digits: within a low step (scale / 127) of the exact value, plus float rounding.
-    EXPECT_LT(worst, 1.01 * 4.0 / 127 / 2) << "stride " << stride;
+    EXPECT_LT(worst, 1.01 * 4.0 / 127 / 2) << h << "x" << w << " " << in << "->" << out_c << " stride " << stride;
     EXPECT_EQ(out.lo[0], kernels::kLowZero) << "the low digit's border holds its zero point";
   }
 }
