@@ -134,7 +134,8 @@ inline void tile(const Rows& src, int src0, const PackedS8& w, const GemmOut& ou
   }
   // The epilogue runs row by row from the accumulators parked in memory:
   // unrolled over all MR rows it held every register and rebuilt its
-  // constants per row (two fifths of a 16-channel layer's time).
+  // constants per row (tile<2,12,1> spent two fifths of its time outside the
+  // dot loop, the epilogue alone about a quarter).
 #pragma GCC unroll 4
   for (int j = 0; j < NR; ++j) {
     const int c0 = (nb0 + j) * 16, cols = std::min(16, w.n - c0);
@@ -200,7 +201,7 @@ void for_each_group(int blocks, F&& f) {
 // The tallest tile gemm() runs for n output channels of `digits` digits.
 int tile_rows(int n, int digits) {
   int rows = 0;
-  for_each_group((n + 15) / 16, [&](int, int size) { rows = std::max(rows, Ops::rows_for(std::min(size, Ops::kMaxBlocks), digits)); });
+  for_each_group((n + 15) / 16, [&](int, int size) { rows = std::max(rows, Ops::rows_for(size, digits)); });
   return rows;
 }
 

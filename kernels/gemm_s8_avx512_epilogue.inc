@@ -16,16 +16,18 @@ inline Chan chan(const GemmOut& o, const PackedS8& w, int c0, int cols) {
   ch.bias = o.bias ? _mm512_maskz_loadu_ps(ch.mask, o.bias + c0) : _mm512_setzero_ps();
   return ch;
 }
-// `lo`: the low digit's accumulator (null: one digit); out_lo / res_lo: the low digits' addresses.
+// The s32 and f32 outputs (the u8 ones all go through u8_rows, fast_rows below).
+// `lo`: the low digit's accumulator (null: one digit); res / res_lo: the
+// residual's digits (f32 outputs with a residual).
 inline void store(__m512i acc, const __m512i* lo, const GemmOut& o, const Chan& ch, int, void* out, const uint8_t* res,
-                  uint8_t* out_lo, const uint8_t* res_lo) {
+                  uint8_t*, const uint8_t* res_lo) {
   if (o.kind == GemmOut::kS32) {
     _mm512_mask_storeu_epi32(out, ch.mask, acc);
     return;
   }
   __m512 v = _mm512_fmadd_ps(ch.scale, _mm512_cvtepi32_ps(_mm512_sub_epi32(acc, ch.colsum_z)), ch.bias);
   if (lo) v = _mm512_fmadd_ps(ch.scale_lo, _mm512_cvtepi32_ps(_mm512_sub_epi32(*lo, ch.colsum_lo)), v);
-  if (o.accumulate && o.kind == GemmOut::kF32) v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(ch.mask, out));
+  if (o.accumulate) v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(ch.mask, out));
   if (res) {
     const __m512i r = _mm512_cvtepu8_epi32(_mm_maskz_loadu_epi8(ch.mask, res));
     v = _mm512_fmadd_ps(_mm512_set1_ps(o.res_scale), _mm512_cvtepi32_ps(_mm512_sub_epi32(r, _mm512_set1_epi32(o.res_zero))), v);
@@ -35,25 +37,12 @@ inline void store(__m512i acc, const __m512i* lo, const GemmOut& o, const Chan& 
     }
   }
   if (o.relu) v = _mm512_max_ps(v, _mm512_setzero_ps());
-  if (o.kind == GemmOut::kF32) {
-    _mm512_mask_storeu_ps(out, ch.mask, v);
-    return;
-  }
-  const __m512i zero = _mm512_set1_epi32(o.out_zero), top = _mm512_set1_epi32(kMaxActivation), none = _mm512_setzero_si512();
-  __m512i q = _mm512_add_epi32(_mm512_cvtps_epi32(_mm512_mul_ps(v, _mm512_set1_ps(o.out_inv_scale))), zero);
-  q = _mm512_min_epi32(_mm512_max_epi32(q, none), top);
-  _mm_mask_storeu_epi8(out, ch.mask, _mm512_cvtepi32_epi8(q));
-  if (out_lo) {
-    const __m512 r = _mm512_fmadd_ps(_mm512_set1_ps(-o.out_scale), _mm512_cvtepi32_ps(_mm512_sub_epi32(q, zero)), v);
-    __m512i l = _mm512_add_epi32(_mm512_cvtps_epi32(_mm512_mul_ps(r, _mm512_set1_ps(o.out_inv_lo))), _mm512_set1_epi32(kLowZero));
-    l = _mm512_min_epi32(_mm512_max_epi32(l, none), top);
-    _mm_mask_storeu_epi8(out_lo, ch.mask, _mm512_cvtepi32_epi8(l));
-  }
+  _mm512_mask_storeu_ps(out, ch.mask, v);
 }
 
-// The u8 epilogue over a tile's rows with its choices fixed at compile time:
-// the same operations as `store`, in the same order (so the same bytes), with
-// the constants built once per block instead of once per row.
+// The u8 epilogue over a tile's rows with its choices fixed at compile time,
+// the constants built once per block: the same operations in the same order as
+// the other ISAs' u8 epilogue (so the same bytes).
 // Lo: a two-digit input; Res: 0 none, 1 a residual, 2 with its low digit.
 template <bool Lo, int Res, bool OutLo, bool Relu, class RowsOut>
 void u8_rows(const __m512i* hi, const __m512i* lo, const RowsOut& ro, const GemmOut& o, const Chan& ch, int c0) {
@@ -98,7 +87,7 @@ void u8_rows_by(bool out_lo, bool relu, const __m512i* hi, const __m512i* lo, co
   else relu ? u8_rows<Lo, Res, false, true>(hi, lo, ro, o, ch, c0) : u8_rows<Lo, Res, false, false>(hi, lo, ro, o, ch, c0);
 }
 
-// The u8 outputs (every convolution's) through u8_rows; false: use `store`.
+// The u8 outputs (every convolution's) through u8_rows; false (s32, f32): use `store`.
 template <class RowsOut>
 bool fast_rows(const __m512i* hi, const __m512i* lo, const RowsOut& ro, const GemmOut& o, const Chan& ch, int c0) {
   if (o.kind != GemmOut::kU8) return false;

@@ -12,6 +12,7 @@
 #include "trajrobust/model_config.h"
 #include "trajrobust/predictor.h"
 #include "trajrobust/shard.h"
+#include "trajrobust/torch_hooks.h"
 
 namespace trajrobust {
 namespace {
@@ -274,6 +275,26 @@ TEST(CliInfo, CpuSaysWhatItDetectedAndChose) {
   ::unsetenv("TRAJROBUST_ISA");
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.err.find("TRAJROBUST_ISA"), std::string::npos) << r.err;
+}
+
+// libtorch's products run on OpenBLAS, whose kernels an environment can pin
+// (OPENBLAS_CORETYPE): info --cpu says which ran and whether it was pinned.
+TEST(CliInfo, CpuSaysWhichBlasKernelsLibtorchRuns) {
+  if (!torch_available()) GTEST_SKIP() << "built without libtorch: no BLAS under it";
+  const char* had = std::getenv("OPENBLAS_CORETYPE");
+  const std::string saved = had ? had : "";
+  ::setenv("OPENBLAS_CORETYPE", "Prescott", 1);
+  auto r = testing::run_cli("info --cpu");
+  ::unsetenv("OPENBLAS_CORETYPE");
+  const auto own = testing::run_cli("info --cpu --json");
+  if (had) ::setenv("OPENBLAS_CORETYPE", saved.c_str(), 1);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  if (r.out.find("blas          OpenBLAS") == std::string::npos) GTEST_SKIP() << "libtorch's BLAS here is not OpenBLAS";
+  EXPECT_NE(r.out.find(", Prescott kernels (pinned by OPENBLAS_CORETYPE=Prescott)"), std::string::npos) << r.out;
+  ASSERT_EQ(own.exit_code, 0) << own.err;
+  const std::string blas = nlohmann::json::parse(own.out).value("blas", "");
+  EXPECT_NE(blas.find(" kernels"), std::string::npos) << blas;
+  EXPECT_EQ(blas.find("pinned"), std::string::npos) << blas;  // OpenBLAS's own choice for this CPU
 }
 
 }  // namespace

@@ -20,6 +20,9 @@ struct TorchHooks {
                                                const ModelOptions& options) = nullptr;
   // libtorch's intra-op threads for the whole process.
   void (*set_threads)(int threads) = nullptr;
+  // The BLAS under libtorch's CPU matrix products and its kernels, for
+  // `info --cpu` ("" if it cannot tell).
+  std::string (*blas)() = nullptr;
 };
 
 void register_torch_hooks(const TorchHooks& hooks);

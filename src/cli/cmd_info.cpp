@@ -16,6 +16,7 @@
 #include "trajrobust/predictor.h"
 #include "trajrobust/shard.h"
 #include "trajrobust/summary.h"
+#include "trajrobust/torch_hooks.h"
 
 namespace trajrobust::cli {
 
@@ -96,6 +97,9 @@ void print_compute(const nlohmann::ordered_json& j) {
     std::cout << "int8 peak     not measured: this CPU has neither AVX-512 VNNI nor AVX2\n";
 }
 
+// What libtorch's matrix products (training, --backend torch) run on, where the build has it.
+std::string blas() { return torch_available() && torch_hooks("").blas ? torch_hooks("").blas() : std::string(); }
+
 nlohmann::ordered_json cpu_json() {
   using namespace kernels;
   const CpuInfo& c = cpu_info();
@@ -110,6 +114,7 @@ nlohmann::ordered_json cpu_json() {
   j["chosen"] = std::string(isa_name(active_isa()));
   const char* forced = std::getenv("TRAJROBUST_ISA");
   j["forced_by_env"] = forced != nullptr && *forced != '\0';
+  if (const std::string b = blas(); !b.empty()) j["blas"] = b;
   return j;
 }
 
@@ -128,6 +133,7 @@ void print_cpu() {
   std::cout << "\nchosen        " << isa_name(active_isa())
             << (forced && *forced ? std::string(" (forced by TRAJROBUST_ISA=") + forced + ")" : std::string(" (the best supported)"))
             << "\n";
+  if (const std::string b = blas(); !b.empty()) std::cout << "blas          " << b << "\n";
 }
 }  // namespace
 

@@ -9,6 +9,7 @@
 #include <cmath>
 #include <cstdint>
 #include <string>
+#include <utility>
 
 #include "trajrobust/rasterizer.h"
 
@@ -121,7 +122,7 @@ class ChordSleeve {
     const double dx = gx_[b] - gx_[a_], dy = gy_[b] - gy_[a_];
     const double len = std::sqrt(dx * dx + dy * dy);
     if (!(len > max_r_ * (1 + kMargin) + kMargin)) return false;  // along <= len for every point
-    const double c = ux_ * dy - uy_ * dx, d = ux_ * dx + uy_ * dy;
+    const auto [c, d] = in_ref_frame(dx, dy);
     if (!(d > 0)) return false;
     // Inside the interval by kMargin radians: a tangent gap g spans at least
     // g / (1 + t^2) radians for the larger t of its ends. Then each point's
@@ -133,9 +134,11 @@ class ChordSleeve {
 
  private:
   static constexpr double kTolerance = kMergeToleranceM, kNear = 2 * kTolerance, kMargin = 1e-7, kMaxSlope = 1.2601582;  // tan(0.9)
+  // (across, along): e's cross and dot products with the first point's direction.
+  std::pair<double, double> in_ref_frame(double ex, double ey) const { return {ux_ * ey - uy_ * ex, ux_ * ex + uy_ * ey}; }
   // The tangent of e's angle to the first point's direction, if that angle is within 0.9 rad.
   bool slope(double ex, double ey, double& t) const {
-    const double c = ux_ * ey - uy_ * ex, d = ux_ * ex + uy_ * ey;
+    const auto [c, d] = in_ref_frame(ex, ey);
     if (!(d > 0) || !(std::fabs(c) < kMaxSlope * d)) return false;
     t = c / d;
     return true;

@@ -180,7 +180,7 @@ void nearest_segments(const ModelInput& in, int slot, float radius, SegmentQuery
     return x.d2 != y.d2 ? x.d2 < y.d2 : (x.feature != y.feature ? x.feature < y.feature : x.point < y.point);
   };
   // The `limit` nearest by selection, then only they sorted: a partial_sort's
-  // heap over every candidate was a tenth of a MultiPath++ forward.
+  // heap over every candidate was 6.5% of BM_Model/engine_int8/multipath.
   if (out.size() > limit) {
     std::nth_element(out.begin(), out.begin() + static_cast<std::ptrdiff_t>(limit - 1), out.end(), nearer);
     out.resize(limit);

@@ -2,7 +2,6 @@
 // epoch, the best weights kept, and a checkpoint to resume from.
 #include "trajrobust/train.h"
 
-#include <dlfcn.h>
 #include <tbb/parallel_for.h>
 
 #include <chrono>
@@ -20,6 +19,7 @@
 
 #include "kernels/rng_spec.h"
 #include "src/models/model_loading.h"
+#include "src/train/openblas.h"
 #include "src/train/torch_models.h"
 #include "trajrobust/batch.h"
 #include "trajrobust/checksum.h"
@@ -451,33 +451,6 @@ nlohmann::ordered_json provenance(const TrainConfig& cfg, const Schedule& s, std
   return prov;
 }
 
-// OpenBLAS's own threads while a data-parallel model trains: one, so each
-// slice's products run on the slice's thread instead of on a second pool that
-// spins against it. Looked up at run time, as libtorch may use another BLAS.
-class SingleThreadedBlas {
- public:
-  explicit SingleThreadedBlas(bool single) {
-    if (!single) return;
-    set_ = reinterpret_cast<void (*)(int)>(dlsym(RTLD_DEFAULT, "openblas_set_num_threads"));
-    const auto get = reinterpret_cast<int (*)()>(dlsym(RTLD_DEFAULT, "openblas_get_num_threads"));
-    if (!set_ || !get) {
-      set_ = nullptr;
-      return;
-    }
-    saved_ = get();
-    set_(1);
-  }
-  ~SingleThreadedBlas() {
-    if (set_) set_(saved_);
-  }
-  SingleThreadedBlas(const SingleThreadedBlas&) = delete;
-  SingleThreadedBlas& operator=(const SingleThreadedBlas&) = delete;
-
- private:
-  void (*set_)(int) = nullptr;
-  int saved_ = 1;
-};
-
 // One step's gradients into the parameters' .grad, and its loss, in `parts`
 // slices of the minibatch (torchm::sliced_backward).
 double backward_step(Task& task, const std::vector<torch::Tensor>& params, const Minibatch& mb, torch::Device device,
@@ -553,7 +526,7 @@ TrainResult torch_train_model(const TrainConfig& cfg) {
   const int cores = cfg.threads > 0 ? cfg.threads : all_cores();
   const int parts = task->data_parallel() && !cfg.libtorch_defaults ? cores : 1;
   torch::set_num_threads(cfg.libtorch_defaults ? task->reference_threads(cores) : task->data_parallel() ? 1 : cores);
-  const SingleThreadedBlas blas(parts > 1);
+  const openblas::SingleThreaded blas(parts > 1);
 
   const auto train = load_samples(cfg.train), val = load_samples(cfg.val);
   if (train.empty()) throw Error(cfg.train.front() + ": the training data has no tracks to predict");
