@@ -111,7 +111,12 @@ if(TRAJROBUST_WITH_TORCH)
     set_source_files_properties(${TRAJROBUST_TRAIN_SOURCES} ${CMAKE_SOURCE_DIR}/tests/test_learned.cpp
       PROPERTIES COMPILE_OPTIONS -fno-sanitize=all)
   endif()
-  target_link_libraries(trajrobust_train PUBLIC trajrobust_core ${TORCH_LIBRARIES})
+  # oneDNN (libdnnl-dev; libtorch links it too): the LSTM decoder's products in
+  # training (src/train/sgemm.h), and the benchmarks' int8 convolution peer. Its
+  # Debian build threads with OpenMP.
+  find_library(DNNL_LIBRARY dnnl REQUIRED)
+  find_package(OpenMP REQUIRED)
+  target_link_libraries(trajrobust_train PUBLIC trajrobust_core ${TORCH_LIBRARIES} PRIVATE ${DNNL_LIBRARY} OpenMP::OpenMP_CXX)
   target_compile_definitions(trajrobust_train PUBLIC TRAJROBUST_WITH_TORCH=1)
   set(TRAJROBUST_LIBS trajrobust_train)
 else()
@@ -225,9 +230,6 @@ if(TRAJROBUST_BUILD_BENCH)
   find_package(benchmark REQUIRED)
   file(GLOB BENCH_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/bench/*.cpp)
   add_executable(trajrobust_bench ${BENCH_SOURCES})
-  # oneDNN (libdnnl-dev), the int8 convolution peer; its Debian build uses OpenMP threads.
-  find_library(DNNL_LIBRARY dnnl REQUIRED)
-  find_package(OpenMP REQUIRED)
   target_include_directories(trajrobust_bench PRIVATE ${OpenCV_INCLUDE_DIRS})
   target_link_libraries(trajrobust_bench PRIVATE trajrobust_train benchmark::benchmark ${DNNL_LIBRARY} OpenMP::OpenMP_CXX
     embree ${OPENCV_IMGPROC_LIB} ${OPENCV_CORE_LIB})

@@ -33,6 +33,7 @@ const fs::path& data_dir() {
 }
 
 void BM_TrainEpoch(benchmark::State& state, const char* model, bool reference) {
+  data_dir();  // generated once, outside the first timed epoch
   TrainConfig cfg;
   cfg.model = model;
   cfg.train = list_shards({(data_dir() / "train").string()});

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cstring>
 
+#include "src/train/sgemm.h"
 #include "trajrobust/error.h"
 #include "trajrobust/features.h"
 #include "trajrobust/rasterizer.h"
@@ -28,6 +29,7 @@ namespace {
 // over one minibatch's targets only, plus a dozen autograd nodes. Here each
 // layer's [input | h] meets its [W_ih | W_hh] in one product each way, and the
 // weight gradients are one product per layer over all 80 steps at the end.
+// Those products run on oneDNN's sgemm (sgemm.h), on the slice's thread.
 // Inputs: the start position, the encoder's (h, c) [layers, B, H], and per layer
 // weight_ih, weight_hh, bias_ih, bias_hh, then the head's weight and bias.
 // Output: positions [B, 80, 2] (scaled), each the last plus the head's step.
@@ -76,7 +78,8 @@ struct LstmDecoderFn : torch::autograd::Function<LstmDecoderFn> {
         torch::Tensor x_part = xh_k.narrow(1, 0, in), h_part = xh_k.narrow(1, in, H);
         x_part.copy_(x);
         h_part.copy_(h[l]);
-        torch::addmm_out(a, bias[l], xh_k, wc[l].t());
+        a.copy_(bias[l].expand_as(a));
+        sgemm(xh_k, false, wc[l], true, a, true);
         a.narrow(1, 0, 2 * H).sigmoid_();  // i, f
         a.narrow(1, 2 * H, H).tanh_();     // g
         a.narrow(1, 3 * H, H).sigmoid_();  // o
@@ -131,7 +134,8 @@ struct LstmDecoderFn : torch::autograd::Function<LstmDecoderFn> {
         dc[l] = dc_k * f;
         const torch::Tensor wc = saved(l, 0);
         const int64_t in = wc.size(1) - H;
-        const torch::Tensor dxh = torch::mm(dg, wc);  // [B, in + H]
+        const torch::Tensor dxh = torch::empty({B, in + H});
+        sgemm(dg, false, wc, false, dxh, false);
         dh[l] = dxh.narrow(1, in, H);
         if (l > 0)
           dh[l - 1] = dh[l - 1] + dxh.narrow(1, 0, in);
@@ -144,7 +148,8 @@ struct LstmDecoderFn : torch::autograd::Function<LstmDecoderFn> {
       const torch::Tensor wc = saved(l, 0);
       const int64_t in = wc.size(1) - H;
       const torch::Tensor dg = d_gates[l].view({T * B, 4 * H});
-      const torch::Tensor dw = torch::mm(dg.t(), saved(l, 1).view({T * B, in + H}));
+      const torch::Tensor dw = torch::empty({4 * H, in + H});
+      sgemm(dg, true, saved(l, 1).view({T * B, in + H}), false, dw, false);
       const torch::Tensor db = dg.sum(0);
       out.insert(out.end(), {dw.narrow(1, 0, in).contiguous(), dw.narrow(1, in, H).contiguous(), db, db.clone()});
     }
@@ -239,8 +244,11 @@ torch::Tensor MotionCnnNetImpl::images(const ModelInput& in) const {
 
   float* pixels = out.data_ptr<float>();
   auto build = [&](int begin, int end) {
-    RasterCanvas canvas;
-    SceneContext ctx;
+    // Each thread's canvas serves every raster it draws, in every minibatch: a
+    // new one per range cleared all 5 MB and, from a worker's malloc arena,
+    // faulted its pages in again.
+    thread_local RasterCanvas canvas;
+    thread_local SceneContext ctx;
     for (int s = begin; s < end; ++s) {
       float* image = pixels + static_cast<std::size_t>(s) * raster::kFloats;
       if (!in.observed(s)) {

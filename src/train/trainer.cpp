@@ -526,7 +526,11 @@ TrainResult torch_train_model(const TrainConfig& cfg) {
   const int cores = cfg.threads > 0 ? cfg.threads : all_cores();
   const int parts = task->data_parallel() && !cfg.libtorch_defaults ? cores : 1;
   torch::set_num_threads(cfg.libtorch_defaults ? task->reference_threads(cores) : task->data_parallel() ? 1 : cores);
-  const openblas::SingleThreaded blas(parts > 1);
+  // OpenBLAS on one thread on the tuned path: data-parallel slices run their
+  // products on their own threads, and MotionCNN's only products are its head's,
+  // too small to share, while OpenBLAS's idle threads wait by calling
+  // sched_yield on the cores oneDNN's convolutions need.
+  const openblas::SingleThreaded blas(!cfg.libtorch_defaults);
 
   const auto train = load_samples(cfg.train), val = load_samples(cfg.val);
   if (train.empty()) throw Error(cfg.train.front() + ": the training data has no tracks to predict");
