@@ -190,6 +190,20 @@ struct KernelTable {
   // updated to sigmoid(f) c + sigmoid(i) tanh(g) and h [count][hidden] set to
   // sigmoid(o) tanh(c). SIMD: polynomial exp (kernels_generic.inc) to a few ulp.
   void (*lstm_cell)(const float* gates, float* c, float* h, int hidden, int count);
+  // Training's cell (the LSTM decoder's hand-written forward and backward,
+  // src/train/torch_models.cpp), keeping what the backward reads: act
+  // [count][4 * hidden] holds the pre-activations (i, f, g, o) and becomes
+  // their activations (sigmoid, sigmoid, tanh, sigmoid); c = f c_prev + i g,
+  // tanh_c = tanh(c), h = o tanh_c, each [count][hidden] (c may be c_prev).
+  // SIMD: the polynomial exp, to a few ulp of the scalar twin's libm.
+  void (*lstm_train_cell)(float* act, const float* c_prev, float* c, float* tanh_c, float* h, int hidden, int count);
+  // Its backward from that step's act, tanh_c and c_prev and the gradients of
+  // h (dh, rows dh_stride floats apart) and c (dc): with dc_k = dc + dh o (1 -
+  // tanh_c^2), d_act [count][4 * hidden] = (dc_k g i (1 - i), dc_k c_prev f (1
+  // - f), dc_k i (1 - g^2), dh tanh_c o (1 - o)) and dc_prev = dc_k f (may be
+  // dc). Products and sums only; a few ulp across ISAs (fused where a compiler fuses).
+  void (*lstm_train_cell_backward)(const float* act, const float* tanh_c, const float* c_prev, const float* dh,
+                                   std::size_t dh_stride, const float* dc, float* d_act, float* dc_prev, int hidden, int count);
   // x[0 .. n) <- softmax(x), max-subtracted.
   void (*softmax)(float* x, int n);
   // Multi-context gating's combine over a set of n elements of d floats

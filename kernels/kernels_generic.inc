@@ -256,6 +256,48 @@ void lstm_cell(const float* gates, float* c, float* h, int hidden, int count) {
   }
 }
 
+void lstm_train_cell(float* act, const float* c_prev, float* c, float* tanh_c, float* h, int hidden, int count) {
+  const auto H = static_cast<std::size_t>(hidden);
+  for (int s = 0; s < count; ++s) {
+    const std::size_t row = static_cast<std::size_t>(s) * H;
+    float* a = act + 4 * row;
+    for_lanes(H, [&](std::size_t j, int lanes) {
+      const F i = sigmoid(load(a + j, lanes)), f = sigmoid(load(a + H + j, lanes));
+      const F g = tanh_poly(load(a + 2 * H + j, lanes)), o = sigmoid(load(a + 3 * H + j, lanes));
+      store(i, a + j, lanes);
+      store(f, a + H + j, lanes);
+      store(g, a + 2 * H + j, lanes);
+      store(o, a + 3 * H + j, lanes);
+      const F cn = fma(f, load(c_prev + row + j, lanes), i * g), tc = tanh_poly(cn);
+      store(cn, c + row + j, lanes);
+      store(tc, tanh_c + row + j, lanes);
+      store(o * tc, h + row + j, lanes);
+    });
+  }
+}
+
+void lstm_train_cell_backward(const float* act, const float* tanh_c, const float* c_prev, const float* dh, std::size_t dh_stride,
+                              const float* dc, float* d_act, float* dc_prev, int hidden, int count) {
+  const auto H = static_cast<std::size_t>(hidden);
+  const F one = F::set1(1.f);
+  for (int s = 0; s < count; ++s) {
+    const std::size_t row = static_cast<std::size_t>(s) * H;
+    const float* a = act + 4 * row;
+    const float* dhs = dh + static_cast<std::size_t>(s) * dh_stride;
+    float* d = d_act + 4 * row;
+    for_lanes(H, [&](std::size_t j, int lanes) {
+      const F i = load(a + j, lanes), f = load(a + H + j, lanes), g = load(a + 2 * H + j, lanes), o = load(a + 3 * H + j, lanes);
+      const F tc = load(tanh_c + row + j, lanes), dhj = load(dhs + j, lanes);
+      const F dck = load(dc + row + j, lanes) + dhj * o * (one - tc * tc);
+      store(dck * g * (i * (one - i)), d + j, lanes);
+      store(dck * load(c_prev + row + j, lanes) * (f * (one - f)), d + H + j, lanes);
+      store(dck * i * (one - g * g), d + 2 * H + j, lanes);
+      store(dhj * tc * (o * (one - o)), d + 3 * H + j, lanes);
+      store(dck * f, dc_prev + row + j, lanes);
+    });
+  }
+}
+
 void softmax(float* x, int n) {
   if (n <= 0) return;
   F mx = F::set1(-INFINITY);
@@ -359,5 +401,5 @@ void interleave(const float* planes, std::size_t plane_stride, int channels, std
 
 const KernelTable kTable = {THIS_ISA, to_frame,   from_frame,   rotate, cv_extrapolate,
                             distances, masked_sum, add_gaussian, dropout, draw_box, tile_segment, tile_composite,
-                            GEMM_U8S8, quantize_u8, quantize2_u8, lstm_cell, softmax, mcg_combine, attention_head,
+                            GEMM_U8S8, quantize_u8, quantize2_u8, lstm_cell, lstm_train_cell, lstm_train_cell_backward, softmax, mcg_combine, attention_head,
                             interleave};

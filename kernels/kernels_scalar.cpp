@@ -131,6 +131,45 @@ void lstm_cell(const float* gates, float* c, float* h, int hidden, int count) {
   }
 }
 
+void lstm_train_cell(float* act, const float* c_prev, float* c, float* tanh_c, float* h, int hidden, int count) {
+  const auto H = static_cast<std::size_t>(hidden);
+  for (int s = 0; s < count; ++s) {
+    const std::size_t row = static_cast<std::size_t>(s) * H;
+    float* a = act + 4 * row;
+    for (std::size_t j = 0; j < H; ++j) {
+      const float i = sigmoid(a[j]), f = sigmoid(a[H + j]), g = std::tanh(a[2 * H + j]), o = sigmoid(a[3 * H + j]);
+      a[j] = i;
+      a[H + j] = f;
+      a[2 * H + j] = g;
+      a[3 * H + j] = o;
+      const float cn = f * c_prev[row + j] + i * g, tc = std::tanh(cn);
+      c[row + j] = cn;
+      tanh_c[row + j] = tc;
+      h[row + j] = o * tc;
+    }
+  }
+}
+
+void lstm_train_cell_backward(const float* act, const float* tanh_c, const float* c_prev, const float* dh, std::size_t dh_stride,
+                              const float* dc, float* d_act, float* dc_prev, int hidden, int count) {
+  const auto H = static_cast<std::size_t>(hidden);
+  for (int s = 0; s < count; ++s) {
+    const std::size_t row = static_cast<std::size_t>(s) * H;
+    const float* a = act + 4 * row;
+    const float* dhs = dh + static_cast<std::size_t>(s) * dh_stride;
+    float* d = d_act + 4 * row;
+    for (std::size_t j = 0; j < H; ++j) {
+      const float i = a[j], f = a[H + j], g = a[2 * H + j], o = a[3 * H + j], tc = tanh_c[row + j], dhj = dhs[j];
+      const float dck = dc[row + j] + dhj * o * (1.f - tc * tc);
+      d[j] = dck * g * (i * (1.f - i));
+      d[H + j] = dck * c_prev[row + j] * (f * (1.f - f));
+      d[2 * H + j] = dck * i * (1.f - g * g);
+      d[3 * H + j] = dhj * tc * (o * (1.f - o));
+      dc_prev[row + j] = dck * f;
+    }
+  }
+}
+
 void softmax(float* x, int n) {
   if (n <= 0) return;
   const float mx = *std::max_element(x, x + n);
@@ -187,7 +226,7 @@ void interleave(const float* planes, std::size_t plane_stride, int channels, std
 
 const KernelTable kTable = {Isa::kScalar, to_frame,   from_frame,   rotate, cv_extrapolate,
                             distances,    masked_sum, add_gaussian, dropout, draw_box, tile_segment, tile_composite,
-                            gemm_u8s8_scalar, quantize_u8, quantize2_u8, lstm_cell, softmax, mcg_combine, attention_head,
+                            gemm_u8s8_scalar, quantize_u8, quantize2_u8, lstm_cell, lstm_train_cell, lstm_train_cell_backward, softmax, mcg_combine, attention_head,
                             interleave};
 
 }  // namespace trajrobust::kernels::scalar

@@ -580,6 +580,48 @@ TEST_P(KernelsVsScalar, LstmCellSoftmaxGatingAndAttention) {
       ASSERT_NEAR(ha[i], hb[i], kCellTolerance) << hidden;
     }
   }
+  // Training's cell, forward and backward, on the LSTM's 128 and a ragged 37, with
+  // dh rows a wider matrix's (the decoder's [x | h] gradients) and c in place.
+  for (int hidden : {37, 128}) {
+    const int count = 3;
+    const std::size_t H = static_cast<std::size_t>(hidden), n = count * H, dh_stride = H + 5;
+    std::vector<float> pre(4 * n), c_prev(n), dh(count * dh_stride), dc(n);
+    for (auto& v : pre) v = 6.f * u(rng);
+    for (auto* v : {&c_prev, &dh, &dc})
+      for (auto& x : *v) x = 2.f * u(rng);
+    struct Out {
+      std::vector<float> act, c, tc, h, d_act, dc;
+    };
+    const auto run = [&](const KernelTable& k) {
+      Out o{pre, c_prev, std::vector<float>(n), std::vector<float>(n), std::vector<float>(4 * n), dc};
+      k.lstm_train_cell(o.act.data(), o.c.data(), o.c.data(), o.tc.data(), o.h.data(), hidden, count);  // c in place
+      k.lstm_train_cell_backward(o.act.data(), o.tc.data(), c_prev.data(), dh.data(), dh_stride, o.dc.data(), o.d_act.data(),
+                                 o.dc.data(), hidden, count);
+      return o;
+    };
+    const Out a = run(ref()), b = run(simd());
+    for (std::size_t i = 0; i < n; ++i) {
+      ASSERT_NEAR(a.c[i], b.c[i], kCellTolerance * 4) << hidden << " c " << i;
+      ASSERT_NEAR(a.tc[i], b.tc[i], kCellTolerance) << hidden << " tanh c " << i;
+      ASSERT_NEAR(a.h[i], b.h[i], kCellTolerance) << hidden << " h " << i;
+      ASSERT_NEAR(a.dc[i], b.dc[i], kCellTolerance * 16) << hidden << " dc " << i;
+      // The scalar twin against the formulas, from its own activations.
+      const std::size_t s = i / H, j = i % H;
+      const float* act = &a.act[4 * s * H];
+      const float ig = act[j], fg = act[H + j], gg = act[2 * H + j], og = act[3 * H + j], tc = a.tc[i], dhj = dh[s * dh_stride + j];
+      ASSERT_NEAR(ig, 1.f / (1.f + std::exp(-pre[4 * s * H + j])), 1e-6f);
+      ASSERT_NEAR(gg, std::tanh(pre[4 * s * H + 2 * H + j]), 1e-6f);
+      ASSERT_NEAR(a.c[i], fg * c_prev[i] + ig * gg, 1e-6f);
+      const float dck = dc[i] + dhj * og * (1 - tc * tc);
+      ASSERT_NEAR(a.dc[i], dck * fg, 1e-5f);
+      ASSERT_NEAR(a.d_act[4 * s * H + H + j], dck * c_prev[i] * fg * (1 - fg), 1e-5f);
+      ASSERT_NEAR(a.d_act[4 * s * H + 3 * H + j], dhj * tc * og * (1 - og), 1e-5f);
+    }
+    for (std::size_t i = 0; i < 4 * n; ++i) {
+      ASSERT_NEAR(a.act[i], b.act[i], kCellTolerance) << hidden << " act " << i;
+      ASSERT_NEAR(a.d_act[i], b.d_act[i], kCellTolerance * 16) << hidden << " d_act " << i;
+    }
+  }
   for (int n : {1, 6, 18, 33}) {
     std::vector<float> a(static_cast<std::size_t>(n)), b;
     for (auto& v : a) v = 20.f * u(rng);

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cstring>
 
+#include "kernels/kernels.h"
 #include "src/train/sgemm.h"
 #include "trajrobust/error.h"
 #include "trajrobust/features.h"
@@ -29,7 +30,9 @@ namespace {
 // over one minibatch's targets only, plus a dozen autograd nodes. Here each
 // layer's [input | h] meets its [W_ih | W_hh] in one product each way, and the
 // weight gradients are one product per layer over all 80 steps at the end.
-// Those products run on oneDNN's sgemm (sgemm.h), on the slice's thread.
+// Those products run on oneDNN's sgemm (sgemm.h), on the slice's thread, and
+// each step's gate arithmetic is one kernel each way (kernels.h:
+// lstm_train_cell, lstm_train_cell_backward) instead of a dozen libtorch operations.
 // Inputs: the start position, the encoder's (h, c) [layers, B, H], and per layer
 // weight_ih, weight_hh, bias_ih, bias_hh, then the head's weight and bias.
 // Output: positions [B, 80, 2] (scaled), each the last plus the head's step.
@@ -51,6 +54,8 @@ struct LstmDecoderFn : torch::autograd::Function<LstmDecoderFn> {
                               std::vector<torch::Tensor>* saved) {
     const int L = static_cast<int>(h0.size(0));
     const int64_t B = start.size(0), H = h0.size(2), T = kFutureSteps, slots = saved ? T : 1;
+    const auto& cell_kernels = kernels::kernels();
+    const torch::Tensor c0c = c0.contiguous();  // the cell kernels read rows of H floats
     const torch::Tensor head_w = w[4 * L], head_b = w[4 * L + 1];
     std::vector<torch::Tensor> wc(L), bias(L), xh(L), act(L), cell(L), tanh_c(L), hid(L);
     for (int l = 0; l < L; ++l) {
@@ -67,7 +72,7 @@ struct LstmDecoderFn : torch::autograd::Function<LstmDecoderFn> {
     std::vector<torch::Tensor> h(L), c(L);
     for (int l = 0; l < L; ++l) {
       h[l] = h0[l];
-      c[l] = c0[l];
+      c[l] = c0c[l];
     }
     for (int64_t k = 0; k < T; ++k) {
       torch::Tensor x = p;
@@ -80,13 +85,8 @@ struct LstmDecoderFn : torch::autograd::Function<LstmDecoderFn> {
         h_part.copy_(h[l]);
         a.copy_(bias[l].expand_as(a));
         sgemm(xh_k, false, wc[l], true, a, true);
-        a.narrow(1, 0, 2 * H).sigmoid_();  // i, f
-        a.narrow(1, 2 * H, H).tanh_();     // g
-        a.narrow(1, 3 * H, H).sigmoid_();  // o
-        torch::mul_out(c_k, a.narrow(1, H, H), c[l]);
-        c_k.addcmul_(a.narrow(1, 0, H), a.narrow(1, 2 * H, H));
-        torch::tanh_out(tc, c_k);
-        torch::mul_out(h_k, a.narrow(1, 3 * H, H), tc);
+        cell_kernels.lstm_train_cell(a.data_ptr<float>(), c[l].data_ptr<float>(), c_k.data_ptr<float>(), tc.data_ptr<float>(),
+                                     h_k.data_ptr<float>(), static_cast<int>(H), static_cast<int>(B));
         c[l] = c_k;
         h[l] = h_k;
         x = h_k;
@@ -95,7 +95,7 @@ struct LstmDecoderFn : torch::autograd::Function<LstmDecoderFn> {
       positions.select(1, k).copy_(p);
     }
     if (saved) {
-      *saved = {c0, head_w};
+      *saved = {c0c, head_w};
       for (int l = 0; l < L; ++l) saved->insert(saved->end(), {wc[l], xh[l], act[l], cell[l], tanh_c[l], hid[l]});
     }
     return positions;
@@ -108,6 +108,7 @@ struct LstmDecoderFn : torch::autograd::Function<LstmDecoderFn> {
     const auto saved = [&](int l, int i) { return s[2 + 6 * static_cast<std::size_t>(l) + static_cast<std::size_t>(i)]; };
     const torch::Tensor d_pos = grad[0].contiguous();  // [B, T, 2]
     const int64_t B = d_pos.size(0), T = d_pos.size(1), H = c0.size(2);
+    const auto& cell_kernels = kernels::kernels();
     std::vector<torch::Tensor> d_gates(L), dh(L), dc(L);
     for (int l = 0; l < L; ++l) {
       d_gates[l] = torch::empty({T, B, 4 * H});
@@ -122,16 +123,13 @@ struct LstmDecoderFn : torch::autograd::Function<LstmDecoderFn> {
       dh[L - 1].addmm_(dp, head_w);
       for (int l = L - 1; l >= 0; --l) {
         const torch::Tensor a = saved(l, 2)[k], tc = saved(l, 4)[k];
-        const torch::Tensor i = a.narrow(1, 0, H), f = a.narrow(1, H, H), g = a.narrow(1, 2 * H, H), o = a.narrow(1, 3 * H, H);
         const torch::Tensor c_prev = k > 0 ? saved(l, 3)[k - 1] : c0[l];
-        const torch::Tensor dc_k = dc[l] + dh[l] * o * (1 - tc * tc);
-        torch::Tensor dg = d_gates[l][k];
-        torch::Tensor di = dg.narrow(1, 0, H), df = dg.narrow(1, H, H), dgg = dg.narrow(1, 2 * H, H), d_o = dg.narrow(1, 3 * H, H);
-        torch::mul_out(di, dc_k * g, i * (1 - i));
-        torch::mul_out(df, dc_k * c_prev, f * (1 - f));
-        torch::mul_out(dgg, dc_k * i, 1 - g * g);
-        torch::mul_out(d_o, dh[l] * tc, o * (1 - o));
-        dc[l] = dc_k * f;
+        const torch::Tensor dg = d_gates[l][k];
+        // dc[l] becomes c_prev's gradient in place.
+        cell_kernels.lstm_train_cell_backward(a.data_ptr<float>(), tc.data_ptr<float>(), c_prev.data_ptr<float>(),
+                                              dh[l].data_ptr<float>(), static_cast<std::size_t>(dh[l].stride(0)),
+                                              dc[l].data_ptr<float>(), dg.data_ptr<float>(), dc[l].data_ptr<float>(),
+                                              static_cast<int>(H), static_cast<int>(B));
         const torch::Tensor wc = saved(l, 0);
         const int64_t in = wc.size(1) - H;
         const torch::Tensor dxh = torch::empty({B, in + H});
