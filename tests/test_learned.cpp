@@ -210,6 +210,32 @@ TEST_F(Learned, LstmDecoderIsLibtorchsLstmSteppedForwardAndBackward) {
   for (std::size_t i = 0; i < got.size(); ++i) EXPECT_TRUE(close_to_largest(got[i], want[i])) << names[i];
 }
 
+// MultiPath++'s layers keep libtorch's Linear parameters but do their products
+// on oneDNN's sgemm, forward and backward: the same outputs and gradients (of
+// the input and of every parameter) as libtorch's own Linear, on a 3-D input
+// as the model's sets are.
+TEST_F(Learned, MultipathMlpOnOnednnIsLibtorchsLinearForwardAndBackward) {
+  torch::manual_seed(7);
+  torchm::Mlp mlp(64, 64, 401);
+  const auto x = torch::randn({5, 6, 64}).requires_grad_(true);
+  std::vector<torch::Tensor> leaves = mlp->parameters();
+  leaves.push_back(x);
+  const auto run = [&](const std::function<torch::Tensor()>& f, torch::Tensor& y) {
+    for (auto& p : leaves) p.mutable_grad() = torch::Tensor();
+    y = f();
+    (y * y).sum().backward();
+    std::vector<torch::Tensor> g;
+    for (const auto& p : leaves) g.push_back(p.grad().clone());
+    return g;
+  };
+  torch::Tensor got_y, want_y;
+  const auto got = run([&] { return mlp->forward(x); }, got_y);
+  const auto want = run([&] { return mlp->l2->forward(torch::relu(mlp->l1->forward(x))); }, want_y);
+  ASSERT_EQ(got_y.sizes(), want_y.sizes());
+  EXPECT_TRUE(close_to_largest(got_y, want_y));
+  for (std::size_t i = 0; i < got.size(); ++i) EXPECT_TRUE(close_to_largest(got[i], want[i])) << "leaf " << i;
+}
+
 // A data-parallel step: the gradients of slices run on threads at once, summed
 // in slice order, are the whole minibatch's to float rounding, and the same
 // bytes on every run.

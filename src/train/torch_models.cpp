@@ -281,7 +281,42 @@ MlpImpl::MlpImpl(int in, int hidden, int out) {
   l2 = register_module("l2", torch::nn::Linear(hidden, out));
 }
 
-torch::Tensor MlpImpl::forward(const torch::Tensor& x) { return l2(torch::relu(l1(x))); }
+namespace {
+
+// y = x W^T + b over x's last dimension, forward and backward on oneDNN's sgemm
+// (sgemm.h): MultiPath++'s layers are libtorch's Linear modules (their
+// parameters, names and initialisation) with their products done here,
+// OpenBLAS's were a quarter of its training epoch.
+struct LinearFn : torch::autograd::Function<LinearFn> {
+  static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& x, const torch::Tensor& w,
+                               const torch::Tensor& b) {
+    const int64_t in = w.size(1), out = w.size(0);
+    const torch::Tensor x2 = x.reshape({-1, in}).contiguous(), wc = w.contiguous();
+    torch::Tensor y = b.expand({x2.size(0), out}).contiguous();
+    sgemm(x2, false, wc, true, y, true);
+    ctx->save_for_backward({x2, wc});
+    auto shape = x.sizes().vec();
+    shape.back() = out;
+    return y.view(shape);
+  }
+  static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx, torch::autograd::variable_list grad) {
+    const auto s = ctx->get_saved_variables();
+    const torch::Tensor &x2 = s[0], &w = s[1];
+    const torch::Tensor dy = grad[0].reshape({-1, w.size(0)}).contiguous();
+    const torch::Tensor dx = torch::empty_like(x2), dw = torch::empty_like(w);
+    sgemm(dy, false, w, false, dx, false);
+    sgemm(dy, true, x2, false, dw, false);
+    auto shape = grad[0].sizes().vec();
+    shape.back() = w.size(1);
+    return {dx.view(shape), dw, dy.sum(0)};
+  }
+};
+
+torch::Tensor linear(const torch::nn::Linear& l, const torch::Tensor& x) { return LinearFn::apply(x, l->weight, l->bias); }
+
+}  // namespace
+
+torch::Tensor MlpImpl::forward(const torch::Tensor& x) { return linear(l2, torch::relu(linear(l1, x))); }
 
 McgImpl::McgImpl(int dim, int blocks) {
   for (int k = 0; k < blocks; ++k) {
@@ -337,11 +372,11 @@ std::tuple<torch::Tensor, torch::Tensor, torch::Tensor, torch::Tensor> Multipath
   (void)diff_out;
   const auto h_state = std::get<0>(state_hc)[0], h_diff = std::get<0>(diff_hc)[0];  // [B, D]
   const auto step_mask = target.select(2, 7);                                     // valid
-  auto [steps, step_ctx] = step_mcg->forward(step_proj->forward(target), step_mask, h_state);
+  auto [steps, step_ctx] = step_mcg->forward(linear(step_proj, target), step_mask, h_state);
   (void)steps;
   const auto e = target_mlp->forward(torch::cat({h_state, h_diff, step_ctx}, 1));
-  auto [ag, a] = agent_mcg->forward(agent_proj->forward(agents), agent_mask, e);
-  auto [rd, r] = road_mcg->forward(road_proj->forward(segments), segment_mask, e);
+  auto [ag, a] = agent_mcg->forward(linear(agent_proj, agents), agent_mask, e);
+  auto [rd, r] = road_mcg->forward(linear(road_proj, segments), segment_mask, e);
   (void)ag;
   (void)rd;
   const auto ctx = context_mlp->forward(torch::cat({e, a, r}, 1));
