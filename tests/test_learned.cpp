@@ -217,6 +217,16 @@ TEST_F(Learned, LstmDecoderIsLibtorchsLstmSteppedForwardAndBackward) {
 TEST_F(Learned, MultipathMlpOnOnednnIsLibtorchsLinearForwardAndBackward) {
   torch::manual_seed(7);
   torchm::Mlp mlp(64, 64, 401);
+  // One row: a data-parallel slice of one target. Its bias must not take the
+  // product (a contiguous() of the expanded bias is the bias itself).
+  {
+    torch::NoGradGuard guard;
+    const auto x1 = torch::randn({1, 64});
+    const auto before = mlp->l2->bias.clone();
+    const auto y = mlp->forward(x1);
+    EXPECT_TRUE(torch::equal(mlp->l2->bias, before)) << "the forward wrote into the bias";
+    EXPECT_TRUE(close_to_largest(y, mlp->l2->forward(torch::relu(mlp->l1->forward(x1)))));
+  }
   const auto x = torch::randn({5, 6, 64}).requires_grad_(true);
   std::vector<torch::Tensor> leaves = mlp->parameters();
   leaves.push_back(x);

@@ -158,18 +158,121 @@ struct LstmDecoderFn : torch::autograd::Function<LstmDecoderFn> {
   }
 };
 
+// The encoder's history steps and layers as one autograd node, built as the
+// decoder is: per layer all steps' input products in one sgemm, then per step
+// the recurrent product and the cell kernel; backward through time the same
+// way, each weight's gradient one product over all steps. It is libtorch's
+// LSTM (zero initial state, gate order i, f, g, o) to float rounding, whose
+// products went to the environment's OpenBLAS.
+// Inputs: features [B, T, in] (no gradient), then per layer weight_ih,
+// weight_hh, bias_ih, bias_hh. Outputs: h_n and c_n [layers, B, H].
+struct LstmEncoderFn : torch::autograd::Function<LstmEncoderFn> {
+  static torch::autograd::variable_list forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& features,
+                                                at::TensorList w) {
+    std::vector<torch::Tensor> saved;
+    auto out = encode(features, w, &saved);
+    ctx->save_for_backward(saved);
+    return out;
+  }
+
+  // With `saved` (training), each layer's input, pre-activations turned
+  // activations, c, tanh(c) and h over all steps, and its two weights.
+  static torch::autograd::variable_list encode(const torch::Tensor& features, at::TensorList w,
+                                               std::vector<torch::Tensor>* saved) {
+    const auto& cell_kernels = kernels::kernels();
+    const int L = static_cast<int>(w.size() / 4);
+    const int64_t B = features.size(0), T = features.size(1), H = w[1].size(1);
+    torch::Tensor x = features.transpose(0, 1).contiguous();  // [T, B, in]: each step's rows side by side
+    torch::Tensor h_n = torch::empty({L, B, H}), c_n = torch::empty({L, B, H});
+    for (int l = 0; l < L; ++l) {
+      const torch::Tensor w_ih = w[4 * l].contiguous(), w_hh = w[4 * l + 1].contiguous();
+      const int64_t in = x.size(2);
+      torch::Tensor act = torch::empty({T * B, 4 * H});
+      act.copy_((w[4 * l + 2] + w[4 * l + 3]).expand({T * B, 4 * H}));
+      sgemm(x.view({T * B, in}), false, w_ih, true, act, true);
+      act = act.view({T, B, 4 * H});
+      torch::Tensor cs = torch::empty({T, B, H}), tcs = torch::empty({T, B, H}), hs = torch::empty({T, B, H});
+      const torch::Tensor zero = torch::zeros({B, H});
+      for (int64_t t = 0; t < T; ++t) {
+        const torch::Tensor a = act[t];
+        if (t > 0) sgemm(hs[t - 1], false, w_hh, true, a, true);  // h_{-1} = 0
+        cell_kernels.lstm_train_cell(a.data_ptr<float>(), (t > 0 ? cs[t - 1] : zero).data_ptr<float>(), cs[t].data_ptr<float>(),
+                                     tcs[t].data_ptr<float>(), hs[t].data_ptr<float>(), static_cast<int>(H), static_cast<int>(B));
+      }
+      h_n[l].copy_(hs[T - 1]);
+      c_n[l].copy_(cs[T - 1]);
+      if (saved) saved->insert(saved->end(), {x, act, cs, tcs, hs, w_ih, w_hh});
+      x = hs;
+    }
+    return {h_n, c_n};
+  }
+
+  static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx, torch::autograd::variable_list grad) {
+    const auto& cell_kernels = kernels::kernels();
+    const auto s = ctx->get_saved_variables();
+    const int L = static_cast<int>(s.size() / 7);
+    const auto saved = [&](int l, int i) { return s[7 * static_cast<std::size_t>(l) + static_cast<std::size_t>(i)]; };
+    const torch::Tensor& hs0 = saved(0, 4);
+    const int64_t T = hs0.size(0), B = hs0.size(1), H = hs0.size(2);
+    const auto or_zero = [&](const torch::Tensor& g) { return g.defined() ? g.contiguous() : torch::zeros({L, B, H}); };
+    const torch::Tensor dh_n = or_zero(grad[0]), dc_n = or_zero(grad[1]);
+    std::vector<torch::Tensor> dw(4 * static_cast<std::size_t>(L));
+    torch::Tensor d_above;  // [T, B, H]: the gradient of this layer's h from the layer above's input
+    const torch::Tensor zero = torch::zeros({B, H});
+    for (int l = L - 1; l >= 0; --l) {
+      const torch::Tensor x = saved(l, 0), act = saved(l, 1), cs = saved(l, 2), tcs = saved(l, 3), hs = saved(l, 4);
+      const torch::Tensor w_ih = saved(l, 5), w_hh = saved(l, 6);
+      const int64_t in = x.size(2);
+      const torch::Tensor d_act = torch::empty({T, B, 4 * H});
+      torch::Tensor dh = dh_n[l].clone(), dc = dc_n[l].clone();
+      for (int64_t t = T - 1; t >= 0; --t) {
+        const torch::Tensor dh_t = d_above.defined() ? dh + d_above[t] : dh;
+        const torch::Tensor d = d_act[t];
+        cell_kernels.lstm_train_cell_backward(act[t].data_ptr<float>(), tcs[t].data_ptr<float>(),
+                                              (t > 0 ? cs[t - 1] : zero).data_ptr<float>(), dh_t.data_ptr<float>(),
+                                              static_cast<std::size_t>(H), dc.data_ptr<float>(), d.data_ptr<float>(),
+                                              dc.data_ptr<float>(), static_cast<int>(H), static_cast<int>(B));
+        if (t > 0) {
+          dh = torch::empty({B, H});
+          sgemm(d, false, w_hh, false, dh, false);
+        }
+      }
+      const torch::Tensor d2 = d_act.view({T * B, 4 * H});
+      torch::Tensor dw_ih = torch::empty({4 * H, in}), dw_hh = torch::zeros({4 * H, H});
+      sgemm(d2, true, x.view({T * B, in}), false, dw_ih, false);
+      if (T > 1) sgemm(d_act.narrow(0, 1, T - 1).view({(T - 1) * B, 4 * H}), true, hs.narrow(0, 0, T - 1).view({(T - 1) * B, H}), false, dw_hh, false);
+      const torch::Tensor db = d2.sum(0);
+      dw[4 * static_cast<std::size_t>(l)] = dw_ih;
+      dw[4 * static_cast<std::size_t>(l) + 1] = dw_hh;
+      dw[4 * static_cast<std::size_t>(l) + 2] = db;
+      dw[4 * static_cast<std::size_t>(l) + 3] = db.clone();
+      if (l > 0) {
+        d_above = torch::empty({T, B, in});
+        sgemm(d2, false, w_ih, false, d_above.view({T * B, in}), false);
+      }
+    }
+    torch::autograd::variable_list out = {torch::Tensor()};  // the features need none
+    out.insert(out.end(), dw.begin(), dw.end());
+    return out;
+  }
+};
+
 }  // namespace
 
 torch::Tensor LstmNetImpl::forward(const torch::Tensor& features, const torch::Tensor& start) {
-  auto [enc_out, state] = encoder->forward(features);
-  (void)enc_out;
+  const auto enc = encoder->named_parameters();
+  std::vector<torch::Tensor> we;
+  for (int l = 0; l < config.layers; ++l)
+    for (const char* name : {"weight_ih_l", "weight_hh_l", "bias_ih_l", "bias_hh_l"}) we.push_back(enc[name + std::to_string(l)]);
+  const auto state = torch::GradMode::is_enabled() ? LstmEncoderFn::apply(features, at::TensorList(we))
+                                                   : LstmEncoderFn::encode(features, we, nullptr);
   const auto params = decoder->named_parameters();
   std::vector<torch::Tensor> w;
   for (int l = 0; l < config.layers; ++l)
     for (const char* name : {"weight_ih_l", "weight_hh_l", "bias_ih_l", "bias_hh_l"}) w.push_back(params[name + std::to_string(l)]);
   w.push_back(head->weight);
   w.push_back(head->bias);
-  const auto& [h0, c0] = state;
+  const torch::Tensor &h0 = state[0], &c0 = state[1];
   const auto pos = torch::GradMode::is_enabled() ? LstmDecoderFn::apply(start, h0, c0, at::TensorList(w))
                                                  : LstmDecoderFn::decode(start, h0, c0, w, nullptr);
   return pos / config.position_scale;
@@ -292,7 +395,10 @@ struct LinearFn : torch::autograd::Function<LinearFn> {
                                const torch::Tensor& b) {
     const int64_t in = w.size(1), out = w.size(0);
     const torch::Tensor x2 = x.reshape({-1, in}).contiguous(), wc = w.contiguous();
-    torch::Tensor y = b.expand({x2.size(0), out}).contiguous();
+    // A copy, never contiguous() of the expanded bias: with one row that is a
+    // view of the bias itself, and the product would accumulate into it.
+    torch::Tensor y = torch::empty({x2.size(0), out});
+    y.copy_(b.expand({x2.size(0), out}));
     sgemm(x2, false, wc, true, y, true);
     ctx->save_for_backward({x2, wc});
     auto shape = x.sizes().vec();
