@@ -111,8 +111,8 @@ if(TRAJROBUST_WITH_TORCH)
     set_source_files_properties(${TRAJROBUST_TRAIN_SOURCES} ${CMAKE_SOURCE_DIR}/tests/test_learned.cpp
       PROPERTIES COMPILE_OPTIONS -fno-sanitize=all)
   endif()
-  # oneDNN (libdnnl-dev; libtorch links it too): the LSTM decoder's products in
-  # training (src/train/sgemm.h), and the benchmarks' int8 convolution peer. Its
+  # oneDNN (libdnnl-dev; libtorch links it too): the LSTM's and MultiPath++'s
+  # Linear products in training (src/train/sgemm.h), and the benchmarks' int8 convolution peer. Its
   # Debian build threads with OpenMP.
   find_library(DNNL_LIBRARY dnnl REQUIRED)
   find_package(OpenMP REQUIRED)

@@ -190,7 +190,7 @@ struct KernelTable {
   // updated to sigmoid(f) c + sigmoid(i) tanh(g) and h [count][hidden] set to
   // sigmoid(o) tanh(c). SIMD: polynomial exp (kernels_generic.inc) to a few ulp.
   void (*lstm_cell)(const float* gates, float* c, float* h, int hidden, int count);
-  // Training's cell (the LSTM decoder's hand-written forward and backward,
+  // Training's cell (the LSTM encoder's and decoder's hand-written forward and backward,
   // src/train/torch_models.cpp), keeping what the backward reads: act
   // [count][4 * hidden] holds the pre-activations (i, f, g, o) and becomes
   // their activations (sigmoid, sigmoid, tanh, sigmoid); c = f c_prev + i g,

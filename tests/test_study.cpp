@@ -175,6 +175,11 @@ TEST(StudyPlan, ScalesAndCurves) {
   // The default scale decides its findings over at least two training seeds (issue 19).
   EXPECT_GE(make_study_plan(StudyScale::kDefault).seeds, 2);
   EXPECT_EQ(make_study_plan(StudyScale::kSmall).seeds, 1) << "the tests' scale trains once";
+  // ... and trains each base model at least twice issue 18's starting epochs (3 / 1 / 6).
+  const auto epochs = make_study_plan(StudyScale::kDefault).epochs;
+  EXPECT_GE(epochs.at("lstm"), 6);
+  EXPECT_GE(epochs.at("motioncnn"), 2);
+  EXPECT_GE(epochs.at("multipath"), 12);
   EXPECT_THROW(parse_study_scale("huge"), Error);
 }
 

@@ -66,8 +66,9 @@ StudyPlan make_study_plan(StudyScale scale) {
     case StudyScale::kDefault:
       // Sized so the whole protocol (3 base models, 8 retrained ones, 3 for the
       // ratio sweep), twice over for the two seeds, runs in under an hour on 2
-      // cores (docs/study.md).
-      p.epochs = {{"lstm", 3}, {"motioncnn", 1}, {"multipath", 6}};
+      // cores (docs/study.md). Twice issue 18's starting 3 / 1 / 6, spending
+      // what faster training saved.
+      p.epochs = {{"lstm", 6}, {"motioncnn", 2}, {"multipath", 12}};
       // Two training seeds, so the findings are decided with the spread of
       // training in their intervals (issue 19); the hour holds two since
       // training became faster (docs/study.md, "Measured").

@@ -257,19 +257,23 @@ struct LstmEncoderFn : torch::autograd::Function<LstmEncoderFn> {
   }
 };
 
+// An LSTM's parameters in the order the hand-written encoder and decoder read
+// them: per layer, weight_ih, weight_hh, bias_ih, bias_hh.
+std::vector<torch::Tensor> lstm_weights(const torch::nn::LSTM& lstm, int layers) {
+  const auto params = lstm->named_parameters();
+  std::vector<torch::Tensor> w;
+  for (int l = 0; l < layers; ++l)
+    for (const char* name : {"weight_ih_l", "weight_hh_l", "bias_ih_l", "bias_hh_l"}) w.push_back(params[name + std::to_string(l)]);
+  return w;
+}
+
 }  // namespace
 
 torch::Tensor LstmNetImpl::forward(const torch::Tensor& features, const torch::Tensor& start) {
-  const auto enc = encoder->named_parameters();
-  std::vector<torch::Tensor> we;
-  for (int l = 0; l < config.layers; ++l)
-    for (const char* name : {"weight_ih_l", "weight_hh_l", "bias_ih_l", "bias_hh_l"}) we.push_back(enc[name + std::to_string(l)]);
+  const auto we = lstm_weights(encoder, config.layers);
   const auto state = torch::GradMode::is_enabled() ? LstmEncoderFn::apply(features, at::TensorList(we))
                                                    : LstmEncoderFn::encode(features, we, nullptr);
-  const auto params = decoder->named_parameters();
-  std::vector<torch::Tensor> w;
-  for (int l = 0; l < config.layers; ++l)
-    for (const char* name : {"weight_ih_l", "weight_hh_l", "bias_ih_l", "bias_hh_l"}) w.push_back(params[name + std::to_string(l)]);
+  auto w = lstm_weights(decoder, config.layers);
   w.push_back(head->weight);
   w.push_back(head->bias);
   const torch::Tensor &h0 = state[0], &c0 = state[1];
