@@ -246,6 +246,54 @@ TEST_F(Learned, MultipathMlpOnOnednnIsLibtorchsLinearForwardAndBackward) {
   for (std::size_t i = 0; i < got.size(); ++i) EXPECT_TRUE(close_to_largest(got[i], want[i])) << "leaf " << i;
 }
 
+// MultiPath++'s two history LSTMs run on the LSTM's hand-written encoder: the
+// final hidden state and the gradients of every weight are libtorch's LSTM
+// module's, on the model's shapes (a strided slice of the target's 18
+// features, 64 units). Without gradients: the same bytes as with them.
+TEST_F(Learned, MultipathHistoryLstmOnTheEncoderIsLibtorchsForwardAndBackward) {
+  torch::manual_seed(11);
+  namespace nn = torch::nn;
+  for (int layers : {1, 2}) {
+    nn::LSTM lstm(nn::LSTMOptions(13, 64).batch_first(true).num_layers(layers));
+    const auto target = torch::randn({7, 11, 18});
+    const auto x = target.narrow(2, 0, 13);
+    const std::vector<torch::Tensor> params = lstm->parameters();
+    const auto run = [&](const std::function<torch::Tensor()>& f, torch::Tensor& h) {
+      for (auto p : params) p.mutable_grad() = torch::Tensor();
+      h = f();
+      (h * h).sum().backward();
+      std::vector<torch::Tensor> g;
+      for (const auto& p : params) g.push_back(p.grad().clone());
+      return g;
+    };
+    torch::Tensor got_h, want_h;
+    const auto got = run([&] { return torchm::lstm_last_h(lstm, x); }, got_h);
+    const auto want = run([&] { return std::get<0>(std::get<1>(lstm->forward(x)))[layers - 1]; }, want_h);
+    ASSERT_EQ(got_h.sizes(), want_h.sizes());
+    EXPECT_TRUE(close_to_largest(got_h, want_h)) << layers << " layers";
+    const auto names = lstm->named_parameters().keys();
+    for (std::size_t i = 0; i < got.size(); ++i) EXPECT_TRUE(close_to_largest(got[i], want[i])) << names[i] << ", " << layers << " layers";
+    torch::NoGradGuard guard;
+    EXPECT_TRUE(torch::equal(torchm::lstm_last_h(lstm, x), got_h.detach()));
+  }
+  nn::LSTM two_way(nn::LSTMOptions(5, 8).batch_first(true).bidirectional(true));
+  EXPECT_THROW(torchm::lstm_last_h(two_way, torch::randn({2, 3, 5})), Error);
+  // The whole network on its own layers and on libtorch's (the training
+  // benchmark's reference): the same function.
+  torchm::MultipathNet net(MultipathConfig::from_json(architecture("multipath")));
+  const auto& c = net->config;
+  const auto target = torch::randn({3, 11, 18}), agents = torch::randn({3, c.max_agents, 16}),
+             segments = torch::randn({3, c.max_segments, 31});
+  const auto agent_mask = (torch::rand({3, c.max_agents}) > 0.5).to(torch::kFloat),
+             segment_mask = (torch::rand({3, c.max_segments}) > 0.3).to(torch::kFloat);
+  torch::NoGradGuard guard;
+  const auto ours = net->forward(target, agents, agent_mask, segments, segment_mask);
+  net->libtorch_layers(true);
+  const auto ref = net->forward(target, agents, agent_mask, segments, segment_mask);
+  EXPECT_TRUE(close_to_largest(std::get<0>(ours), std::get<0>(ref)));
+  EXPECT_TRUE(close_to_largest(std::get<3>(ours), std::get<3>(ref)));
+}
+
 // A data-parallel step: the gradients of slices run on threads at once, summed
 // in slice order, are the whole minibatch's to float rounding, and the same
 // bytes on every run.

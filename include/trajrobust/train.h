@@ -29,7 +29,8 @@ struct TrainConfig {
   // The training benchmark's reference (bench/bench_train.cpp), how `reproduce`
   // trained until 2026-12-18: one whole-minibatch step, libtorch threading each
   // operation (the LSTM: OpenBLAS's own threads, its decoder libtorch's LSTM
-  // stepped 80 times), MotionCNN's tensors in NCHW.
+  // stepped 80 times), MotionCNN's tensors in NCHW, MultiPath++ on libtorch's
+  // Linear and LSTM modules.
   bool libtorch_defaults = false;
   std::string data_label;               // what --data / --val said, for the provenance
   // Progress: (epoch, epochs, step, steps, running loss, seconds so far).

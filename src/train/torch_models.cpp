@@ -269,6 +269,16 @@ std::vector<torch::Tensor> lstm_weights(const torch::nn::LSTM& lstm, int layers)
 
 }  // namespace
 
+torch::Tensor lstm_last_h(const torch::nn::LSTM& lstm, const torch::Tensor& x) {
+  const auto& o = lstm->options;
+  if (!o.batch_first() || o.bidirectional() || !o.bias() || o.proj_size() != 0 || o.dropout() != 0)
+    throw Error("lstm_last_h: only a batch-first, one-way LSTM with biases and no projection or dropout");
+  const int layers = static_cast<int>(o.num_layers());
+  const auto w = lstm_weights(lstm, layers);
+  const auto state = torch::GradMode::is_enabled() ? LstmEncoderFn::apply(x, at::TensorList(w)) : LstmEncoderFn::encode(x, w, nullptr);
+  return state[0][layers - 1];
+}
+
 torch::Tensor LstmNetImpl::forward(const torch::Tensor& features, const torch::Tensor& start) {
   const auto we = lstm_weights(encoder, config.layers);
   const auto state = torch::GradMode::is_enabled() ? LstmEncoderFn::apply(features, at::TensorList(we))
@@ -422,11 +432,15 @@ struct LinearFn : torch::autograd::Function<LinearFn> {
   }
 };
 
-torch::Tensor linear(const torch::nn::Linear& l, const torch::Tensor& x) { return LinearFn::apply(x, l->weight, l->bias); }
+torch::Tensor linear(const torch::nn::Linear& l, const torch::Tensor& x, bool libtorch) {
+  return libtorch ? torch::linear(x, l->weight, l->bias) : LinearFn::apply(x, l->weight, l->bias);
+}
 
 }  // namespace
 
-torch::Tensor MlpImpl::forward(const torch::Tensor& x) { return linear(l2, torch::relu(linear(l1, x))); }
+torch::Tensor MlpImpl::forward(const torch::Tensor& x) {
+  return linear(l2, torch::relu(linear(l1, x, libtorch_layers)), libtorch_layers);
+}
 
 McgImpl::McgImpl(int dim, int blocks) {
   for (int k = 0; k < blocks; ++k) {
@@ -476,17 +490,16 @@ std::tuple<torch::Tensor, torch::Tensor, torch::Tensor, torch::Tensor> Multipath
     const torch::Tensor& target, const torch::Tensor& agents, const torch::Tensor& agent_mask, const torch::Tensor& segments,
     const torch::Tensor& segment_mask) {
   const int64_t B = target.size(0), M = config.modes;
-  auto [state_out, state_hc] = state_lstm->forward(target.narrow(2, 0, 13));
-  auto [diff_out, diff_hc] = diff_lstm->forward(target.narrow(2, 13, 5));
-  (void)state_out;
-  (void)diff_out;
-  const auto h_state = std::get<0>(state_hc)[0], h_diff = std::get<0>(diff_hc)[0];  // [B, D]
+  const auto last_h = [&](torch::nn::LSTM& lstm, const torch::Tensor& x) {
+    return libtorch_layers_ ? std::get<0>(std::get<1>(lstm->forward(x)))[0] : lstm_last_h(lstm, x);
+  };
+  const auto h_state = last_h(state_lstm, target.narrow(2, 0, 13)), h_diff = last_h(diff_lstm, target.narrow(2, 13, 5));  // [B, D]
   const auto step_mask = target.select(2, 7);                                     // valid
-  auto [steps, step_ctx] = step_mcg->forward(linear(step_proj, target), step_mask, h_state);
+  auto [steps, step_ctx] = step_mcg->forward(linear(step_proj, target, libtorch_layers_), step_mask, h_state);
   (void)steps;
   const auto e = target_mlp->forward(torch::cat({h_state, h_diff, step_ctx}, 1));
-  auto [ag, a] = agent_mcg->forward(linear(agent_proj, agents), agent_mask, e);
-  auto [rd, r] = road_mcg->forward(linear(road_proj, segments), segment_mask, e);
+  auto [ag, a] = agent_mcg->forward(linear(agent_proj, agents, libtorch_layers_), agent_mask, e);
+  auto [rd, r] = road_mcg->forward(linear(road_proj, segments, libtorch_layers_), segment_mask, e);
   (void)ag;
   (void)rd;
   const auto ctx = context_mlp->forward(torch::cat({e, a, r}, 1));
@@ -510,6 +523,12 @@ std::tuple<torch::Tensor, torch::Tensor, torch::Tensor, torch::Tensor> Multipath
   const auto rho = torch::tanh(traj.select(3, 4)) * 0.95;
   const auto logits = out.select(2, kFutureSteps * 5);
   return {mean, log_sigma, rho, logits};
+}
+
+void MultipathNetImpl::libtorch_layers(bool on) {
+  libtorch_layers_ = on;
+  for (const auto& m : modules(/*include_self=*/false))
+    if (const auto mlp = std::dynamic_pointer_cast<MlpImpl>(m)) mlp->libtorch_layers = on;
 }
 
 MultipathTensors multipath_tensors(const ModelInput& in, const MultipathConfig& c) {

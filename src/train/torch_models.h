@@ -35,6 +35,13 @@ struct LstmNetImpl : torch::nn::Module {
 };
 TORCH_MODULE(LstmNet);
 
+// The final hidden state [B, H] of `lstm`'s last layer over x [B, T, in], on
+// the LSTM's hand-written encoder (oneDNN's sgemm and the cell kernel; a
+// backward to the weights while gradients are on) instead of libtorch's module,
+// whose products run on OpenBLAS. The same numbers to rounding. Throws Error
+// unless `lstm` is batch-first, one-way, with biases, no projection, no dropout.
+torch::Tensor lstm_last_h(const torch::nn::LSTM& lstm, const torch::Tensor& x);
+
 // MotionCNN: a residual CNN over the 224 x 224 x 25 raster; a head of
 // modes x 80 x 2 positions (agent frame, in units of output_scale metres) and
 // modes confidence logits.
@@ -78,6 +85,7 @@ struct MlpImpl : torch::nn::Module {
   MlpImpl(int in, int hidden, int out);
   torch::Tensor forward(const torch::Tensor& x);
   torch::nn::Linear l1{nullptr}, l2{nullptr};
+  bool libtorch_layers = false;  // MultipathNetImpl::libtorch_layers
 };
 TORCH_MODULE(Mlp);
 
@@ -96,7 +104,12 @@ struct MultipathNetImpl : torch::nn::Module {
   std::tuple<torch::Tensor, torch::Tensor, torch::Tensor, torch::Tensor> forward(
       const torch::Tensor& target, const torch::Tensor& agents, const torch::Tensor& agent_mask,
       const torch::Tensor& segments, const torch::Tensor& segment_mask);
+  // (true) The same function on libtorch's own Linear and LSTM modules, whose
+  // products run on OpenBLAS, instead of oneDNN's sgemm and the hand-written
+  // LSTM encoder: the training benchmark's reference (TrainConfig::libtorch_defaults).
+  void libtorch_layers(bool on);
   MultipathConfig config;
+  bool libtorch_layers_ = false;
   torch::nn::LSTM state_lstm{nullptr}, diff_lstm{nullptr};
   torch::nn::Linear step_proj{nullptr}, agent_proj{nullptr}, road_proj{nullptr};
   Mcg step_mcg{nullptr}, agent_mcg{nullptr}, road_mcg{nullptr};

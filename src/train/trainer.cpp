@@ -181,7 +181,9 @@ class MotionCnnTask final : public Task {
 
 class MultipathTask final : public Task {
  public:
-  explicit MultipathTask(const nlohmann::json& arch) : c_(MultipathConfig::from_json(arch)), net_(c_) {}
+  MultipathTask(const nlohmann::json& arch, bool libtorch_layers) : c_(MultipathConfig::from_json(arch)), net_(c_) {
+    net_->libtorch_layers(libtorch_layers);
+  }
   torch::nn::Module& module() override { return *net_; }
   std::vector<torch::Tensor> inputs(const ModelInput& in) const override {
     const auto t = torchm::multipath_tensors(in, c_);
@@ -220,7 +222,7 @@ class MultipathTask final : public Task {
 std::unique_ptr<Task> make_task(const std::string& model, const nlohmann::json& arch, bool libtorch_defaults) {
   if (model == "lstm") return std::make_unique<LstmTask>(arch, libtorch_defaults);
   if (model == "motioncnn") return std::make_unique<MotionCnnTask>(arch, libtorch_defaults);
-  if (model == "multipath" || model == "multipath_ens") return std::make_unique<MultipathTask>(arch);
+  if (model == "multipath" || model == "multipath_ens") return std::make_unique<MultipathTask>(arch, libtorch_defaults);
   throw Error("--model: training '" + model + "' is not supported (lstm, motioncnn, multipath, multipath_ens)");
 }
 
