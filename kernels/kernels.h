@@ -217,7 +217,8 @@ struct KernelTable {
                          std::size_t ldv, int nk, int dh, float scale, float* out, std::size_t ldo);
   // Planar channels to interleaved (channels-last): out[p * channels + c] =
   // planes[c * plane_stride + p] for p < pixels, c < channels. SIMD: 8 x 8
-  // transposes in registers. Exact (a copy).
+  // transposes in registers; into a 32-byte aligned `out` of 64 pixels or
+  // more, non-temporal stores (the output is not left in the caches). Exact (a copy).
   void (*interleave)(const float* planes, std::size_t plane_stride, int channels, std::size_t pixels, float* out);
 };
 inline constexpr int kMaxAttentionKeys = 256;

@@ -379,20 +379,37 @@ inline void transpose8(__m256* r) {
   r[7] = _mm256_permute2f128_ps(s3, s7, 0x31);
 }
 
+// Eight pixels' channels, [8][n] from n planes at p, into dst (row j at j * n).
+inline void interleave8(const float* planes, std::size_t plane_stride, std::size_t n, std::size_t p, float* dst) {
+  std::size_t c = 0;
+  for (; c + 8 <= n; c += 8) {
+    __m256 r[8];
+    for (std::size_t k = 0; k < 8; ++k) r[k] = _mm256_loadu_ps(planes + (c + k) * plane_stride + p);
+    transpose8(r);
+    for (std::size_t j = 0; j < 8; ++j) _mm256_storeu_ps(dst + j * n + c, r[j]);
+  }
+  for (; c < n; ++c)
+    for (std::size_t j = 0; j < 8; ++j) dst[j * n + c] = planes[c * plane_stride + p + j];
+}
+
 void interleave(const float* planes, std::size_t plane_stride, int channels, std::size_t pixels, float* out) {
   const auto n = static_cast<std::size_t>(channels);
   std::size_t p = 0;
-  for (; p + 8 <= pixels; p += 8) {
-    std::size_t c = 0;
-    for (; c + 8 <= n; c += 8) {
-      __m256 r[8];
-      for (std::size_t k = 0; k < 8; ++k) r[k] = _mm256_loadu_ps(planes + (c + k) * plane_stride + p);
-      transpose8(r);
-      for (std::size_t j = 0; j < 8; ++j) _mm256_storeu_ps(out + (p + j) * n + c, r[j]);
+  // Eight pixels are 8 n floats, a whole number of 32-byte vectors: with a
+  // 32-byte aligned output they go out as non-temporal stores from a buffer in
+  // L1. A raster is 5 MB and a training minibatch 32 of them, far beyond the
+  // caches, so ordinary stores would first read every output line in.
+  constexpr std::size_t kMaxStreamed = 64;
+  if (reinterpret_cast<std::uintptr_t>(out) % 32 == 0 && n <= kMaxStreamed && pixels >= 64) {
+    alignas(32) float buf[8 * kMaxStreamed];
+    for (; p + 8 <= pixels; p += 8) {
+      interleave8(planes, plane_stride, n, p, buf);
+      float* dst = out + p * n;
+      for (std::size_t i = 0; i < 8 * n; i += 8) _mm256_stream_ps(dst + i, _mm256_load_ps(buf + i));
     }
-    for (; c < n; ++c)
-      for (std::size_t j = 0; j < 8; ++j) out[(p + j) * n + c] = planes[c * plane_stride + p + j];
+    _mm_sfence();
   }
+  for (; p + 8 <= pixels; p += 8) interleave8(planes, plane_stride, n, p, out + p * n);
   for (; p < pixels; ++p)
     for (std::size_t c = 0; c < n; ++c) out[p * n + c] = planes[c * plane_stride + p];
 }

@@ -555,8 +555,15 @@ TEST_P(KernelsVsScalar, InterleaveIsAnExactTranspose) {
     for (auto& v : planes) v = u(rng);
     std::vector<float> a(static_cast<std::size_t>(channels) * pixels, NAN), b(a.size(), NAN);
     ref().interleave(planes.data(), stride, channels, pixels, a.data());
-    simd().interleave(planes.data(), stride, channels, pixels, b.data());
-    ASSERT_EQ(std::memcmp(a.data(), b.data(), a.size() * sizeof(float)), 0) << channels << " x " << pixels;
+    // Into a 32-byte aligned output (the non-temporal stores) and one 4 bytes past it.
+    std::vector<float> store(a.size() + 16, NAN);
+    float* aligned = store.data() + (32 - reinterpret_cast<std::uintptr_t>(store.data()) % 32) % 32 / sizeof(float);
+    for (float* o : {aligned, aligned + 1}) {
+      std::fill(o, o + a.size(), NAN);
+      simd().interleave(planes.data(), stride, channels, pixels, o);
+      std::copy(o, o + a.size(), b.begin());
+      ASSERT_EQ(std::memcmp(a.data(), b.data(), a.size() * sizeof(float)), 0) << channels << " x " << pixels << ", offset " << (o - aligned);
+    }
     for (std::size_t p = 0; p < pixels; ++p)
       for (int c = 0; c < channels; ++c)
         ASSERT_EQ(a[p * static_cast<std::size_t>(channels) + static_cast<std::size_t>(c)], planes[static_cast<std::size_t>(c) * stride + p]);

@@ -129,9 +129,9 @@ TEST_F(Learned, MotionCnnEngineEqualsTorch) {
     expect_engine_matches_torch("motioncnn", w, p);
 }
 
-// Training's MotionCNN input is built on the cores in parallel, channels-last:
-// each target's image must be its own raster, pixel for pixel, as one thread
-// draws it.
+// Training's MotionCNN input is built on the cores in parallel, channels-last
+// (and planar for the benchmark's reference): each target's image must be its
+// own raster, pixel for pixel, as one thread draws it.
 TEST_F(Learned, MotionCnnImagesBuiltInParallelAreEachTargetsRaster) {
   torchm::MotionCnnNet net(MotionCnnConfig::from_json(architecture("motioncnn")));
   BatchReader reader(list_shards({dir_->file("val")}), 64);
@@ -146,6 +146,10 @@ TEST_F(Learned, MotionCnnImagesBuiltInParallelAreEachTargetsRaster) {
     ASSERT_EQ(images.size(0), batch.size());
     ASSERT_TRUE(images.is_contiguous(torch::MemoryFormat::ChannelsLast));
     const torch::Tensor planar = images.contiguous();  // [B][25][224][224], as the rasterizer writes
+    // The NCHW images (the benchmark's reference) are the same values, built planar.
+    const torch::Tensor nchw = net->images(in, false);
+    ASSERT_TRUE(nchw.is_contiguous());
+    EXPECT_TRUE(torch::equal(nchw, planar));
     std::vector<float> want(raster::kFloats);
     SceneContext ctx;
     int observed = 0;

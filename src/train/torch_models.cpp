@@ -353,9 +353,10 @@ void MotionCnnNetImpl::channels_last(bool on) {
 // this alone while libtorch waited. Without one (the torch backend inside a
 // sweep, whose batches already run in parallel) each worker would rebuild a
 // scene's index in its own per-thread cache, so the rasters stay on this thread.
-torch::Tensor MotionCnnNetImpl::images(const ModelInput& in) const {
+torch::Tensor MotionCnnNetImpl::images(const ModelInput& in, bool channels_last) const {
   const int n = in.batch->size();
-  auto out = torch::empty({n, raster::kChannels, raster::kSize, raster::kSize}, torch::MemoryFormat::ChannelsLast);
+  auto out = torch::empty({n, raster::kChannels, raster::kSize, raster::kSize},
+                          channels_last ? torch::MemoryFormat::ChannelsLast : torch::MemoryFormat::Contiguous);
 
   float* pixels = out.data_ptr<float>();
   auto build = [&](int begin, int end) {
@@ -371,7 +372,10 @@ torch::Tensor MotionCnnNetImpl::images(const ModelInput& in) const {
         continue;
       }
       rasterize(in, s, config.raster, ctx, canvas);
-      to_channels_last(canvas, image);
+      if (channels_last)
+        to_channels_last(canvas, image);
+      else
+        std::memcpy(image, canvas.data.data(), raster::kFloats * sizeof(float));  // the canvas is planar
     }
   };
   if (in.roads)

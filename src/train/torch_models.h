@@ -61,8 +61,9 @@ struct MotionCnnNetImpl : torch::nn::Module {
   // training step of 32 rasters takes about half the time of NCHW's).
   std::pair<torch::Tensor, torch::Tensor> forward(const torch::Tensor& images);
   // Rasters of a minibatch, ready for forward(): [B, 25, 224, 224] in
-  // channels-last memory (each pixel's 25 channels side by side).
-  torch::Tensor images(const ModelInput& in) const;
+  // channels-last memory (each pixel's 25 channels side by side), or (false)
+  // in NCHW, the canvas's own planar layout (the training benchmark's reference).
+  torch::Tensor images(const ModelInput& in, bool channels_last = true) const;
   // The convolutions' weights to channels-last again (after a load replaced
   // them), or (false) to NCHW: libtorch's default layout, the training
   // benchmark's reference.

@@ -153,7 +153,7 @@ class MotionCnnTask final : public Task {
   }
   torch::nn::Module& module() override { return *net_; }
   std::vector<torch::Tensor> inputs(const ModelInput& in) const override {
-    return {nchw_ ? net_->images(in).contiguous() : net_->images(in)};
+    return {net_->images(in, !nchw_)};
   }
   bool data_parallel() const override { return false; }
   std::pair<torch::Tensor, torch::Tensor> forward(const std::vector<torch::Tensor>& x, torch::Device d) override {
