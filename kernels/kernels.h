@@ -146,6 +146,16 @@ struct GemmOut {
   float out_scale = 1.f, out_inv_lo = 127.f;
 };
 
+// One channel's patches in a patchify convolution's sparse input: the patch
+// rows [i0, i1) and columns [j0, j1) of the output grid, row-major from
+// `offset` floats into the patch buffer, each patch's kk values ([ky][kx])
+// side by side. Every patch outside the block is zero.
+struct PatchBlock {
+  int i0 = 0, i1 = 0, j0 = 0, j1 = 0;
+  std::size_t offset = 0;
+};
+static_assert(sizeof(PatchBlock) == 3 * sizeof(int64_t), "a PatchBlock is three int64s (the tensor training keeps them in)");
+
 struct KernelTable {
   Isa isa;
   // Points into / out of an agent frame; vectors (velocities) are only rotated.
@@ -220,6 +230,21 @@ struct KernelTable {
   // transposes in registers; into a 32-byte aligned `out` of 64 pixels or
   // more, non-temporal stores (the output is not left in the caches). Exact (a copy).
   void (*interleave)(const float* planes, std::size_t plane_stride, int channels, std::size_t pixels, float* out);
+  // A patchify convolution (stride = kernel k, kk = k * k) of one sparse
+  // raster, MotionCNN training's stem: out [grid][grid][out_channels] =
+  // sum over channels c and each patch's values t of patch[t] * w[(c * kk + t)
+  // * out_channels + o], where channel c's patches are blocks[c]'s (every
+  // other patch is zero). Each output a chain of fused multiply-adds from
+  // zero, channels then t in order: exact, every ISA gives the same bytes.
+  void (*patch_conv)(const float* patches, const PatchBlock* blocks, int channels, int kk, const float* w, int out_channels,
+                     int grid, float* out);
+  // Its weight's gradient for channels [c0, c1) over `rasters` rasters
+  // (raster r's blocks at blocks[r * channels], its output gradient dout
+  // [r][grid][grid][out_channels]): dw[(c * kk + t) * out_channels + o] = sum
+  // over rasters, then their patches (i, j) in block order, of patch[t] *
+  // dout[r][i][j][o]. A chain of fused multiply-adds from zero: exact.
+  void (*patch_conv_weight_grad)(const float* patches, const PatchBlock* blocks, int rasters, int channels, int c0, int c1,
+                                 int kk, const float* dout, int out_channels, int grid, float* dw);
 };
 inline constexpr int kMaxAttentionKeys = 256;
 

@@ -414,9 +414,70 @@ void interleave(const float* planes, std::size_t plane_stride, int channels, std
     for (std::size_t c = 0; c < n; ++c) out[p * n + c] = planes[c * plane_stride + p];
 }
 
+// Each patch adds to its output pixel's out_channels sums, a vector of output
+// channels at a time: the weights of a channel stay in L1 across its patches.
+void patch_conv(const float* patches, const PatchBlock* blocks, int channels, int kk, const float* w, int out_channels, int grid,
+                float* out) {
+  const auto O = static_cast<std::size_t>(out_channels), G = static_cast<std::size_t>(grid), K = static_cast<std::size_t>(kk);
+  std::fill(out, out + G * G * O, 0.f);
+  for (int c = 0; c < channels; ++c) {
+    const PatchBlock& b = blocks[c];
+    const float* p = patches + b.offset;
+    const float* wc = w + static_cast<std::size_t>(c) * K * O;
+    for (int i = b.i0; i < b.i1; ++i)
+      for (int j = b.j0; j < b.j1; ++j, p += K) {
+        float* o = out + (static_cast<std::size_t>(i) * G + static_cast<std::size_t>(j)) * O;
+        for_lanes(O, [&](std::size_t n, int lanes) {
+          F acc = load(o + n, lanes);
+          for (std::size_t t = 0; t < K; ++t) acc = fma(F::set1(p[t]), load(wc + t * O + n, lanes), acc);
+          store(acc, o + n, lanes);
+        });
+      }
+  }
+}
+
+// One channel's gradient, a vector of output channels and up to 16 of the
+// patch's values at a time, the sums in registers across every raster's patches.
+template <int kFixedK>
+void patch_grad_channel(const float* patches, const PatchBlock* blocks, int rasters, int channels, int c, std::size_t K,
+                        const float* dout, std::size_t O, std::size_t G, float* dw) {
+  constexpr std::size_t kAcc = 16;
+  if (kFixedK > 0) K = kFixedK;
+  for_lanes(O, [&](std::size_t n, int lanes) {
+    for (std::size_t t0 = 0; t0 < K; t0 += kAcc) {
+      const std::size_t nt = kFixedK > 0 ? kAcc : std::min(kAcc, K - t0);
+      F acc[kAcc];
+      for (std::size_t t = 0; t < kAcc; ++t) acc[t] = F::set1(0.f);
+      for (int r = 0; r < rasters; ++r) {
+        const PatchBlock& b = blocks[static_cast<std::size_t>(r) * static_cast<std::size_t>(channels) + static_cast<std::size_t>(c)];
+        const float* p = patches + b.offset + t0;
+        for (int i = b.i0; i < b.i1; ++i) {
+          const float* g = dout + ((static_cast<std::size_t>(r) * G + static_cast<std::size_t>(i)) * G + static_cast<std::size_t>(b.j0)) * O + n;
+          for (int j = b.j0; j < b.j1; ++j, p += K, g += O) {
+            const F d = load(g, lanes);
+            for (std::size_t t = 0; t < nt; ++t) acc[t] = fma(F::set1(p[t]), d, acc[t]);
+          }
+        }
+      }
+      for (std::size_t t = 0; t < nt; ++t) store(acc[t], dw + (static_cast<std::size_t>(c) * K + t0 + t) * O + n, lanes);
+    }
+  });
+}
+
+void patch_conv_weight_grad(const float* patches, const PatchBlock* blocks, int rasters, int channels, int c0, int c1, int kk,
+                            const float* dout, int out_channels, int grid, float* dw) {
+  const auto O = static_cast<std::size_t>(out_channels), G = static_cast<std::size_t>(grid), K = static_cast<std::size_t>(kk);
+  for (int c = c0; c < c1; ++c) {
+    if (K == 16)  // MotionCNN's 4 x 4 stem: 16 sums held in registers
+      patch_grad_channel<16>(patches, blocks, rasters, channels, c, K, dout, O, G, dw);
+    else
+      patch_grad_channel<0>(patches, blocks, rasters, channels, c, K, dout, O, G, dw);
+  }
+}
+
 }  // namespace
 
 const KernelTable kTable = {THIS_ISA, to_frame,   from_frame,   rotate, cv_extrapolate,
                             distances, masked_sum, add_gaussian, dropout, draw_box, tile_segment, tile_composite,
                             GEMM_U8S8, quantize_u8, quantize2_u8, lstm_cell, lstm_train_cell, lstm_train_cell_backward, softmax, mcg_combine, attention_head,
-                            interleave};
+                            interleave, patch_conv, patch_conv_weight_grad};

@@ -222,11 +222,46 @@ void interleave(const float* planes, std::size_t plane_stride, int channels, std
     for (std::size_t p = 0; p < pixels; ++p) out[p * n + c] = planes[c * plane_stride + p];
 }
 
+void patch_conv(const float* patches, const PatchBlock* blocks, int channels, int kk, const float* w, int out_channels, int grid,
+                float* out) {
+  const auto O = static_cast<std::size_t>(out_channels), G = static_cast<std::size_t>(grid), K = static_cast<std::size_t>(kk);
+  std::fill(out, out + G * G * O, 0.f);
+  for (int c = 0; c < channels; ++c) {
+    const PatchBlock& b = blocks[c];
+    const float* p = patches + b.offset;
+    const float* wc = w + static_cast<std::size_t>(c) * K * O;
+    for (int i = b.i0; i < b.i1; ++i)
+      for (int j = b.j0; j < b.j1; ++j, p += K) {
+        float* o = out + (static_cast<std::size_t>(i) * G + static_cast<std::size_t>(j)) * O;
+        for (std::size_t n = 0; n < O; ++n)
+          for (std::size_t t = 0; t < K; ++t) o[n] = std::fma(p[t], wc[t * O + n], o[n]);
+      }
+  }
+}
+
+void patch_conv_weight_grad(const float* patches, const PatchBlock* blocks, int rasters, int channels, int c0, int c1, int kk,
+                            const float* dout, int out_channels, int grid, float* dw) {
+  const auto O = static_cast<std::size_t>(out_channels), G = static_cast<std::size_t>(grid), K = static_cast<std::size_t>(kk);
+  for (int c = c0; c < c1; ++c)
+    for (std::size_t t = 0; t < K; ++t)
+      for (std::size_t n = 0; n < O; ++n) {
+        float acc = 0.f;
+        for (int r = 0; r < rasters; ++r) {
+          const PatchBlock& b = blocks[static_cast<std::size_t>(r) * static_cast<std::size_t>(channels) + static_cast<std::size_t>(c)];
+          const float* p = patches + b.offset;
+          for (int i = b.i0; i < b.i1; ++i)
+            for (int j = b.j0; j < b.j1; ++j, p += K)
+              acc = std::fma(p[t], dout[((static_cast<std::size_t>(r) * G + static_cast<std::size_t>(i)) * G + static_cast<std::size_t>(j)) * O + n], acc);
+        }
+        dw[(static_cast<std::size_t>(c) * K + t) * O + n] = acc;
+      }
+}
+
 }  // namespace
 
 const KernelTable kTable = {Isa::kScalar, to_frame,   from_frame,   rotate, cv_extrapolate,
                             distances,    masked_sum, add_gaussian, dropout, draw_box, tile_segment, tile_composite,
                             gemm_u8s8_scalar, quantize_u8, quantize2_u8, lstm_cell, lstm_train_cell, lstm_train_cell_backward, softmax, mcg_combine, attention_head,
-                            interleave};
+                            interleave, patch_conv, patch_conv_weight_grad};
 
 }  // namespace trajrobust::kernels::scalar

@@ -553,7 +553,7 @@ TEST_P(KernelsVsScalar, InterleaveIsAnExactTranspose) {
     const std::size_t stride = pixels + 5;
     std::vector<float> planes(static_cast<std::size_t>(channels) * stride);
     for (auto& v : planes) v = u(rng);
-    std::vector<float> a(static_cast<std::size_t>(channels) * pixels, NAN), b(a.size(), NAN);
+    std::vector<float> a(static_cast<std::size_t>(channels) * pixels, NAN);
     ref().interleave(planes.data(), stride, channels, pixels, a.data());
     // Into a 32-byte aligned output (the non-temporal stores) and one 4 bytes past it.
     std::vector<float> store(a.size() + 16, NAN);
@@ -561,12 +561,79 @@ TEST_P(KernelsVsScalar, InterleaveIsAnExactTranspose) {
     for (float* o : {aligned, aligned + 1}) {
       std::fill(o, o + a.size(), NAN);
       simd().interleave(planes.data(), stride, channels, pixels, o);
-      std::copy(o, o + a.size(), b.begin());
-      ASSERT_EQ(std::memcmp(a.data(), b.data(), a.size() * sizeof(float)), 0) << channels << " x " << pixels << ", offset " << (o - aligned);
+      ASSERT_EQ(std::memcmp(a.data(), o, a.size() * sizeof(float)), 0) << channels << " x " << pixels << ", offset " << (o - aligned);
     }
     for (std::size_t p = 0; p < pixels; ++p)
       for (int c = 0; c < channels; ++c)
         ASSERT_EQ(a[p * static_cast<std::size_t>(channels) + static_cast<std::size_t>(c)], planes[static_cast<std::size_t>(c) * stride + p]);
+  }
+}
+
+// The patchify convolution of sparse rasters (MotionCNN training's stem) and
+// its weight gradient: the SIMD kernels are their scalar twins' bytes, and both
+// are the dense convolution of the rasters the blocks describe (sums in double).
+TEST_P(KernelsVsScalar, PatchConvAndItsWeightGradientAreExact) {
+  std::mt19937 rng(71);
+  std::uniform_real_distribution<float> u(-1.f, 1.f);
+  // (channels, k, out channels, grid): MotionCNN's stem (25 channels, 4 x 4, 16
+  // out) on a small grid, a ragged output count, a 3 x 3 patch and a 9 x 9 one (kk > 16).
+  for (const auto& [C, k, O, G] : std::vector<std::array<int, 4>>{{25, 4, 16, 9}, {5, 4, 24, 6}, {3, 3, 8, 5}, {2, 9, 20, 3}}) {
+    const int kk = k * k, rasters = 3;
+    const auto S = static_cast<std::size_t>(G * k);  // raster side
+    std::vector<float> dense(static_cast<std::size_t>(rasters * C) * S * S, 0.f), patches;
+    std::vector<PatchBlock> blocks(static_cast<std::size_t>(rasters * C));
+    for (int r = 0; r < rasters; ++r)
+      for (int c = 0; c < C; ++c) {
+        PatchBlock& b = blocks[static_cast<std::size_t>(r * C + c)];
+        b.offset = patches.size();
+        if ((r + c) % 4 == 3) continue;  // an empty block
+        std::uniform_int_distribution<int> at(0, G - 1);
+        b.i0 = at(rng), b.j0 = at(rng);
+        b.i1 = std::uniform_int_distribution<int>(b.i0 + 1, G)(rng), b.j1 = std::uniform_int_distribution<int>(b.j0 + 1, G)(rng);
+        float* plane = dense.data() + static_cast<std::size_t>(r * C + c) * S * S;
+        for (int i = b.i0; i < b.i1; ++i)
+          for (int j = b.j0; j < b.j1; ++j)
+            for (int t = 0; t < kk; ++t) {
+              const float v = u(rng);
+              patches.push_back(v);
+              plane[static_cast<std::size_t>(i * k + t / k) * S + static_cast<std::size_t>(j * k + t % k)] = v;
+            }
+      }
+    std::vector<float> w(static_cast<std::size_t>(C * kk * O)), dout(static_cast<std::size_t>(rasters * G * G * O));
+    for (auto& v : w) v = u(rng);
+    for (auto& v : dout) v = u(rng);
+    const auto at = [&](int r, int c, int y, int x) { return static_cast<double>(dense[(static_cast<std::size_t>(r * C + c) * S + static_cast<std::size_t>(y)) * S + static_cast<std::size_t>(x)]); };
+    const std::size_t per = static_cast<std::size_t>(G * G * O);
+    for (int r = 0; r < rasters; ++r) {
+      std::vector<float> a(per, NAN), b(per, NAN);
+      ref().patch_conv(patches.data(), blocks.data() + r * C, C, kk, w.data(), O, G, a.data());
+      simd().patch_conv(patches.data(), blocks.data() + r * C, C, kk, w.data(), O, G, b.data());
+      ASSERT_EQ(std::memcmp(a.data(), b.data(), per * sizeof(float)), 0) << C << " x " << k << " -> " << O << ", raster " << r;
+      for (int i = 0; i < G; ++i)
+        for (int j = 0; j < G; ++j)
+          for (int o = 0; o < O; ++o) {
+            double want = 0;
+            for (int c = 0; c < C; ++c)
+              for (int t = 0; t < kk; ++t) want += at(r, c, i * k + t / k, j * k + t % k) * w[static_cast<std::size_t>((c * kk + t) * O + o)];
+            ASSERT_NEAR(a[static_cast<std::size_t>((i * G + j) * O + o)], want, 1e-4) << C << " x " << k << " -> " << O;
+          }
+    }
+    // The weight gradient over all rasters, whole and as two ranges of channels.
+    std::vector<float> ga(w.size(), NAN), gb(w.size(), NAN);
+    ref().patch_conv_weight_grad(patches.data(), blocks.data(), rasters, C, 0, C, kk, dout.data(), O, G, ga.data());
+    simd().patch_conv_weight_grad(patches.data(), blocks.data(), rasters, C, 0, C / 2, kk, dout.data(), O, G, gb.data());
+    simd().patch_conv_weight_grad(patches.data(), blocks.data(), rasters, C, C / 2, C, kk, dout.data(), O, G, gb.data());
+    ASSERT_EQ(std::memcmp(ga.data(), gb.data(), ga.size() * sizeof(float)), 0) << C << " x " << k << " -> " << O;
+    for (int c = 0; c < C; ++c)
+      for (int t = 0; t < kk; ++t)
+        for (int o = 0; o < O; ++o) {
+          double want = 0;
+          for (int r = 0; r < rasters; ++r)
+            for (int i = 0; i < G; ++i)
+              for (int j = 0; j < G; ++j)
+                want += at(r, c, i * k + t / k, j * k + t % k) * dout[static_cast<std::size_t>(((r * G + i) * G + j) * O + o)];
+          ASSERT_NEAR(ga[static_cast<std::size_t>((c * kk + t) * O + o)], want, 1e-4) << C << " x " << k << " -> " << O;
+        }
   }
 }
 

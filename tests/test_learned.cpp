@@ -168,6 +168,55 @@ TEST_F(Learned, MotionCnnImagesBuiltInParallelAreEachTargetsRaster) {
   }
 }
 
+// Training's MotionCNN stem reads the rasters' patches (forward_patches):
+// the same network as libtorch's convolution of the whole images, forward and
+// in every parameter's gradient, to float rounding; its own bytes do not
+// depend on libtorch's thread count.
+TEST_F(Learned, MotionCnnStemOnPatchesIsLibtorchsConvolutionForwardAndBackward) {
+  torch::manual_seed(5);
+  torchm::MotionCnnNet net(MotionCnnConfig::from_json(architecture("motioncnn")));
+  BatchReader reader(list_shards({dir_->file("val")}), 16);
+  AgentBatch batch(16);
+  ASSERT_TRUE(reader.next(batch));
+  RoadSceneCache roads(16);
+  ModelInput in(16);
+  in.roads = &roads;
+  build_model_input(batch, parse_perturbation("observation_dropout:p=0.5"), 0, in);
+  const torch::Tensor images = net->images(in);
+  const auto [patches, blocks] = net->patches(in);
+  ASSERT_EQ(blocks.size(0), batch.size());
+  const auto params = net->parameters();
+  // Positions and logits, and every parameter's gradient of a loss on both.
+  auto run = [&](bool on_patches) {
+    for (auto& p : params) p.mutable_grad() = torch::Tensor();
+    const auto [pos, logits] = on_patches ? net->forward_patches(patches, blocks) : net->forward(images);
+    (pos.pow(2).sum() + logits.pow(2).sum()).backward();
+    std::vector<torch::Tensor> out{pos.detach().clone(), logits.detach().clone()};
+    for (const auto& p : params) out.push_back(p.grad().clone());
+    return out;
+  };
+  const int threads = at::get_num_threads();
+  const auto dense = run(false), sparse = run(true);
+  at::set_num_threads(1);
+  const auto one_thread = run(true);
+  at::set_num_threads(threads);
+  ASSERT_EQ(dense.size(), sparse.size());
+  for (std::size_t i = 0; i < dense.size(); ++i) {
+    const double scale = dense[i].abs().max().item<double>();
+    EXPECT_LE((dense[i] - sparse[i]).abs().max().item<double>(), 1e-4 * scale + 1e-6) << "output or gradient " << i;
+    EXPECT_TRUE(torch::equal(sparse[i], one_thread[i])) << "output or gradient " << i << " differs between 1 and " << threads << " threads";
+  }
+  // The stem's weight gradient is the one the patches carry: nonzero, and in the parameter's layout.
+  const auto stem_grad = sparse[2];
+  EXPECT_GT(stem_grad.abs().max().item<double>(), 0.0);
+  EXPECT_EQ(stem_grad.sizes(), net->stem_conv->weight.sizes());
+  // Without gradients (validation) the same outputs.
+  torch::NoGradGuard guard;
+  const auto [pos, logits] = net->forward_patches(patches, blocks);
+  EXPECT_TRUE(torch::equal(pos, sparse[0]));
+  EXPECT_TRUE(torch::equal(logits, sparse[1]));
+}
+
 // A shipped-architecture LSTM at its random initialisation, with random inputs
 // and targets for n agents.
 struct RandomLstmCase {

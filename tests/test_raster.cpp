@@ -237,6 +237,26 @@ TEST_F(Raster, ACanvasReusedAcrossTargetsHoldsTheFreshRasterAndBoundsIt) {
                     << "channel " << ch << " pixel " << row << "," << col << " outside what was reported";
               }
         }
+        // Its patches (MotionCNN training's stem input) put back in place are the raster.
+        for (int k : {4, 7}) {
+          std::vector<float> patches(raster::kFloats, NAN), back(raster::kFloats, 0.f);
+          std::array<kernels::PatchBlock, raster::kChannels> blocks;
+          const std::size_t used = to_patches(canvas, k, patches.data(), blocks.data());
+          ASSERT_LE(used, raster::kFloats);
+          for (int ch = 0; ch < raster::kChannels; ++ch) {
+            const kernels::PatchBlock& pb = blocks[static_cast<std::size_t>(ch)];
+            const float* q = patches.data() + pb.offset;
+            for (int i = pb.i0; i < pb.i1; ++i)
+              for (int j = pb.j0; j < pb.j1; ++j)
+                for (int t = 0; t < k * k; ++t, ++q) {
+                  ASSERT_LT(static_cast<std::size_t>(q - patches.data()), used);
+                  back[static_cast<std::size_t>(ch) * raster::kPixels + static_cast<std::size_t>(i * k + t / k) * raster::kSize +
+                       static_cast<std::size_t>(j * k + t % k)] = *q;
+                }
+          }
+          ASSERT_EQ(0, std::memcmp(back.data(), canvas.data.data(), raster::kFloats * sizeof(float)))
+              << raster_backend_name(backend) << " slot " << s << ", " << k << " x " << k << " patches";
+        }
         ++checked;
       }
     EXPECT_GT(checked, 8);

@@ -184,6 +184,13 @@ void rasterize(const ModelInput& in, int slot, RasterBackend backend, SceneConte
 // by side, the layout libtorch's oneDNN convolutions train fastest on), by the
 // interleave kernel: the canvas holds the whole raster, zeros included.
 void to_channels_last(const RasterCanvas& canvas, float* out);
+// The canvas's raster as a patchify convolution's sparse input (k x k
+// patches, kernels::PatchBlock): each channel's touched rectangle widened to
+// whole patches (the canvas is zero outside it, so the patches are exact), its
+// patches into `out` (room for raster::kFloats: a channel's patches are at
+// most its plane) and blocks[0 .. kChannels) (offsets into `out`). Returns
+// the floats written. MotionCNN training's stem reads only these (kernels::patch_conv).
+std::size_t to_patches(const RasterCanvas& canvas, int k, float* out, kernels::PatchBlock* blocks);
 // `r` grown to cover `add` (empty rectangles add nothing).
 void grow(kernels::PixelRect& r, const kernels::PixelRect& add);
 

@@ -14,6 +14,40 @@ void to_channels_last(const RasterCanvas& canvas, float* out) {
   kernels::kernels().interleave(canvas.data.data(), raster::kPixels, raster::kChannels, raster::kPixels, out);
 }
 
+std::size_t to_patches(const RasterCanvas& canvas, int k, float* out, kernels::PatchBlock* blocks) {
+  if (k <= 0 || raster::kSize % k != 0) throw Error("internal: to_patches with a patch side that does not divide the raster");
+  const auto K = static_cast<std::size_t>(k);
+  // One patch row's k floats; MotionCNN's k = 4 as a fixed-size copy.
+  const auto copy_row = [K](float* dst, const float* src) {
+    if (K == 4)
+      std::memcpy(dst, src, 4 * sizeof(float));
+    else
+      std::memcpy(dst, src, K * sizeof(float));
+  };
+  std::size_t used = 0;
+  for (int ch = 0; ch < raster::kChannels; ++ch) {
+    const kernels::PixelRect& r = canvas.touched[static_cast<std::size_t>(ch)];
+    kernels::PatchBlock& b = blocks[ch];
+    b = kernels::PatchBlock{};
+    b.offset = used;
+    if (r.empty() || canvas.data.size() != raster::kFloats) continue;
+    b.i0 = r.r0 / k;
+    b.i1 = (r.r1 + k - 1) / k;
+    b.j0 = r.c0 / k;
+    b.j1 = (r.c1 + k - 1) / k;
+    const auto cols = static_cast<std::size_t>(b.j1 - b.j0);
+    const float* plane = canvas.data.data() + static_cast<std::size_t>(ch) * raster::kPixels;
+    float* dst = out + used;
+    for (int i = b.i0; i < b.i1; ++i, dst += cols * K * K)
+      for (std::size_t ky = 0; ky < K; ++ky) {
+        const float* row = plane + (static_cast<std::size_t>(i) * K + ky) * raster::kSize + static_cast<std::size_t>(b.j0) * K;
+        for (std::size_t j = 0; j < cols; ++j) copy_row(dst + j * K * K + ky * K, row + j * K);
+      }
+    used += static_cast<std::size_t>(b.i1 - b.i0) * cols * K * K;
+  }
+  return used;
+}
+
 void grow(kernels::PixelRect& r, const kernels::PixelRect& add) {
   if (add.empty()) return;
   if (r.empty()) {

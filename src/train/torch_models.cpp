@@ -1,5 +1,6 @@
 #include "src/train/torch_models.h"
 
+#include <ATen/Parallel.h>
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
@@ -385,9 +386,97 @@ torch::Tensor MotionCnnNetImpl::images(const ModelInput& in, bool channels_last)
   return out;
 }
 
+// Each target's patches at its own raster::kFloats of one tensor, as
+// images() lays out its rasters (a raster's patches are at most that): built
+// in place, in parallel, with no copy after. Only what each raster drew is
+// written and read (patch_conv).
+std::pair<torch::Tensor, torch::Tensor> MotionCnnNetImpl::patches(const ModelInput& in) const {
+  const int n = in.batch->size();
+  constexpr int C = raster::kChannels;
+  auto blocks = torch::empty({n, C, 3}, torch::kInt64);
+  auto out = torch::empty({static_cast<int64_t>(n) * static_cast<int64_t>(raster::kFloats)});
+  auto* b = reinterpret_cast<kernels::PatchBlock*>(blocks.data_ptr<int64_t>());
+  float* patches = out.data_ptr<float>();
+  auto build = [&](int begin, int end) {
+    thread_local RasterCanvas canvas;  // as images()'
+    thread_local SceneContext ctx;
+    for (int s = begin; s < end; ++s) {
+      kernels::PatchBlock* bs = b + static_cast<std::size_t>(s) * C;
+      const std::size_t base = static_cast<std::size_t>(s) * raster::kFloats;
+      if (!in.observed(s)) {
+        std::fill(bs, bs + C, kernels::PatchBlock{0, 0, 0, 0, base});
+        continue;
+      }
+      rasterize(in, s, config.raster, ctx, canvas);
+      to_patches(canvas, config.stem_kernel, patches + base, bs);
+      for (int c = 0; c < C; ++c) bs[c].offset += base;
+    }
+  };
+  if (in.roads)  // as images()
+    tbb::parallel_for(tbb::blocked_range<int>(0, n), [&](const tbb::blocked_range<int>& range) { build(range.begin(), range.end()); });
+  else
+    build(0, n);
+  return {out, blocks};
+}
+
+namespace {
+
+// The stem on a minibatch's patches (kernels::patch_conv): only the rasters'
+// touched rectangles are read, forward and in the weight's gradient; the
+// raster needs no gradient. Each raster's output and each channel's weight
+// gradient is one kernel call, so the bytes do not depend on the threads.
+struct PatchStemFn : torch::autograd::Function<PatchStemFn> {
+  static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& weight, const torch::Tensor& patches,
+                               const torch::Tensor& blocks) {
+    const int64_t B = blocks.size(0), O = weight.size(0), C = weight.size(1), k = weight.size(2), G = raster::kSize / k;
+    if (blocks.size(1) != C) throw Error("internal: the stem's patches have " + std::to_string(blocks.size(1)) + " channels, its weight " + std::to_string(C));
+    const torch::Tensor w = weight.detach().permute({1, 2, 3, 0}).contiguous();  // [C][k][k][O]
+    auto out = torch::empty({B, G, G, O});
+    const float *p = patches.data_ptr<float>(), *wp = w.data_ptr<float>();
+    const auto* bl = reinterpret_cast<const kernels::PatchBlock*>(blocks.data_ptr<int64_t>());
+    float* o = out.data_ptr<float>();
+    const auto& kern = kernels::kernels();
+    at::parallel_for(0, B, 1, [&](int64_t b0, int64_t b1) {
+      for (int64_t r = b0; r < b1; ++r)
+        kern.patch_conv(p, bl + r * C, static_cast<int>(C), static_cast<int>(k * k), wp, static_cast<int>(O), static_cast<int>(G),
+                        o + r * G * G * O);
+    });
+    ctx->save_for_backward({patches, blocks});
+    ctx->saved_data["shape"] = weight.sizes().vec();
+    return out.permute({0, 3, 1, 2});  // [B, O, G, G], channels-last memory
+  }
+  static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx, torch::autograd::variable_list grad) {
+    const auto s = ctx->get_saved_variables();
+    const torch::Tensor &patches = s[0], &blocks = s[1];
+    const auto shape = ctx->saved_data["shape"].toIntVector();
+    const int64_t O = shape[0], C = shape[1], k = shape[2], B = blocks.size(0), G = raster::kSize / k;
+    const torch::Tensor dout = grad[0].permute({0, 2, 3, 1}).contiguous();  // [B][G][G][O]
+    auto dw = torch::empty({C, k, k, O});
+    const float *p = patches.data_ptr<float>(), *d = dout.data_ptr<float>();
+    const auto* bl = reinterpret_cast<const kernels::PatchBlock*>(blocks.data_ptr<int64_t>());
+    float* dwp = dw.data_ptr<float>();
+    const auto& kern = kernels::kernels();
+    at::parallel_for(0, C, 1, [&](int64_t c0, int64_t c1) {
+      kern.patch_conv_weight_grad(p, bl, static_cast<int>(B), static_cast<int>(C), static_cast<int>(c0), static_cast<int>(c1),
+                                  static_cast<int>(k * k), d, static_cast<int>(O), static_cast<int>(G), dwp);
+    });
+    return {dw.permute({3, 0, 1, 2}).contiguous(torch::MemoryFormat::ChannelsLast), torch::Tensor(), torch::Tensor()};
+  }
+};
+
+}  // namespace
+
 std::pair<torch::Tensor, torch::Tensor> MotionCnnNetImpl::forward(const torch::Tensor& images) {
-  const int64_t B = images.size(0);
-  auto x = torch::relu(stem_bn(stem_conv(images)));
+  return trunk(stem_conv(images));
+}
+
+std::pair<torch::Tensor, torch::Tensor> MotionCnnNetImpl::forward_patches(const torch::Tensor& patches, const torch::Tensor& blocks) {
+  return trunk(PatchStemFn::apply(stem_conv->weight, patches, blocks));
+}
+
+std::pair<torch::Tensor, torch::Tensor> MotionCnnNetImpl::trunk(const torch::Tensor& stem) {
+  const int64_t B = stem.size(0);
+  auto x = torch::relu(stem_bn(stem));
   for (auto& b : blocks) x = b->forward(x);
   x = x.mean({2, 3});
   const auto out = head->forward(x);

@@ -57,9 +57,19 @@ struct MotionCnnNetImpl : torch::nn::Module {
   explicit MotionCnnNetImpl(const MotionCnnConfig& c);
   // Rasters [B, 25, 224, 224] -> (positions [B, modes, 80, 2] in metres, logits
   // [B, modes]). The convolutions' weights are kept channels-last, as images()
-  // lays out the rasters, so libtorch runs them on oneDNN (at 2 threads a
-  // training step of 32 rasters takes about half the time of NCHW's).
+  // lays out the rasters, so libtorch runs them on oneDNN (faster than NCHW:
+  // `BM_TrainEpoch/motioncnn` compares the two, docs/benchmarks.md).
   std::pair<torch::Tensor, torch::Tensor> forward(const torch::Tensor& images);
+  // The same network with the stem on the rasters' patches (patches()): it
+  // reads only each channel's touched rectangle (kernels::patch_conv, with
+  // its weight gradient), where forward() convolves all 25 x 224 x 224
+  // floats. The same numbers to rounding; what training runs on the CPU.
+  std::pair<torch::Tensor, torch::Tensor> forward_patches(const torch::Tensor& patches, const torch::Tensor& blocks);
+  // The stem's sparse input of a minibatch, ready for forward_patches():
+  // each target's raster through to_patches (an unobserved target's has no
+  // patches), all patches in one tensor [n] and the blocks [B, 25, 3]
+  // (kernels::PatchBlock, offsets into it).
+  std::pair<torch::Tensor, torch::Tensor> patches(const ModelInput& in) const;
   // Rasters of a minibatch, ready for forward(): [B, 25, 224, 224] in
   // channels-last memory (each pixel's 25 channels side by side), or (false)
   // in NCHW, the canvas's own planar layout (the training benchmark's reference).
@@ -68,6 +78,8 @@ struct MotionCnnNetImpl : torch::nn::Module {
   // them), or (false) to NCHW: libtorch's default layout, the training
   // benchmark's reference.
   void channels_last(bool on = true);
+  // Everything after the stem's convolution.
+  std::pair<torch::Tensor, torch::Tensor> trunk(const torch::Tensor& stem);
   MotionCnnConfig config;
   torch::nn::Conv2d stem_conv{nullptr};
   torch::nn::BatchNorm2d stem_bn{nullptr};

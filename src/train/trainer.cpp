@@ -146,18 +146,26 @@ class LstmTask final : public Task {
   bool stepped_;
 };
 
+// On the CPU the tuned path's stem reads the rasters' patches
+// (forward_patches: only what each raster drew); on a CUDA device, and in the
+// reference (NCHW, libtorch's whole-raster stem), the images.
 class MotionCnnTask final : public Task {
  public:
-  MotionCnnTask(const nlohmann::json& arch, bool nchw) : c_(MotionCnnConfig::from_json(arch)), net_(c_), nchw_(nchw) {
+  MotionCnnTask(const nlohmann::json& arch, bool nchw, bool cpu)
+      : c_(MotionCnnConfig::from_json(arch)), net_(c_), nchw_(nchw), patches_(cpu && !nchw) {
     if (nchw_) net_->channels_last(false);
   }
   torch::nn::Module& module() override { return *net_; }
   std::vector<torch::Tensor> inputs(const ModelInput& in) const override {
+    if (patches_) {
+      auto [patches, blocks] = net_->patches(in);
+      return {patches, blocks};
+    }
     return {net_->images(in, !nchw_)};
   }
   bool data_parallel() const override { return false; }
   std::pair<torch::Tensor, torch::Tensor> forward(const std::vector<torch::Tensor>& x, torch::Device d) override {
-    return net_->forward(x[0].to(d));
+    return patches_ ? net_->forward_patches(x[0], x[1]) : net_->forward(x[0].to(d));
   }
   // MotionCNN's multimodal negative log-likelihood with unit variance.
   torch::Tensor loss_sum(const std::vector<torch::Tensor>& x, const torch::Tensor& future, const torch::Tensor& valid,
@@ -176,7 +184,7 @@ class MotionCnnTask final : public Task {
  private:
   MotionCnnConfig c_;
   torchm::MotionCnnNet net_;
-  bool nchw_;
+  bool nchw_, patches_;
 };
 
 class MultipathTask final : public Task {
@@ -219,9 +227,9 @@ class MultipathTask final : public Task {
   torchm::MultipathNet net_;
 };
 
-std::unique_ptr<Task> make_task(const std::string& model, const nlohmann::json& arch, bool libtorch_defaults) {
+std::unique_ptr<Task> make_task(const std::string& model, const nlohmann::json& arch, bool libtorch_defaults, torch::Device device) {
   if (model == "lstm") return std::make_unique<LstmTask>(arch, libtorch_defaults);
-  if (model == "motioncnn") return std::make_unique<MotionCnnTask>(arch, libtorch_defaults);
+  if (model == "motioncnn") return std::make_unique<MotionCnnTask>(arch, libtorch_defaults, device.is_cpu());
   if (model == "multipath" || model == "multipath_ens") return std::make_unique<MultipathTask>(arch, libtorch_defaults);
   throw Error("--model: training '" + model + "' is not supported (lstm, motioncnn, multipath, multipath_ens)");
 }
@@ -460,6 +468,7 @@ double backward_step(Task& task, const std::vector<torch::Tensor>& params, const
   const auto future = mb.future.to(device), valid = mb.valid.to(device);
   const auto steps = valid.sum().clamp_min(1.0);
   return torchm::sliced_backward(params, future.size(0), parts, [&](int64_t b0, int64_t len) {
+    if (parts == 1) return task.loss_sum(mb.x, future, valid, device) / steps;  // whole: inputs need not be per target (MotionCNN's patches)
     std::vector<torch::Tensor> x;
     for (const auto& t : mb.x) x.push_back(t.narrow(0, b0, len));
     return task.loss_sum(x, future.narrow(0, b0, len), valid.narrow(0, b0, len), device) / steps;
@@ -520,10 +529,10 @@ TrainResult torch_train_model(const TrainConfig& cfg) {
   if (arch.value("type", "") != model_type)
     throw Error("--architecture: '" + arch_name + "' is a " + arch.value("type", "?") + ", not a " + cfg.model);
   torch::manual_seed(cfg.seed);  // before the model's random initialisation
-  const auto task = make_task(cfg.model, arch, cfg.libtorch_defaults);
+  const torch::Device device = resolve_device(cfg.device);
+  const auto task = make_task(cfg.model, arch, cfg.libtorch_defaults, device);
   const Schedule schedule = resolve_schedule(cfg, arch, arch_name);
   if (cfg.augment_ratio < 0 || cfg.augment_ratio > 1) throw Error("--augment-ratio: must be in [0, 1]");
-  const torch::Device device = resolve_device(cfg.device);
   // The cores: libtorch's intra-op threads, or slices of each step (data-parallel).
   const int cores = cfg.threads > 0 ? cfg.threads : all_cores();
   const int parts = task->data_parallel() && !cfg.libtorch_defaults ? cores : 1;
