@@ -389,7 +389,10 @@ torch::Tensor MotionCnnNetImpl::images(const ModelInput& in, bool channels_last)
 // Each target's patches at its own raster::kFloats of one tensor, as
 // images() lays out its rasters (a raster's patches are at most that): built
 // in place, in parallel, with no copy after. Only what each raster drew is
-// written and read (patch_conv).
+// written and read (patch_conv). The parallel loop runs on libtorch's OpenMP
+// threads, which train the step before and after it: on TBB's, the OpenMP
+// threads still spinning from the last convolution and TBB's yielding
+// workers shared the two cores with the rasters (an epoch 7% slower).
 std::pair<torch::Tensor, torch::Tensor> MotionCnnNetImpl::patches(const ModelInput& in) const {
   const int n = in.batch->size();
   constexpr int C = raster::kChannels;
@@ -412,8 +415,8 @@ std::pair<torch::Tensor, torch::Tensor> MotionCnnNetImpl::patches(const ModelInp
       for (int c = 0; c < C; ++c) bs[c].offset += base;
     }
   };
-  if (in.roads)  // as images()
-    tbb::parallel_for(tbb::blocked_range<int>(0, n), [&](const tbb::blocked_range<int>& range) { build(range.begin(), range.end()); });
+  if (in.roads)  // as images(), but on libtorch's own threads
+    at::parallel_for(0, n, 1, [&](int64_t begin, int64_t end) { build(static_cast<int>(begin), static_cast<int>(end)); });
   else
     build(0, n);
   return {out, blocks};
