@@ -168,6 +168,20 @@ TEST_F(Learned, MotionCnnImagesBuiltInParallelAreEachTargetsRaster) {
   }
 }
 
+// The gradients of `leaves` (cleared first) from backpropagating loss(y),
+// where y = f() is kept for the caller: how the tests below compare a
+// hand-written backward with libtorch's.
+std::vector<torch::Tensor> gradients_of(const std::vector<torch::Tensor>& leaves, const std::function<torch::Tensor()>& f,
+                                        const std::function<torch::Tensor(const torch::Tensor&)>& loss, torch::Tensor& y) {
+  for (auto p : leaves) p.mutable_grad() = torch::Tensor();
+  y = f();
+  loss(y).backward();
+  std::vector<torch::Tensor> g;
+  for (const auto& p : leaves) g.push_back(p.grad().clone());
+  return g;
+}
+torch::Tensor sum_of_squares(const torch::Tensor& y) { return y.pow(2).sum(); }
+
 // Training's MotionCNN stem reads the rasters' patches (forward_patches):
 // the same network as libtorch's convolution of the whole images, forward and
 // in every parameter's gradient, to float rounding; its own bytes do not
@@ -186,35 +200,34 @@ TEST_F(Learned, MotionCnnStemOnPatchesIsLibtorchsConvolutionForwardAndBackward) 
   const auto [patches, blocks] = net->patches(in);
   ASSERT_EQ(blocks.size(0), batch.size());
   const auto params = net->parameters();
-  // Positions and logits, and every parameter's gradient of a loss on both.
-  auto run = [&](bool on_patches) {
-    for (auto& p : params) p.mutable_grad() = torch::Tensor();
+  // Positions and logits side by side, and every parameter's gradient of their sum of squares.
+  const auto outputs = [&](bool on_patches) {
     const auto [pos, logits] = on_patches ? net->forward_patches(patches, blocks) : net->forward(images);
-    (pos.pow(2).sum() + logits.pow(2).sum()).backward();
-    std::vector<torch::Tensor> out{pos.detach().clone(), logits.detach().clone()};
-    for (const auto& p : params) out.push_back(p.grad().clone());
-    return out;
+    return torch::cat({pos.flatten(), logits.flatten()});
   };
   const int threads = at::get_num_threads();
-  const auto dense = run(false), sparse = run(true);
+  torch::Tensor dense_y, sparse_y, one_thread_y;
+  const auto dense = gradients_of(params, [&] { return outputs(false); }, sum_of_squares, dense_y);
+  const auto sparse = gradients_of(params, [&] { return outputs(true); }, sum_of_squares, sparse_y);
   at::set_num_threads(1);
-  const auto one_thread = run(true);
+  const auto one_thread = gradients_of(params, [&] { return outputs(true); }, sum_of_squares, one_thread_y);
   at::set_num_threads(threads);
+  const auto close = [](const torch::Tensor& got, const torch::Tensor& want) {
+    return (got - want).abs().max().item<double>() <= 1e-4 * want.abs().max().item<double>() + 1e-6;
+  };
+  EXPECT_TRUE(close(sparse_y, dense_y));
+  EXPECT_TRUE(torch::equal(sparse_y, one_thread_y)) << "the outputs differ between 1 and " << threads << " threads";
   ASSERT_EQ(dense.size(), sparse.size());
   for (std::size_t i = 0; i < dense.size(); ++i) {
-    const double scale = dense[i].abs().max().item<double>();
-    EXPECT_LE((dense[i] - sparse[i]).abs().max().item<double>(), 1e-4 * scale + 1e-6) << "output or gradient " << i;
-    EXPECT_TRUE(torch::equal(sparse[i], one_thread[i])) << "output or gradient " << i << " differs between 1 and " << threads << " threads";
+    EXPECT_TRUE(close(sparse[i], dense[i])) << "parameter " << i;
+    EXPECT_TRUE(torch::equal(sparse[i], one_thread[i])) << "parameter " << i << "'s gradient differs between 1 and " << threads << " threads";
   }
-  // The stem's weight gradient is the one the patches carry: nonzero, and in the parameter's layout.
-  const auto stem_grad = sparse[2];
-  EXPECT_GT(stem_grad.abs().max().item<double>(), 0.0);
-  EXPECT_EQ(stem_grad.sizes(), net->stem_conv->weight.sizes());
+  // The stem's weight (the first parameter) has the gradient the patches carry: nonzero, in the parameter's shape.
+  EXPECT_GT(sparse[0].abs().max().item<double>(), 0.0);
+  EXPECT_EQ(sparse[0].sizes(), net->stem_conv->weight.sizes());
   // Without gradients (validation) the same outputs.
   torch::NoGradGuard guard;
-  const auto [pos, logits] = net->forward_patches(patches, blocks);
-  EXPECT_TRUE(torch::equal(pos, sparse[0]));
-  EXPECT_TRUE(torch::equal(logits, sparse[1]));
+  EXPECT_TRUE(torch::equal(outputs(true), sparse_y.detach()));
 }
 
 // A shipped-architecture LSTM at its random initialisation, with random inputs
@@ -242,17 +255,10 @@ TEST_F(Learned, LstmDecoderIsLibtorchsLstmSteppedForwardAndBackward) {
   auto& net = c.net;
   const auto &features = c.features, &start = c.start, &target = c.target;
   const std::vector<torch::Tensor> params = net->parameters();
-  const auto run = [&](const std::function<torch::Tensor()>& f, torch::Tensor& pos) {
-    for (auto& p : params) p.mutable_grad() = torch::Tensor();
-    pos = f();
-    (pos - target).pow(2).sum().backward();
-    std::vector<torch::Tensor> g;
-    for (const auto& p : params) g.push_back(p.grad().clone());
-    return g;
-  };
+  const auto loss = [&](const torch::Tensor& pos) { return (pos - target).pow(2).sum(); };
   torch::Tensor want_pos, got_pos;
-  const auto want = run([&] { return net->forward_stepped(features, start); }, want_pos),
-             got = run([&] { return net->forward(features, start); }, got_pos);
+  const auto want = gradients_of(params, [&] { return net->forward_stepped(features, start); }, loss, want_pos),
+             got = gradients_of(params, [&] { return net->forward(features, start); }, loss, got_pos);
   EXPECT_TRUE(close_to_largest(got_pos, want_pos));
   {  // without gradients (validation, --backend torch) one step's buffers serve: the same bytes
     torch::NoGradGuard guard;
@@ -283,17 +289,9 @@ TEST_F(Learned, MultipathMlpOnOnednnIsLibtorchsLinearForwardAndBackward) {
   const auto x = torch::randn({5, 6, 64}).requires_grad_(true);
   std::vector<torch::Tensor> leaves = mlp->parameters();
   leaves.push_back(x);
-  const auto run = [&](const std::function<torch::Tensor()>& f, torch::Tensor& y) {
-    for (auto& p : leaves) p.mutable_grad() = torch::Tensor();
-    y = f();
-    (y * y).sum().backward();
-    std::vector<torch::Tensor> g;
-    for (const auto& p : leaves) g.push_back(p.grad().clone());
-    return g;
-  };
   torch::Tensor got_y, want_y;
-  const auto got = run([&] { return mlp->forward(x); }, got_y);
-  const auto want = run([&] { return mlp->l2->forward(torch::relu(mlp->l1->forward(x))); }, want_y);
+  const auto got = gradients_of(leaves, [&] { return mlp->forward(x); }, sum_of_squares, got_y);
+  const auto want = gradients_of(leaves, [&] { return mlp->l2->forward(torch::relu(mlp->l1->forward(x))); }, sum_of_squares, want_y);
   ASSERT_EQ(got_y.sizes(), want_y.sizes());
   EXPECT_TRUE(close_to_largest(got_y, want_y));
   for (std::size_t i = 0; i < got.size(); ++i) EXPECT_TRUE(close_to_largest(got[i], want[i])) << "leaf " << i;
@@ -311,17 +309,9 @@ TEST_F(Learned, MultipathHistoryLstmOnTheEncoderIsLibtorchsForwardAndBackward) {
     const auto target = torch::randn({7, 11, 18});
     const auto x = target.narrow(2, 0, 13);
     const std::vector<torch::Tensor> params = lstm->parameters();
-    const auto run = [&](const std::function<torch::Tensor()>& f, torch::Tensor& h) {
-      for (auto p : params) p.mutable_grad() = torch::Tensor();
-      h = f();
-      (h * h).sum().backward();
-      std::vector<torch::Tensor> g;
-      for (const auto& p : params) g.push_back(p.grad().clone());
-      return g;
-    };
     torch::Tensor got_h, want_h;
-    const auto got = run([&] { return torchm::lstm_last_h(lstm, x); }, got_h);
-    const auto want = run([&] { return std::get<0>(std::get<1>(lstm->forward(x)))[layers - 1]; }, want_h);
+    const auto got = gradients_of(params, [&] { return torchm::lstm_last_h(lstm, x); }, sum_of_squares, got_h);
+    const auto want = gradients_of(params, [&] { return std::get<0>(std::get<1>(lstm->forward(x)))[layers - 1]; }, sum_of_squares, want_h);
     ASSERT_EQ(got_h.sizes(), want_h.sizes());
     EXPECT_TRUE(close_to_largest(got_h, want_h)) << layers << " layers";
     const auto names = lstm->named_parameters().keys();
