@@ -67,8 +67,9 @@ struct MotionCnnNetImpl : torch::nn::Module {
   std::pair<torch::Tensor, torch::Tensor> forward_patches(const torch::Tensor& patches, const torch::Tensor& blocks);
   // The stem's sparse input of a minibatch, ready for forward_patches():
   // each target's raster through to_patches (an unobserved target's has no
-  // patches), all patches in one tensor [n] and the blocks [B, 25, 3]
-  // (kernels::PatchBlock, offsets into it).
+  // patches) into its own raster::kFloats of one tensor [B * kFloats], of
+  // which only the patches are written, and the blocks [B, 25, 3]
+  // (kernels::PatchBlock, offsets into that tensor).
   std::pair<torch::Tensor, torch::Tensor> patches(const ModelInput& in) const;
   // Rasters of a minibatch, ready for forward(): [B, 25, 224, 224] in
   // channels-last memory (each pixel's 25 channels side by side), or (false)
