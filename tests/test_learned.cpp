@@ -182,6 +182,11 @@ std::vector<torch::Tensor> gradients_of(const std::vector<torch::Tensor>& leaves
 }
 torch::Tensor sum_of_squares(const torch::Tensor& y) { return y.pow(2).sum(); }
 
+// Equal up to float rounding of another summation order: relative to the largest entry.
+bool close_to_largest(const torch::Tensor& got, const torch::Tensor& want, double relative = 1e-5, double absolute = 1e-7) {
+  return (got - want).abs().max().item<double>() <= relative * want.abs().max().item<double>() + absolute;
+}
+
 // Training's MotionCNN stem reads the rasters' patches (forward_patches):
 // the same network as libtorch's convolution of the whole images, forward and
 // in every parameter's gradient, to float rounding; its own bytes do not
@@ -212,9 +217,9 @@ TEST_F(Learned, MotionCnnStemOnPatchesIsLibtorchsConvolutionForwardAndBackward) 
   at::set_num_threads(1);
   const auto one_thread = gradients_of(params, [&] { return outputs(true); }, sum_of_squares, one_thread_y);
   at::set_num_threads(threads);
-  const auto close = [](const torch::Tensor& got, const torch::Tensor& want) {
-    return (got - want).abs().max().item<double>() <= 1e-4 * want.abs().max().item<double>() + 1e-6;
-  };
+  // Ten times close_to_largest's default: the patch stem sums in another
+  // order, and the difference then passes through the whole network.
+  const auto close = [](const torch::Tensor& got, const torch::Tensor& want) { return close_to_largest(got, want, 1e-4, 1e-6); };
   EXPECT_TRUE(close(sparse_y, dense_y));
   EXPECT_TRUE(torch::equal(sparse_y, one_thread_y)) << "the outputs differ between 1 and " << threads << " threads";
   ASSERT_EQ(dense.size(), sparse.size());
@@ -241,11 +246,6 @@ struct RandomLstmCase {
   torchm::LstmNet net;
   torch::Tensor features, start, target;
 };
-
-// Equal up to float rounding of another summation order: relative to the largest entry.
-bool close_to_largest(const torch::Tensor& got, const torch::Tensor& want) {
-  return (got - want).abs().max().item<double>() <= 1e-5 * want.abs().max().item<double>() + 1e-7;
-}
 
 // The LSTM's decoder with its hand-written backward through time is libtorch's
 // own LSTM stepped 80 times, forward and backward (to float rounding); its

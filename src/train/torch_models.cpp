@@ -348,51 +348,74 @@ void MotionCnnNetImpl::channels_last(bool on) {
     if (p.dim() == 4) p.set_data(p.data().contiguous(on ? torch::MemoryFormat::ChannelsLast : torch::MemoryFormat::Contiguous));
 }
 
-// Each target's pixels are its own raster's, so they are the same bytes on any
+namespace {
+
+// Which threads rasterise a minibatch's targets: TBB's (images(), the NCHW
+// reference's and the torch backend's path) or libtorch's own OpenMP pool
+// (patches(), whose steps would otherwise share the two cores with TBB's).
+enum class RasterThreads { tbb, openmp };
+
+// Rasterises every observed target s of `in` on a thread-local canvas and
+// hands it to use(s, canvas); an unobserved one gets unobserved(s). Each
+// target's pixels are its own raster's, so they are the same bytes on any
 // thread. Where the scenes' road indices are shared (training owns a cache for
-// the run) they are built on the cores in parallel: training's main thread did
+// the run) the targets are spread over `threads`: training's main thread did
 // this alone while libtorch waited. Without one (the torch backend inside a
 // sweep, whose batches already run in parallel) each worker would rebuild a
 // scene's index in its own per-thread cache, so the rasters stay on this thread.
-torch::Tensor MotionCnnNetImpl::images(const ModelInput& in, bool channels_last) const {
+// Each thread's canvas serves every raster it draws, in every minibatch: a new
+// one per range cleared all 5 MB and, from a worker's malloc arena, faulted its
+// pages in again.
+template <class Use, class Unobserved>
+void for_each_raster(const ModelInput& in, RasterBackend backend, RasterThreads threads, const Use& use,
+                     const Unobserved& unobserved) {
   const int n = in.batch->size();
-  auto out = torch::empty({n, raster::kChannels, raster::kSize, raster::kSize},
-                          channels_last ? torch::MemoryFormat::ChannelsLast : torch::MemoryFormat::Contiguous);
-
-  float* pixels = out.data_ptr<float>();
   auto build = [&](int begin, int end) {
-    // Each thread's canvas serves every raster it draws, in every minibatch: a
-    // new one per range cleared all 5 MB and, from a worker's malloc arena,
-    // faulted its pages in again.
     thread_local RasterCanvas canvas;
     thread_local SceneContext ctx;
     for (int s = begin; s < end; ++s) {
-      float* image = pixels + static_cast<std::size_t>(s) * raster::kFloats;
       if (!in.observed(s)) {
-        std::fill(image, image + raster::kFloats, 0.f);
+        unobserved(s);
         continue;
       }
-      rasterize(in, s, config.raster, ctx, canvas);
-      if (channels_last)
-        to_channels_last(canvas, image);
-      else
-        std::memcpy(image, canvas.data.data(), raster::kFloats * sizeof(float));  // the canvas is planar
+      rasterize(in, s, backend, ctx, canvas);
+      use(s, static_cast<const RasterCanvas&>(canvas));
     }
   };
-  if (in.roads)
-    tbb::parallel_for(tbb::blocked_range<int>(0, n), [&](const tbb::blocked_range<int>& range) { build(range.begin(), range.end()); });
-  else
+  if (!in.roads)
     build(0, n);
+  else if (threads == RasterThreads::openmp)
+    at::parallel_for(0, n, 1, [&](int64_t begin, int64_t end) { build(static_cast<int>(begin), static_cast<int>(end)); });
+  else
+    tbb::parallel_for(tbb::blocked_range<int>(0, n), [&](const tbb::blocked_range<int>& range) { build(range.begin(), range.end()); });
+}
+
+}  // namespace
+
+torch::Tensor MotionCnnNetImpl::images(const ModelInput& in, bool channels_last) const {
+  auto out = torch::empty({in.batch->size(), raster::kChannels, raster::kSize, raster::kSize},
+                          channels_last ? torch::MemoryFormat::ChannelsLast : torch::MemoryFormat::Contiguous);
+  float* pixels = out.data_ptr<float>();
+  auto image = [&](int s) { return pixels + static_cast<std::size_t>(s) * raster::kFloats; };
+  for_each_raster(
+      in, config.raster, RasterThreads::tbb,
+      [&](int s, const RasterCanvas& canvas) {
+        if (channels_last)
+          to_channels_last(canvas, image(s));
+        else
+          std::memcpy(image(s), canvas.data.data(), raster::kFloats * sizeof(float));  // the canvas is planar
+      },
+      [&](int s) { std::fill(image(s), image(s) + raster::kFloats, 0.f); });
   return out;
 }
 
 // Each target's patches at its own raster::kFloats of one tensor, as
 // images() lays out its rasters (a raster's patches are at most that): built
 // in place, in parallel, with no copy after. Only what each raster drew is
-// written and read (patch_conv). The parallel loop runs on libtorch's OpenMP
-// threads, which train the step before and after it: on TBB's, the OpenMP
-// threads still spinning from the last convolution and TBB's yielding
-// workers shared the two cores with the rasters (an epoch 7% slower).
+// written and read (patch_conv). The loop runs on libtorch's OpenMP threads,
+// which train the step before and after it: on TBB's, the OpenMP threads still
+// spinning from the last convolution and TBB's yielding workers shared the two
+// cores with the rasters (an epoch 7% slower).
 std::pair<torch::Tensor, torch::Tensor> MotionCnnNetImpl::patches(const ModelInput& in) const {
   const int n = in.batch->size();
   constexpr int C = raster::kChannels;
@@ -400,25 +423,15 @@ std::pair<torch::Tensor, torch::Tensor> MotionCnnNetImpl::patches(const ModelInp
   auto out = torch::empty({static_cast<int64_t>(n) * static_cast<int64_t>(raster::kFloats)});
   auto* b = reinterpret_cast<kernels::PatchBlock*>(blocks.data_ptr<int64_t>());
   float* patches = out.data_ptr<float>();
-  auto build = [&](int begin, int end) {
-    thread_local RasterCanvas canvas;  // as images()'
-    thread_local SceneContext ctx;
-    for (int s = begin; s < end; ++s) {
-      kernels::PatchBlock* bs = b + static_cast<std::size_t>(s) * C;
-      const std::size_t base = static_cast<std::size_t>(s) * raster::kFloats;
-      if (!in.observed(s)) {
-        std::fill(bs, bs + C, kernels::PatchBlock{0, 0, 0, 0, base});
-        continue;
-      }
-      rasterize(in, s, config.raster, ctx, canvas);
-      to_patches(canvas, config.stem_kernel, patches + base, bs);
-      for (int c = 0; c < C; ++c) bs[c].offset += base;
-    }
-  };
-  if (in.roads)  // as images(), but on libtorch's own threads
-    at::parallel_for(0, n, 1, [&](int64_t begin, int64_t end) { build(static_cast<int>(begin), static_cast<int>(end)); });
-  else
-    build(0, n);
+  auto base = [](int s) { return static_cast<std::size_t>(s) * raster::kFloats; };
+  for_each_raster(
+      in, config.raster, RasterThreads::openmp,
+      [&](int s, const RasterCanvas& canvas) {
+        kernels::PatchBlock* bs = b + static_cast<std::size_t>(s) * C;
+        to_patches(canvas, config.stem_kernel, patches + base(s), bs);
+        for (int c = 0; c < C; ++c) bs[c].offset += base(s);
+      },
+      [&](int s) { std::fill(b + static_cast<std::size_t>(s) * C, b + static_cast<std::size_t>(s + 1) * C, kernels::PatchBlock{0, 0, 0, 0, base(s)}); });
   return {out, blocks};
 }
 
