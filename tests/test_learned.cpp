@@ -750,9 +750,10 @@ int median_runnable_threads(const std::vector<std::string>& args, int* exit_code
 // for the LSTM both must leave the cores to OpenBLAS's two threads. Before the
 // fix, libtorch's OpenMP threads spun beside them and three threads were
 // runnable most of the time on two cores (the epoch took 4x longer). Counted
-// in threads, never timed. The bound is the two cores reproduce was given:
-// comparing its median with train's as well failed at random on a 2-core
-// machine, where both runs are the same configuration and a median reads 1 or 2.
+// in threads, never timed. Beyond 2 cores train's default is more threads
+// than reproduce's 2, so reproduce's median must not exceed train's; on 2 cores
+// both runs are one configuration, each median reads 1 or 2 by chance, and
+// only the bound of the two cores applies.
 TEST_F(Learned, TheLstmStepOfReproduceKeepsAsFewThreadsRunnableAsTrain) {
   std::map<std::string, int> median;
   for (const std::string threads : {"2", "0"}) {
@@ -764,6 +765,7 @@ TEST_F(Learned, TheLstmStepOfReproduceKeepsAsFewThreadsRunnableAsTrain) {
     ASSERT_EQ(exit_code, 0) << "--threads " << threads;
   }
   std::printf("median runnable threads: %d at reproduce's --threads 2, %d at train's default\n", median["2"], median["0"]);
+  if (std::thread::hardware_concurrency() > 2) EXPECT_LE(median["2"], median["0"]);
   EXPECT_LE(median["2"], 2);
 }
 
