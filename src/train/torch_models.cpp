@@ -424,14 +424,14 @@ std::pair<torch::Tensor, torch::Tensor> MotionCnnNetImpl::patches(const ModelInp
   auto* b = reinterpret_cast<kernels::PatchBlock*>(blocks.data_ptr<int64_t>());
   float* patches = out.data_ptr<float>();
   auto base = [](int s) { return static_cast<std::size_t>(s) * raster::kFloats; };
+  auto blocks_of = [&](int s) { return b + static_cast<std::size_t>(s) * C; };
   for_each_raster(
       in, config.raster, RasterThreads::openmp,
       [&](int s, const RasterCanvas& canvas) {
-        kernels::PatchBlock* bs = b + static_cast<std::size_t>(s) * C;
-        to_patches(canvas, config.stem_kernel, patches + base(s), bs);
-        for (int c = 0; c < C; ++c) bs[c].offset += base(s);
+        to_patches(canvas, config.stem_kernel, patches + base(s), blocks_of(s));
+        for (int c = 0; c < C; ++c) blocks_of(s)[c].offset += base(s);
       },
-      [&](int s) { std::fill(b + static_cast<std::size_t>(s) * C, b + static_cast<std::size_t>(s + 1) * C, kernels::PatchBlock{0, 0, 0, 0, base(s)}); });
+      [&](int s) { std::fill(blocks_of(s), blocks_of(s) + C, kernels::PatchBlock{0, 0, 0, 0, base(s)}); });
   return {out, blocks};
 }
 
