@@ -613,6 +613,15 @@ TEST_F(Learned, TrainingReducesTheLossAndWritesSelfDescribingWeights) {
   EXPECT_TRUE(again.resumed);
   EXPECT_TRUE(losses.empty());
   EXPECT_EQ(again.best_epoch, r.best_epoch);
+  // With the weights gone the checkpoint cannot give them back (it holds the
+  // last epoch, not the best): the run starts over and writes the same bytes.
+  const std::string first = testing::read_file(cfg.out);
+  std::filesystem::remove(cfg.out);
+  const auto over = train_model(cfg);
+  EXPECT_FALSE(over.resumed);
+  EXPECT_EQ(losses.size(), 3u);
+  ASSERT_TRUE(std::filesystem::exists(cfg.out));
+  EXPECT_EQ(testing::read_file(cfg.out), first);
 }
 
 TEST_F(Learned, TrainingIsDeterministicForASeed) {

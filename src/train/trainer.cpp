@@ -379,6 +379,10 @@ struct Checkpoint {
 
   bool load(Task& task, torch::optim::Adam& opt, int& next_epoch, double& best, int& best_epoch) const {
     if (!std::filesystem::exists(file(CheckpointFiles::kState))) return false;
+    // The best weights are only in FILE (the checkpoint holds the last
+    // epoch's): without it, resuming would report weights it never writes
+    // again (a finished run resumed with nothing to do), so the run starts over.
+    if (!std::filesystem::exists(weights)) return false;
     std::ifstream f(file(CheckpointFiles::kState));
     const auto state = nlohmann::json::parse(f, nullptr, false);
     if (state.is_discarded() || state.value("identity", "") != identity) return false;
