@@ -156,6 +156,14 @@ struct PatchBlock {
 };
 static_assert(sizeof(PatchBlock) == 3 * sizeof(int64_t), "a PatchBlock is three int64s (the tensor training keeps them in)");
 
+// The rows and columns draw_box touches: [c0, c1) x [r0, r1), clipped to the channel.
+// Empty (c0 >= c1 or r0 >= r1) for a box off the channel or with a non-finite value.
+struct PixelRect {
+  int c0 = 0, c1 = 0, r0 = 0, r1 = 0;
+  bool empty() const { return c0 >= c1 || r0 >= r1; }
+};
+PixelRect box_pixel_rect(const BoxPx& box, int size);
+
 struct KernelTable {
   Isa isa;
   // Points into / out of an agent frame; vectors (velocities) are only rotated.
@@ -174,14 +182,17 @@ struct KernelTable {
   void (*dropout)(uint8_t* mask, std::size_t n, RngKey key, uint32_t counter0, float p);
   // Scan-converts `box` into a size x size row-major channel: every pixel within
   // one pixel of the box becomes max(old, edge_coverage(signed distance)).
-  void (*draw_box)(float* channel, int size, const BoxPx& box);
+  // Returns the pixels it visited, box_pixel_rect(box, size).
+  PixelRect (*draw_box)(float* channel, int size, const BoxPx& box);
   // Max-combines into a kTile x kTile row-major tile the coverage of the line
   // (x0, y0)-(x1, y1) (tile pixel coordinates: pixel centres at integers) of
   // half width `half_width` px: edge_coverage(distance - half_width), rows
   // [row0, row1) only.
   void (*tile_segment)(float* tile, int row0, int row1, float x0, float y0, float x1, float y1, float half_width);
-  // Composites a feature over tile rows [row0, row1): rgb[c][i] += (colour[c] - rgb[c][i]) * cov[i], c < 3.
-  void (*tile_composite)(float* rgb, const float* cov, const float* colour, int row0, int row1);
+  // Composites a feature over tile rows [row0, row1) of a tile inside three
+  // planes, plane c at rgb + c * plane, rows `stride` floats apart:
+  // p[r][x] += (colour[c] - p[r][x]) * cov[r * kTile + x], x < kTile, c < 3.
+  void (*tile_composite)(float* rgb, std::size_t plane, std::size_t stride, const float* cov, const float* colour, int row0, int row1);
   // c[i][j] = sum_t a[i][t] * w[j][t], i < a.m, j < w.n: u8 activations
   // (values <= kMaxActivation) times prepacked s8 weights, exact int32, then
   // the fused epilogue `out`. AVX-512 VNNI: vpdpbusd; AVX2 / AVX-512BW:
@@ -195,6 +206,13 @@ struct KernelTable {
   // remainder r = fma(-scale, hi - zero, x) as lo = clamp(nearbyint(r * 127 /
   // scale) + 64, 0, 127): x ~ scale (hi - zero) + scale / 127 (lo - 64). Exact.
   void (*quantize2_u8)(const float* x, uint8_t* hi, uint8_t* lo, std::size_t n, float scale, int32_t zero);
+  // Blocks of `rows` rows of `cols` elements, rows `stride` elements apart
+  // (a rectangle of a raster plane), in one call: a raster's ink is a few
+  // hundred rectangles of about 9 x 9 pixels, and a call per row cost more
+  // than the work. quantize_u8 of each row; each element set to 0; to v.
+  void (*quantize_u8_rows)(const float* x, uint8_t* q, std::size_t stride, int rows, int cols, float inv_scale, int32_t zero);
+  void (*zero_rows)(float* p, std::size_t stride, int rows, int cols);
+  void (*fill_rows_u8)(uint8_t* p, std::size_t stride, int rows, int cols, uint8_t v);
   // One LSTM step's cell for `count` samples: gates [count][4 * hidden]
   // pre-activations in PyTorch's order (i, f, g, o); c [count][hidden] is
   // updated to sigmoid(f) c + sigmoid(i) tanh(g) and h [count][hidden] set to
@@ -256,14 +274,6 @@ inline int32_t convert_i32(float v) {
 }
 
 inline constexpr int kTile = 16;  // tile_segment's tile side
-
-// The rows and columns draw_box touches: [c0, c1) x [r0, r1), clipped to the channel.
-// Empty (c0 >= c1 or r0 >= r1) for a box off the channel or with a non-finite value.
-struct PixelRect {
-  int c0 = 0, c1 = 0, r0 = 0, r1 = 0;
-  bool empty() const { return c0 >= c1 || r0 >= r1; }
-};
-PixelRect box_pixel_rect(const BoxPx& box, int size);
 
 // Runs `rounds` rounds of independent vpdpbusd chains and returns the MACs
 // done (the machine's int8 peak probe; AVX-512 VNNI only: check isa_supported).

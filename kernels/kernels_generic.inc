@@ -149,7 +149,7 @@ void dropout(uint8_t* mask, std::size_t n, RngKey key, uint32_t counter0, float 
   });
 }
 
-void draw_box(float* channel, int size, const BoxPx& b) {
+PixelRect draw_box(float* channel, int size, const BoxPx& b) {
   const PixelRect r = box_pixel_rect(b, size);
   const F ux = F::set1(b.ux), uy = F::set1(b.uy), hl = F::set1(b.half_length), hw = F::set1(b.half_width);
   const F zero = F::set1(0.f), half = F::set1(0.5f), one = F::set1(1.f);
@@ -167,6 +167,7 @@ void draw_box(float* channel, int size, const BoxPx& b) {
       store(max(load(line + c, lanes), cov), line + c, lanes);
     });
   }
+  return r;
 }
 
 void tile_segment(float* tile, int row0, int row1, float x0, float y0, float x1, float y1, float half_width) {
@@ -186,17 +187,17 @@ void tile_segment(float* tile, int row0, int row1, float x0, float y0, float x1,
   }
 }
 
-void tile_composite(float* rgb, const float* cov, const float* colour, int row0, int row1) {
-  constexpr std::size_t n = static_cast<std::size_t>(kTile) * kTile;
-  const std::size_t begin = static_cast<std::size_t>(row0) * kTile, count = static_cast<std::size_t>(row1 - row0) * kTile;
+void tile_composite(float* rgb, std::size_t plane, std::size_t stride, const float* cov, const float* colour, int row0, int row1) {
   for (int c = 0; c < 3; ++c) {
     const F col = F::set1(colour[c]);
-    float* p = rgb + c * n + begin;
-    const float* q = cov + begin;
-    for_lanes(count, [&](std::size_t i, int lanes) {
-      const F v = load(p + i, lanes);
-      store(fma(col - v, load(q + i, lanes), v), p + i, lanes);
-    });
+    for (int r = row0; r < row1; ++r) {
+      float* p = rgb + c * plane + static_cast<std::size_t>(r) * stride;
+      const float* q = cov + static_cast<std::size_t>(r) * kTile;
+      for_lanes(kTile, [&](std::size_t i, int lanes) {
+        const F v = load(p + i, lanes);
+        store(fma(col - v, load(q + i, lanes), v), p + i, lanes);
+      });
+    }
   }
 }
 
@@ -209,6 +210,21 @@ void quantize_u8(const float* x, uint8_t* q, std::size_t n, float inv_scale, int
     const I r = (v + z).clamp_signed(0, kMaxActivation);
     I::select_eq(v, nan, I::set1(0), r).store_u8(q + i, lanes);
   });
+}
+
+void quantize_u8_rows(const float* x, uint8_t* q, std::size_t stride, int rows, int cols, float inv_scale, int32_t zero) {
+  for (int r = 0; r < rows; ++r) quantize_u8(x + r * stride, q + r * stride, static_cast<std::size_t>(cols), inv_scale, zero);
+}
+
+void zero_rows(float* p, std::size_t stride, int rows, int cols) {
+  const F z = F::set1(0.f);
+  for (int r = 0; r < rows; ++r, p += stride) for_lanes(static_cast<std::size_t>(cols), [&](std::size_t i, int lanes) { store(z, p + i, lanes); });
+}
+
+void fill_rows_u8(uint8_t* p, std::size_t stride, int rows, int cols, uint8_t v) {
+  const I fill = I::set1(v);
+  for (int r = 0; r < rows; ++r, p += stride)
+    for_lanes(static_cast<std::size_t>(cols), [&](std::size_t i, int lanes) { fill.store_u8(p + i, lanes); });
 }
 
 void quantize2_u8(const float* x, uint8_t* hi, uint8_t* lo, std::size_t n, float scale, int32_t zero) {
@@ -479,5 +495,5 @@ void patch_conv_weight_grad(const float* patches, const PatchBlock* blocks, int 
 
 const KernelTable kTable = {THIS_ISA, to_frame,   from_frame,   rotate, cv_extrapolate,
                             distances, masked_sum, add_gaussian, dropout, draw_box, tile_segment, tile_composite,
-                            GEMM_U8S8, quantize_u8, quantize2_u8, lstm_cell, lstm_train_cell, lstm_train_cell_backward, softmax, mcg_combine, attention_head,
+                            GEMM_U8S8, quantize_u8, quantize2_u8, quantize_u8_rows, zero_rows, fill_rows_u8, lstm_cell, lstm_train_cell, lstm_train_cell_backward, softmax, mcg_combine, attention_head,
                             interleave, patch_conv, patch_conv_weight_grad};

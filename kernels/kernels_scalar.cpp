@@ -66,7 +66,7 @@ void dropout(uint8_t* mask, std::size_t n, RngKey key, uint32_t counter0, float 
     if (rng::uniform(key.lo, key.hi, counter0 + static_cast<uint32_t>(i)) < p) mask[i] = 0;
 }
 
-void draw_box(float* channel, int size, const BoxPx& b) {
+PixelRect draw_box(float* channel, int size, const BoxPx& b) {
   const PixelRect r = box_pixel_rect(b, size);
   for (int row = r.r0; row < r.r1; ++row)
     for (int col = r.c0; col < r.c1; ++col) {
@@ -77,6 +77,7 @@ void draw_box(float* channel, int size, const BoxPx& b) {
       float& px = channel[static_cast<std::size_t>(row) * size + col];
       px = std::max(px, edge_coverage(sd));
     }
+  return r;
 }
 
 void tile_segment(float* tile, int row0, int row1, float x0, float y0, float x1, float y1, float half_width) {
@@ -91,11 +92,13 @@ void tile_segment(float* tile, int row0, int row1, float x0, float y0, float x1,
     }
 }
 
-void tile_composite(float* rgb, const float* cov, const float* colour, int row0, int row1) {
-  constexpr std::size_t n = static_cast<std::size_t>(kTile) * kTile;
+void tile_composite(float* rgb, std::size_t plane, std::size_t stride, const float* cov, const float* colour, int row0, int row1) {
   for (int c = 0; c < 3; ++c)
-    for (std::size_t i = static_cast<std::size_t>(row0) * kTile; i < static_cast<std::size_t>(row1) * kTile; ++i)
-      rgb[c * n + i] += (colour[c] - rgb[c * n + i]) * cov[i];
+    for (int r = row0; r < row1; ++r)
+      for (int x = 0; x < kTile; ++x) {
+        float& p = rgb[c * plane + static_cast<std::size_t>(r) * stride + static_cast<std::size_t>(x)];
+        p += (colour[c] - p) * cov[r * kTile + x];
+      }
 }
 
 void quantize_u8(const float* x, uint8_t* q, std::size_t n, float inv_scale, int32_t zero) {
@@ -103,6 +106,18 @@ void quantize_u8(const float* x, uint8_t* q, std::size_t n, float inv_scale, int
     const int32_t v = convert_i32(x[i] * inv_scale);
     q[i] = static_cast<uint8_t>(v == INT32_MIN ? 0 : std::clamp(v + zero, 0, kMaxActivation));
   }
+}
+
+void quantize_u8_rows(const float* x, uint8_t* q, std::size_t stride, int rows, int cols, float inv_scale, int32_t zero) {
+  for (int r = 0; r < rows; ++r) quantize_u8(x + r * stride, q + r * stride, static_cast<std::size_t>(cols), inv_scale, zero);
+}
+
+void zero_rows(float* p, std::size_t stride, int rows, int cols) {
+  for (int r = 0; r < rows; ++r) std::fill_n(p + r * stride, cols, 0.f);
+}
+
+void fill_rows_u8(uint8_t* p, std::size_t stride, int rows, int cols, uint8_t v) {
+  for (int r = 0; r < rows; ++r) std::fill_n(p + r * stride, cols, v);
 }
 
 void quantize2_u8(const float* x, uint8_t* hi, uint8_t* lo, std::size_t n, float scale, int32_t zero) {
@@ -261,7 +276,7 @@ void patch_conv_weight_grad(const float* patches, const PatchBlock* blocks, int 
 
 const KernelTable kTable = {Isa::kScalar, to_frame,   from_frame,   rotate, cv_extrapolate,
                             distances,    masked_sum, add_gaussian, dropout, draw_box, tile_segment, tile_composite,
-                            gemm_u8s8_scalar, quantize_u8, quantize2_u8, lstm_cell, lstm_train_cell, lstm_train_cell_backward, softmax, mcg_combine, attention_head,
+                            gemm_u8s8_scalar, quantize_u8, quantize2_u8, quantize_u8_rows, zero_rows, fill_rows_u8, lstm_cell, lstm_train_cell, lstm_train_cell_backward, softmax, mcg_combine, attention_head,
                             interleave, patch_conv, patch_conv_weight_grad};
 
 }  // namespace trajrobust::kernels::scalar

@@ -161,8 +161,11 @@ TEST_P(KernelsVsScalar, BoxCoverageMatchesAndStaysInside) {
   boxes.push_back({1e30f, 10.f, 1.f, 0.f, 3.f, 1.f});
   std::vector<float> a(kSize * kSize, 0.f), b(kSize * kSize, 0.f);
   for (const BoxPx& box : boxes) {
-    ref().draw_box(a.data(), kSize, box);
-    simd().draw_box(b.data(), kSize, box);
+    const PixelRect ra = ref().draw_box(a.data(), kSize, box), rb = simd().draw_box(b.data(), kSize, box);
+    // Each reports the pixels it visited: box_pixel_rect, which bounds the canvas's touched rectangles.
+    const PixelRect want = box_pixel_rect(box, kSize);
+    for (const PixelRect& r : {ra, rb})
+      ASSERT_TRUE(r.c0 == want.c0 && r.c1 == want.c1 && r.r0 == want.r0 && r.r1 == want.r1) << box.cx << "," << box.cy;
   }
   for (std::size_t i = 0; i < a.size(); ++i) {
     ASSERT_NEAR(a[i], b[i], kCoverageTolerance) << i;
@@ -191,15 +194,20 @@ TEST_P(KernelsVsScalar, TileSegmentCoverageAndCompositeMatch) {
     simd().tile_segment(b.data(), r0, r1, x0, y0, x1, y1, 0.625f);
   }
   for (int i = 0; i < T * T; ++i) ASSERT_NEAR(a[i], b[i], kCoverageTolerance) << i;
-  std::vector<float> ra(3 * T * T, 0.2f), rb(3 * T * T, 0.2f);
+  // The tile at column 5, row 2 of three 40-wide planes of 20 rows (as a tile of the raster's road planes).
+  constexpr std::size_t kStride = 40, kPlane = kStride * 20, kAt = 2 * kStride + 5;
+  std::vector<float> ra(3 * kPlane, 0.2f), rb(3 * kPlane, 0.2f);
   const float colour[3] = {0.9f, 0.27f, 0.5f};
-  ref().tile_composite(ra.data(), a.data(), colour, 3, 11);
-  simd().tile_composite(rb.data(), a.data(), colour, 3, 11);
-  for (int i = 0; i < 3 * T * T; ++i) {
+  ref().tile_composite(ra.data() + kAt, kPlane, kStride, a.data(), colour, 3, 11);
+  simd().tile_composite(rb.data() + kAt, kPlane, kStride, a.data(), colour, 3, 11);
+  for (std::size_t i = 0; i < 3 * kPlane; ++i) {
     ASSERT_NEAR(ra[i], rb[i], kCoverageTolerance) << i;
-    const int row = (i % (T * T)) / T;
-    if (row < 3 || row >= 11) {
-      ASSERT_EQ(rb[i], 0.2f) << "rows outside the range are untouched";
+    const auto row = static_cast<int>((i % kPlane) / kStride) - 2, col = static_cast<int>(i % kStride) - 5;
+    if (row < 3 || row >= 11 || col < 0 || col >= T) {
+      ASSERT_EQ(rb[i], 0.2f) << "pixels outside the tile's rows [3, 11) are untouched: " << i;
+    } else {
+      const float c = colour[i / kPlane], v = a[static_cast<std::size_t>(row * T + col)];
+      ASSERT_NEAR(rb[i], 0.2f + (c - 0.2f) * v, 1e-6f) << i;
     }
   }
 }
@@ -540,6 +548,43 @@ TEST_P(KernelsVsScalar, QuantisersAreExact) {
     for (std::size_t i = 3; i < n; ++i) {
       const float back = s * (static_cast<float>(ah[i]) - 48.f) + s / 127.f * (static_cast<float>(al[i]) - 64.f);
       ASSERT_NEAR(back, x[i], 0.5f * s / 127.f * 1.01f) << x[i];
+    }
+  }
+}
+
+// The row-block kernels (a raster's ink rectangles): each row as quantize_u8,
+// zero or the fill value, every ISA the scalar twin's bytes, and nothing
+// outside the block (between rows, past the last column) written.
+TEST_P(KernelsVsScalar, RowBlocksQuantiseZeroAndFillOnlyTheirBlock) {
+  std::mt19937 rng(53);
+  std::uniform_real_distribution<float> u(-0.5f, 1.5f);
+  constexpr std::size_t kStride = 70, kRows = 12;
+  for (auto [rows, cols] : {std::pair{1, 1}, {3, 9}, {12, 16}, {5, 17}, {7, 33}, {2, 70}, {0, 5}, {4, 0}}) {
+    std::vector<float> x(kStride * kRows);
+    for (auto& v : x) v = u(rng);
+    x[kStride + 1] = NAN;
+    const std::size_t at = cols < 70 ? 1 : 0;
+    std::vector<uint8_t> qa(x.size(), 200), qb(x.size(), 200);
+    ref().quantize_u8_rows(x.data() + at, qa.data() + at, kStride, rows, cols, 127.f, 3);
+    simd().quantize_u8_rows(x.data() + at, qb.data() + at, kStride, rows, cols, 127.f, 3);
+    ASSERT_EQ(qa, qb) << rows << " x " << cols;
+    std::vector<float> za(x), zb(x);
+    ref().zero_rows(za.data() + at, kStride, rows, cols);
+    simd().zero_rows(zb.data() + at, kStride, rows, cols);
+    ASSERT_EQ(0, std::memcmp(za.data(), zb.data(), za.size() * sizeof(float))) << rows << " x " << cols;
+    std::vector<uint8_t> fa(x.size(), 9), fb(x.size(), 9);
+    ref().fill_rows_u8(fa.data() + at, kStride, rows, cols, 77);
+    simd().fill_rows_u8(fb.data() + at, kStride, rows, cols, 77);
+    ASSERT_EQ(fa, fb) << rows << " x " << cols;
+    for (std::size_t i = 0; i < x.size(); ++i) {
+      const std::size_t r = i / kStride, c = i % kStride;
+      const bool inside = i >= at && r < static_cast<std::size_t>(rows) && c >= at && c < at + static_cast<std::size_t>(cols);
+      uint8_t want = 200;
+      if (inside) ref().quantize_u8(&x[i], &want, 1, 127.f, 3);
+      ASSERT_EQ(qb[i], want) << i;
+      const float zero = 0.f;
+      ASSERT_EQ(0, std::memcmp(&zb[i], inside ? &zero : &x[i], sizeof(float))) << i;  // bits: x holds a NaN
+      ASSERT_EQ(fb[i], inside ? 77 : 9) << i;
     }
   }
 }

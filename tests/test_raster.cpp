@@ -202,7 +202,8 @@ TEST_F(Raster, SameBytesWhateverTheOrderAndThreads) {
 
 // A canvas reused from target to target (as MotionCNN keeps one per thread)
 // holds exactly the fresh raster, and nothing non-zero lies outside the
-// rectangles it reports: the int8 path quantises only those. Perturbations
+// rectangles its ink reports (nor outside their bounds): the int8 path
+// quantises only those rectangles, and its stem skips rows by the bounds. Perturbations
 // alternate so a road-less raster follows a full one and back.
 TEST_F(Raster, ACanvasReusedAcrossTargetsHoldsTheFreshRasterAndBoundsIt) {
   const auto bs = batches();
@@ -217,6 +218,7 @@ TEST_F(Raster, ACanvasReusedAcrossTargetsHoldsTheFreshRasterAndBoundsIt) {
   for (RasterBackend backend : {RasterBackend::kEmbree, RasterBackend::kOpenCv, RasterBackend::kEmbree}) {
     RasterCanvas canvas;
     int checked = 0, tight = 0;
+    std::size_t ink_total = 0, bound_total = 0;
     for (int s = 0; s < b.size(); ++s)
       for (std::size_t p = 0; p < inputs.size(); ++p) {
         const ModelInput& in = inputs[(p + static_cast<std::size_t>(s)) % inputs.size()];
@@ -225,18 +227,29 @@ TEST_F(Raster, ACanvasReusedAcrossTargetsHoldsTheFreshRasterAndBoundsIt) {
         rasterize(in, s, backend, ctx, canvas);
         ASSERT_EQ(0, std::memcmp(fresh.data(), canvas.data.data(), raster::kFloats * sizeof(float)))
             << raster_backend_name(backend) << " slot " << s;
-        for (int ch = 0; ch < raster::kChannels; ++ch) {
-          const kernels::PixelRect r = canvas.touched[static_cast<std::size_t>(ch)];
-          tight += (r.c1 - r.c0) * (r.r1 - r.r0) < raster::kSize * raster::kSize;
-          for (int row = 0; row < raster::kSize; ++row)
-            for (int col = 0; col < raster::kSize; ++col)
-              if (row < r.r0 || row >= r.r1 || col < r.c0 || col >= r.c1) {
-                ASSERT_EQ(canvas.data[static_cast<std::size_t>(ch) * raster::kPixels + static_cast<std::size_t>(row) * raster::kSize +
-                                      static_cast<std::size_t>(col)],
-                          0.f)
-                    << "channel " << ch << " pixel " << row << "," << col << " outside what was reported";
-              }
+        // The union of the ink's rectangles, each inside its channel's bounds.
+        std::vector<uint8_t> inked(raster::kFloats, 0);
+        for (const RasterInk::Rect& k : canvas.ink.rects) {
+          const kernels::PixelRect& b = canvas.ink.bounds[static_cast<std::size_t>(k.channel)];
+          ASSERT_TRUE(k.r.c0 >= b.c0 && k.r.c1 <= b.c1 && k.r.r0 >= b.r0 && k.r.r1 <= b.r1) << "channel " << k.channel;
+          for_each_row(k.r, k.channel, [&](std::size_t at, std::size_t n) { std::fill_n(inked.begin() + static_cast<std::ptrdiff_t>(at), n, 1); });
         }
+        std::size_t ink_pixels = 0, bound_pixels = 0;
+        for (int ch = 0; ch < raster::kChannels; ++ch) {
+          const kernels::PixelRect r = canvas.ink.bounds[static_cast<std::size_t>(ch)];
+          tight += (r.c1 - r.c0) * (r.r1 - r.r0) < raster::kSize * raster::kSize;
+          bound_pixels += static_cast<std::size_t>(std::max(0, r.c1 - r.c0) * std::max(0, r.r1 - r.r0));
+          for (int row = 0; row < raster::kSize; ++row)
+            for (int col = 0; col < raster::kSize; ++col) {
+              const std::size_t at = static_cast<std::size_t>(ch) * raster::kPixels + static_cast<std::size_t>(row) * raster::kSize +
+                                     static_cast<std::size_t>(col);
+              ink_pixels += inked[at];
+              if (!inked[at]) ASSERT_EQ(canvas.data[at], 0.f) << "channel " << ch << " pixel " << row << "," << col << " outside what was reported";
+            }
+        }
+        ASSERT_LE(ink_pixels, bound_pixels);
+        ink_total += ink_pixels;
+        bound_total += bound_pixels;
         // Its patches (MotionCNN training's stem input) put back in place are the raster.
         for (int k : {4, 7}) {
           std::vector<float> patches(raster::kFloats, NAN), back(raster::kFloats, 0.f);
@@ -261,8 +274,14 @@ TEST_F(Raster, ACanvasReusedAcrossTargetsHoldsTheFreshRasterAndBoundsIt) {
       }
     EXPECT_GT(checked, 8);
     // The embree backend reports tight rectangles; OpenCV's are whole channels.
-    if (backend == RasterBackend::kEmbree) EXPECT_GT(tight, checked * raster::kChannels / 2);
-    else EXPECT_EQ(tight, 0);
+    // and ink a good deal tighter than its bounds, the other agents' boxes being scattered.
+    if (backend == RasterBackend::kEmbree) {
+      EXPECT_GT(tight, checked * raster::kChannels / 2);
+      EXPECT_LT(ink_total * 2, bound_total);
+    } else {
+      EXPECT_EQ(tight, 0);
+      EXPECT_EQ(ink_total, bound_total);
+    }
   }
 }
 

@@ -49,6 +49,28 @@ inline bool usable_map_point(float x, float y) {
   return std::isfinite(x) && std::isfinite(y) && std::fabs(x) < kFarMetres && std::fabs(y) < kFarMetres;
 }
 
+// Where a raster drew into a canvas. bounds[c] is channel c's bounding
+// rectangle: the channel is zero outside it. `rects` are rectangles whose
+// union holds every pixel drawn (each also inside its channel's bounds):
+// much tighter where a channel's shapes are scattered, as the other agents'
+// boxes of one time step are across the whole raster (on the generated
+// scenes their bounds are about 7,500 pixels a channel, their boxes a few
+// dozen each). Clearing and quantising go by `rects`; the stem and the
+// training patches, which work by whole rows and patches, by `bounds`.
+struct RasterInk {
+  struct Rect {
+    int channel;
+    kernels::PixelRect r;
+  };
+  std::array<kernels::PixelRect, raster::kChannels> bounds{};
+  std::vector<Rect> rects;
+  void add(int channel, const kernels::PixelRect& r);  // empty rectangles add nothing
+  void clear() {
+    bounds.fill({});
+    rects.clear();
+  }
+};
+
 class RoadScene {
  public:
   RoadScene(const Shard& shard, uint32_t scene);
@@ -78,9 +100,9 @@ class RoadScene {
   // are binned into the 16 x 16 tiles they reach (a tile nothing reaches is
   // skipped) and kernels::tile_segment evaluates their coverage, 16 pixels
   // per vector.
-  // With `touched`, `out` must already be zero: only the tiles something
-  // reaches are written, and *touched becomes the rectangle they cover.
-  void draw(const kernels::Frame& frame, const uint8_t* keep, float* out, kernels::PixelRect* touched = nullptr) const;
+  // With `ink`, `out` must already be zero: only the tiles something reaches
+  // are written, and each row's runs of them join `ink` (channels 0-2).
+  void draw(const kernels::Frame& frame, const uint8_t* keep, float* out, RasterInk* ink = nullptr) const;
   // The same raster from orthographic rays (16-wide packets over 4 x 4 pixels,
   // empty packets skipped by a point query per tile) with an intersection
   // filter computing coverage per hit: `--raster embree-rays`, kept for the
@@ -154,18 +176,18 @@ bool map_keep_mask(const ModelInput& in, int slot, const RoadScene& road, std::v
 void rasterize(const ModelInput& in, int slot, RasterBackend backend, SceneContext& ctx, float* out);
 
 // The Embree path with a given road index (rasterize() takes it from the cache).
-// With `touched` (kChannels rectangles, as draw_boxes'), `out` must already be zero.
+// With `ink` (empty, as draw_boxes'), `out` must already be zero.
 void rasterize_embree(const ModelInput& in, int slot, const RoadScene& road, SceneContext& ctx, float* out, bool rays = false,
-                      kernels::PixelRect* touched = nullptr);
+                      RasterInk* ink = nullptr);
 
 // A raster kept from one target to the next, so that most of its 5 MB is
 // neither cleared nor read again: a raster covers a few boxes and the road's
-// tiles, and the rest is zero. `touched[c]` bounds what channel c's last
-// raster wrote (everything outside it is 0); the next rasterize() clears only
-// that. MotionCNN quantises only the touched rectangles (docs/architecture.md).
+// tiles, and the rest is zero. `ink` says where the last raster drew; the
+// next rasterize() clears only its rectangles, and MotionCNN quantises only
+// those (docs/architecture.md).
 struct RasterCanvas {
   AlignedVector<float> data;  // raster::kFloats once drawn into
-  std::array<kernels::PixelRect, raster::kChannels> touched{};
+  RasterInk ink;
 };
 // Calls f(offset, count) for each row of rectangle `r` of channel `channel`:
 // the element offset of its first pixel in the [channel][row][col] layout (a
@@ -176,6 +198,11 @@ void for_each_row(const kernels::PixelRect& r, int channel, F&& f) {
     f(static_cast<std::size_t>(channel) * raster::kPixels + static_cast<std::size_t>(row) * raster::kSize + static_cast<std::size_t>(r.c0),
       static_cast<std::size_t>(r.c1 - r.c0));
 }
+// The element offset of rectangle `r`'s first pixel in channel `channel` of
+// the [channel][row][col] layout; its rows are raster::kSize apart.
+inline std::size_t rect_offset(const kernels::PixelRect& r, int channel) {
+  return static_cast<std::size_t>(channel) * raster::kPixels + static_cast<std::size_t>(r.r0) * raster::kSize + static_cast<std::size_t>(r.c0);
+}
 // rasterize() into the canvas: the same floats in canvas.data. The embree
 // backend reports tight rectangles (embree-rays: its road channels whole);
 // the OpenCV ones mark every channel whole.
@@ -185,7 +212,7 @@ void rasterize(const ModelInput& in, int slot, RasterBackend backend, SceneConte
 // interleave kernel: the canvas holds the whole raster, zeros included.
 void to_channels_last(const RasterCanvas& canvas, float* out);
 // The canvas's raster as a patchify convolution's sparse input (k x k
-// patches, kernels::PatchBlock): each channel's touched rectangle widened to
+// patches, kernels::PatchBlock): each channel's bounding rectangle widened to
 // whole patches (the canvas is zero outside it, so the patches are exact), its
 // patches into `out` (room for raster::kFloats: a channel's patches are at
 // most its plane) and blocks[0 .. kChannels) (offsets into `out`). Returns
@@ -196,9 +223,8 @@ void grow(kernels::PixelRect& r, const kernels::PixelRect& add);
 
 // The two halves, for tests and benchmarks.
 // Boxes (channels 3-24) by the scan converter; ctx must hold the target's other agents.
-// With `touched` (kChannels rectangles), the box channels must already be zero
-// and each channel's rectangle grows by the boxes drawn into it.
-void draw_boxes(const ModelInput& in, int slot, const SceneContext& ctx, float* out, kernels::PixelRect* touched = nullptr);
+// With `ink`, the box channels must already be zero and each box drawn joins `ink`.
+void draw_boxes(const ModelInput& in, int slot, const SceneContext& ctx, float* out, RasterInk* ink = nullptr);
 // OpenCV reference; ctx must have been built for (in, slot) with the map and a
 // radius of at least raster::kContextRadius.
 void rasterize_opencv(const ModelInput& in, int slot, const SceneContext& ctx, float* out, bool anti_aliased);

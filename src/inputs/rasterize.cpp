@@ -26,7 +26,7 @@ std::size_t to_patches(const RasterCanvas& canvas, int k, float* out, kernels::P
   };
   std::size_t used = 0;
   for (int ch = 0; ch < raster::kChannels; ++ch) {
-    const kernels::PixelRect& r = canvas.touched[static_cast<std::size_t>(ch)];
+    const kernels::PixelRect& r = canvas.ink.bounds[static_cast<std::size_t>(ch)];
     kernels::PatchBlock& b = blocks[ch];
     b = kernels::PatchBlock{};
     b.offset = used;
@@ -60,7 +60,13 @@ void grow(kernels::PixelRect& r, const kernels::PixelRect& add) {
   r.r1 = std::max(r.r1, add.r1);
 }
 
-void draw_boxes(const ModelInput& in, int slot, const SceneContext& ctx, float* out, kernels::PixelRect* touched) {
+void RasterInk::add(int channel, const kernels::PixelRect& r) {
+  if (r.empty()) return;
+  grow(bounds[static_cast<std::size_t>(channel)], r);
+  rects.push_back({channel, r});
+}
+
+void draw_boxes(const ModelInput& in, int slot, const SceneContext& ctx, float* out, RasterInk* ink) {
   const auto& k = kernels::kernels();
   const auto box = [](float x, float y, float heading, float length, float width) {
     kernels::BoxPx b;
@@ -73,11 +79,11 @@ void draw_boxes(const ModelInput& in, int slot, const SceneContext& ctx, float* 
     return b;
   };
   const auto channel = [out](int ch) { return out + static_cast<std::size_t>(ch) * raster::kPixels; };
-  if (!touched)
+  if (!ink)
     for (int ch = raster::kTargetChannel0; ch < raster::kChannels; ++ch) std::memset(channel(ch), 0, raster::kPixels * sizeof(float));
   const auto draw = [&](int ch, const kernels::BoxPx& bx) {
-    k.draw_box(channel(ch), raster::kSize, bx);
-    if (touched) grow(touched[ch], kernels::box_pixel_rect(bx, raster::kSize));
+    const kernels::PixelRect drawn = k.draw_box(channel(ch), raster::kSize, bx);
+    if (ink) ink->add(ch, drawn);
   };
   const AgentBatch& b = *in.batch;
   const float length = b.length[static_cast<std::size_t>(slot)], width = b.width[static_cast<std::size_t>(slot)];
@@ -121,41 +127,40 @@ void rasterize(const ModelInput& in, int slot, RasterBackend backend, SceneConte
   rasterize_embree(in, slot, *road_scene(in, slot), ctx, out, backend == RasterBackend::kEmbreeRays);
 }
 
-void rasterize_embree(const ModelInput& in, int slot, const RoadScene& road, SceneContext& ctx, float* out, bool rays,
-                      kernels::PixelRect* touched) {
+void rasterize_embree(const ModelInput& in, int slot, const RoadScene& road, SceneContext& ctx, float* out, bool rays, RasterInk* ink) {
   ctx.build(in, slot, raster::kContextRadius, /*with_map=*/false);
   thread_local std::vector<uint8_t> keep;
   if (map_keep_mask(in, slot, road, keep)) {
     const uint8_t* k = keep.empty() ? nullptr : keep.data();
-    kernels::PixelRect drawn{0, raster::kSize, 0, raster::kSize};
-    if (rays)
+    if (rays) {
       road.draw_rays(in.frame[static_cast<std::size_t>(slot)], k, out);
-    else
-      road.draw(in.frame[static_cast<std::size_t>(slot)], k, out, touched ? &drawn : nullptr);
-    if (touched)
-      for (int ch = 0; ch < raster::kRoadChannels; ++ch) touched[ch] = drawn;
-  } else if (!touched) {
+      if (ink)
+        for (int ch = 0; ch < raster::kRoadChannels; ++ch) ink->add(ch, kernels::PixelRect{0, raster::kSize, 0, raster::kSize});
+    } else {
+      road.draw(in.frame[static_cast<std::size_t>(slot)], k, out, ink);
+    }
+  } else if (!ink) {
     std::memset(out, 0, raster::kRoadChannels * raster::kPixels * sizeof(float));
   }
-  draw_boxes(in, slot, ctx, out, touched);
+  draw_boxes(in, slot, ctx, out, ink);
 }
 
 void rasterize(const ModelInput& in, int slot, RasterBackend backend, SceneContext& ctx, RasterCanvas& canvas) {
   if (canvas.data.size() != raster::kFloats) {
     canvas.data.assign(raster::kFloats, 0.f);
-    canvas.touched.fill({});
+    canvas.ink.clear();
   }
   float* out = canvas.data.data();
-  for (int ch = 0; ch < raster::kChannels; ++ch)  // back to zero where the last raster drew
-    for_each_row(canvas.touched[static_cast<std::size_t>(ch)], ch,
-                 [out](std::size_t at, std::size_t n) { std::memset(out + at, 0, n * sizeof(float)); });
-  canvas.touched.fill({});
+  const auto& kt = kernels::kernels();
+  for (const RasterInk::Rect& k : canvas.ink.rects)  // back to zero where the last raster drew
+    kt.zero_rows(out + rect_offset(k.r, k.channel), raster::kSize, k.r.r1 - k.r.r0, k.r.c1 - k.r.c0);
+  canvas.ink.clear();
   if (backend == RasterBackend::kEmbree || backend == RasterBackend::kEmbreeRays) {
-    rasterize_embree(in, slot, *road_scene(in, slot), ctx, out, backend == RasterBackend::kEmbreeRays, canvas.touched.data());
+    rasterize_embree(in, slot, *road_scene(in, slot), ctx, out, backend == RasterBackend::kEmbreeRays, &canvas.ink);
     return;
   }
   rasterize(in, slot, backend, ctx, out);
-  canvas.touched.fill(kernels::PixelRect{0, raster::kSize, 0, raster::kSize});
+  for (int ch = 0; ch < raster::kChannels; ++ch) canvas.ink.add(ch, kernels::PixelRect{0, raster::kSize, 0, raster::kSize});
 }
 
 }  // namespace trajrobust

@@ -37,9 +37,8 @@ struct PixelSegment {
 
 }  // namespace
 
-void RoadScene::draw(const kernels::Frame& f, const uint8_t* keep, float* out, kernels::PixelRect* touched) const {
-  if (touched) *touched = {};
-  else std::memset(out, 0, raster::kRoadChannels * raster::kPixels * sizeof(float));
+void RoadScene::draw(const kernels::Frame& f, const uint8_t* keep, float* out, RasterInk* ink) const {
+  if (!ink) std::memset(out, 0, raster::kRoadChannels * raster::kPixels * sizeof(float));
   if (!impl_->scene) return;
   const auto& k = kernels::kernels();
   constexpr int T = kernels::kTile, kTiles = raster::kSize / T;
@@ -83,30 +82,67 @@ void RoadScene::draw(const kernels::Frame& f, const uint8_t* keep, float* out, k
     const int ty0 = std::max(0, static_cast<int>(std::floor((std::min(p.r0, p.r1) - kReachPx) / T)));
     const int ty1 = std::min(kTiles - 1, static_cast<int>(std::floor((std::max(p.r0, p.r1) + kReachPx) / T)));
     if (tx0 > tx1 || ty0 > ty1) continue;  // off the raster
-    const bool single = tx0 == tx1 && ty0 == ty1;
     const auto index = static_cast<uint32_t>(cand.size());
-    Segment local{p.c0, p.r0, p.c1, p.r1, 0, 0, 0, 0, false};
-    for (int ty = ty0; ty <= ty1; ++ty)
-      for (int tx = tx0; tx <= tx1; ++tx) {
-        // A long segment's bounding box covers tiles it never reaches.
-        if (!single) {
-          const float d2 = segment_distance2(static_cast<float>(tx * T) + 0.5f * (T - 1), static_cast<float>(ty * T) + 0.5f * (T - 1), local);
-          if (d2 > kTileReachPx * kTileReachPx) continue;
-        }
-        bins[ty * kTiles + tx].push_back(index);
-      }
     cand.push_back(p);
+    if (tx0 == tx1 && ty0 == ty1) {
+      bins[ty0 * kTiles + tx0].push_back(index);
+      continue;
+    }
+    // A long segment's bounding box covers tiles it never reaches: a tile
+    // gets it if its centre is within kTileReachPx. Along one row of tiles
+    // the centre's distance to the segment is convex, so the tiles that pass
+    // are consecutive: start at the tile under the segment's point nearest
+    // the row's centre line, walk downhill to a passing tile, and widen the
+    // run both ways (a few tests a row instead of one a tile of the box).
+    const Segment local{p.c0, p.r0, p.c1, p.r1, 0, 0, 0, 0, false};
+    constexpr float kReach2 = kTileReachPx * kTileReachPx;
+    for (int ty = ty0; ty <= ty1; ++ty) {
+      const float yc = static_cast<float>(ty * T) + 0.5f * (T - 1);
+      const auto d2 = [&](int tx) { return segment_distance2(static_cast<float>(tx * T) + 0.5f * (T - 1), yc, local); };
+      const float ya = std::min(p.r0, p.r1), yb = std::max(p.r0, p.r1);
+      const float xa = p.r0 <= p.r1 ? p.c0 : p.c1, xb = p.r0 <= p.r1 ? p.c1 : p.c0;  // at ya and yb
+      const float xn = yc <= ya ? xa : yc >= yb ? xb : xa + (xb - xa) * ((yc - ya) / (yb - ya));
+      int tx = std::clamp(static_cast<int>(std::floor(xn / T)), tx0, tx1);
+      if (float last = d2(tx); last > kReach2) {
+        const int step = tx > tx0 && (tx == tx1 || d2(tx - 1) < d2(tx + 1)) ? -1 : 1;
+        bool found = false;
+        for (int t = tx + step; t >= tx0 && t <= tx1 && !found; t += step) {
+          const float d = d2(t);
+          if (d >= last) break;  // past the minimum: no tile of this row passes
+          found = d <= kReach2;
+          last = d;
+          tx = t;
+        }
+        if (!found) continue;
+      }
+      int lo = tx, hi = tx;
+      while (lo > tx0 && d2(lo - 1) <= kReach2) --lo;
+      while (hi < tx1 && d2(hi + 1) <= kReach2) ++hi;
+      for (int t = lo; t <= hi; ++t) bins[ty * kTiles + t].push_back(index);
+    }
   }
 
-  // 3. Per tile: features bottom-up in drawing order; within one, each pixel
-  //    keeps its largest coverage. Tiles nothing reaches stay zero.
-  alignas(64) float rgb[3 * T * T], cov[T * T];
+  // 3. Per tile: features bottom-up in drawing order, composited straight
+  //    into the raster (zero there: cleared above, or by the canvas); within
+  //    one feature, each pixel keeps its largest coverage. Tiles nothing
+  //    reaches stay zero.
+  alignas(64) float cov[T * T];
   std::fill(cov, cov + T * T, 0.f);
-  for (int ty = 0; ty < kTiles; ++ty)
+  for (int ty = 0; ty < kTiles; ++ty) {
+    int run = -1;  // the first tile of this row's current run of drawn tiles
+    const auto end_run = [&](int tx) {
+      if (ink && run >= 0)
+        for (int c = 0; c < raster::kRoadChannels; ++c) ink->add(c, kernels::PixelRect{run * T, tx * T, ty * T, ty * T + T});
+      run = -1;
+    };
     for (int tx = 0; tx < kTiles; ++tx) {
       const std::vector<uint32_t>& bin = bins[ty * kTiles + tx];
-      if (bin.empty()) continue;
-      std::fill(rgb, rgb + 3 * T * T, 0.f);
+      if (bin.empty()) {
+        end_run(tx);
+        continue;
+      }
+      if (run < 0) run = tx;
+      float* tile = out + static_cast<std::size_t>(ty * T) * raster::kSize + static_cast<std::size_t>(tx * T);
       const float ox = static_cast<float>(tx * T), oy = static_cast<float>(ty * T);
       for (std::size_t i = 0; i < bin.size();) {
         const uint32_t key = cand[bin[i]].key;
@@ -122,15 +158,12 @@ void RoadScene::draw(const kernels::Frame& f, const uint8_t* keep, float* out, k
           rows1 = std::max(rows1, row1);
         }
         if (rows0 >= rows1) continue;
-        k.tile_composite(rgb, cov, colour_[key & 0xFFFFFFu].data(), rows0, rows1);
+        k.tile_composite(tile, raster::kPixels, raster::kSize, cov, colour_[key & 0xFFFFFFu].data(), rows0, rows1);
         std::fill(cov + rows0 * T, cov + rows1 * T, 0.f);
       }
-      if (touched) grow(*touched, kernels::PixelRect{tx * T, tx * T + T, ty * T, ty * T + T});
-      for (int c = 0; c < 3; ++c)
-        for (int r = 0; r < T; ++r)
-          std::memcpy(out + static_cast<std::size_t>(c) * raster::kPixels + static_cast<std::size_t>(ty * T + r) * raster::kSize + tx * T,
-                      rgb + (c * T + r) * T, T * sizeof(float));
     }
+    end_run(kTiles);
+  }
 }
 
 }  // namespace trajrobust

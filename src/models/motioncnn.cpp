@@ -212,16 +212,16 @@ class Int8Net {
     head_ = quant::Dense(f, "head.weight", "head.bias", kHeadPoint, nullptr);
   }
 
-  // One raster -> the head's outputs. Only the canvas's touched rectangles
-  // are quantised: the planes hold the zero code everywhere else, as the
-  // canvas holds 0 (the same bytes as quantising the whole raster).
+  // One raster -> the head's outputs. Only the canvas's ink rectangles are
+  // quantised: the planes hold the zero code everywhere else, as the canvas
+  // holds 0 (the same bytes as quantising the whole raster).
   void forward(const RasterCanvas& raster, Vec& out) const {
     struct Images {
       kernels::ImageU8 mid, sc, out;
     };
     struct Planes {
       AlignedVector<uint8_t> u8;
-      std::array<kernels::PixelRect, raster::kChannels> written{};
+      std::vector<RasterInk::Rect> written;  // the last raster's ink
       uint8_t zero_code = 0;
     };
     thread_local Planes planes;
@@ -234,23 +234,23 @@ class Int8Net {
     if (planes.u8.size() != bytes || planes.zero_code != zero_code) {  // a first use, or another model's zero point
       planes.u8.assign(bytes, 0);
       std::fill(planes.u8.begin(), planes.u8.begin() + static_cast<std::ptrdiff_t>(raster::kFloats), zero_code);
-      planes.written.fill({});
+      planes.written.clear();
       planes.zero_code = zero_code;
     }
-    for (int ch = 0; ch < raster::kChannels; ++ch) {
-      const auto c = static_cast<std::size_t>(ch);
-      for_each_row(planes.written[c], ch, [&](std::size_t at, std::size_t n) { std::memset(planes.u8.data() + at, zero_code, n); });
-      for_each_row(raster.touched[c], ch, [&](std::size_t at, std::size_t n) {
-        kt.quantize_u8(raster.data.data() + at, planes.u8.data() + at, n, inv_scale, stem_in_.zero);
-      });
-      planes.written[c] = raster.touched[c];
+    for (const RasterInk::Rect& k : planes.written)
+      kt.fill_rows_u8(planes.u8.data() + rect_offset(k.r, k.channel), raster::kSize, k.r.r1 - k.r.r0, k.r.c1 - k.r.c0, zero_code);
+    for (const RasterInk::Rect& k : raster.ink.rects) {  // overlapping rectangles write the same bytes twice
+      const std::size_t at = rect_offset(k.r, k.channel);
+      kt.quantize_u8_rows(raster.data.data() + at, planes.u8.data() + at, raster::kSize, k.r.r1 - k.r.r0, k.r.c1 - k.r.c0, inv_scale,
+                          stem_in_.zero);
     }
+    planes.written = raster.ink.rects;
     // The raster itself is one digit (coverage in 1/127 steps); every image
     // after it has the digits of the point that reads it.
     ensure(stem_out, stem_size_, stem_size_, c_.stem_channels, 1, blocks_.front().in.digits);
     // Rows outside a channel's rectangle hold the zero code: the stem skips them.
     kernels::conv_planar_u8s8(stem_, planes.u8.data(), raster::kSize, raster::kSize, requantise(blocks_.front().in, true), stem_out,
-                              planes.written.data(), zero_code);
+                              raster.ink.bounds.data(), zero_code);
     images.resize(blocks_.size());
     const kernels::ImageU8* x = &stem_out;
     for (std::size_t i = 0; i < blocks_.size(); ++i) {
