@@ -34,8 +34,12 @@ PixelRect box_pixel_rect(const BoxPx& b, int size) {
   const float ey = std::fabs(b.uy) * b.half_length + std::fabs(b.ux) * b.half_width + 1.f;
   PixelRect r;
   if (!(std::isfinite(b.cx) && std::isfinite(b.cy) && std::isfinite(ex) && std::isfinite(ey))) return r;
-  const auto lo = [](float v) { return static_cast<int>(std::clamp(std::floor(v), -1.f, 1e6f)); };
-  const auto hi = [size](float v) { return static_cast<int>(std::clamp(std::ceil(v), -1.f, static_cast<float>(size - 1))) + 1; };
+  // Off the channel (most of a scene's other agents): what the clamps below give.
+  const auto fsize = static_cast<float>(size);
+  if (b.cx + ex <= -1.f || b.cx - ex >= fsize || b.cy + ey <= -1.f || b.cy - ey >= fsize) return r;
+  // Clamping before rounding gives the same ints as after, and keeps them in range.
+  const auto lo = [](float v) { return floor_int(std::clamp(v, -1.f, 1e6f)); };
+  const auto hi = [fsize](float v) { return ceil_int(std::clamp(v, -1.f, fsize - 1.f)) + 1; };
   r.c0 = std::max(lo(b.cx - ex), 0);
   r.c1 = std::min(hi(b.cx + ex), size);
   r.r0 = std::max(lo(b.cy - ey), 0);

@@ -39,6 +39,19 @@ inline float edge_coverage(float signed_distance_px) {
   return c <= 0.f ? 0.f : (c >= 1.f ? 1.f : c);
 }
 
+// floor(v) and ceil(v) as ints, for |v| < 2^31 (a non-finite v gives what
+// the cast gives, INT_MIN): the same ints as static_cast<int>(std::floor(v)),
+// without the baseline build's inline SSE2 floor sequence, which was the
+// tiles' binning's costliest line.
+inline int floor_int(float v) {
+  const int i = static_cast<int>(v);
+  return i - (static_cast<float>(i) > v);
+}
+inline int ceil_int(float v) {
+  const int i = static_cast<int>(v);
+  return i + (static_cast<float>(i) < v);
+}
+
 // Int8 weights prepacked once at load for gemm_u8s8: n output channels x k
 // inputs, in blocks of 16 channels x 4 inputs ([n_pad/16][k_pad/4][16][4]
 // bytes, zero-padded), plus each channel's weight sum (for an activation

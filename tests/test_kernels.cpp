@@ -180,6 +180,19 @@ TEST_P(KernelsVsScalar, BoxCoverageMatchesAndStaysInside) {
   EXPECT_NEAR(ink, 8.0, 1e-4);
 }
 
+// The binning's and box_pixel_rect's rounding: std::floor's and std::ceil's ints.
+TEST(Kernels, FloorIntAndCeilIntAreFloorAndCeil) {
+  std::mt19937 rng(59);
+  std::uniform_real_distribution<float> u(-400.f, 400.f);
+  std::vector<float> vs = {0.f, -0.f, 1.f, -1.f, 0.5f, -0.5f, 15.999999f, -15.999999f, 16.f, -16.f, 8388607.5f, -8388607.5f, 1e9f, -1e9f,
+                           std::nextafter(0.f, 1.f), std::nextafter(0.f, -1.f), std::nextafter(-3.f, 0.f), std::nextafter(-3.f, -4.f)};
+  for (int i = 0; i < 100000; ++i) vs.push_back(u(rng));
+  for (float v : vs) {
+    ASSERT_EQ(floor_int(v), static_cast<int>(std::floor(v))) << v;
+    ASSERT_EQ(ceil_int(v), static_cast<int>(std::ceil(v))) << v;
+  }
+}
+
 TEST_P(KernelsVsScalar, TileSegmentCoverageAndCompositeMatch) {
   constexpr int T = kTile;
   std::mt19937 rng(23);

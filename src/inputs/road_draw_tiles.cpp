@@ -77,10 +77,10 @@ void RoadScene::draw(const kernels::Frame& f, const uint8_t* keep, float* out, R
     const float dx0 = s.x0 + bx, dy0 = s.y0 + by, dx1 = s.x1 + bx, dy1 = s.y1 + by;
     const PixelSegment p{raster::kTargetCol + (cs * dx0 + sn * dy0), raster::kTargetRow - (cs * dy0 - sn * dx0),
                          raster::kTargetCol + (cs * dx1 + sn * dy1), raster::kTargetRow - (cs * dy1 - sn * dx1), s.key};
-    const int tx0 = std::max(0, static_cast<int>(std::floor((std::min(p.c0, p.c1) - kReachPx) / T)));
-    const int tx1 = std::min(kTiles - 1, static_cast<int>(std::floor((std::max(p.c0, p.c1) + kReachPx) / T)));
-    const int ty0 = std::max(0, static_cast<int>(std::floor((std::min(p.r0, p.r1) - kReachPx) / T)));
-    const int ty1 = std::min(kTiles - 1, static_cast<int>(std::floor((std::max(p.r0, p.r1) + kReachPx) / T)));
+    const int tx0 = std::max(0, kernels::floor_int((std::min(p.c0, p.c1) - kReachPx) / T));
+    const int tx1 = std::min(kTiles - 1, kernels::floor_int((std::max(p.c0, p.c1) + kReachPx) / T));
+    const int ty0 = std::max(0, kernels::floor_int((std::min(p.r0, p.r1) - kReachPx) / T));
+    const int ty1 = std::min(kTiles - 1, kernels::floor_int((std::max(p.r0, p.r1) + kReachPx) / T));
     if (tx0 > tx1 || ty0 > ty1) continue;  // off the raster
     const auto index = static_cast<uint32_t>(cand.size());
     cand.push_back(p);
@@ -102,7 +102,7 @@ void RoadScene::draw(const kernels::Frame& f, const uint8_t* keep, float* out, R
       const float ya = std::min(p.r0, p.r1), yb = std::max(p.r0, p.r1);
       const float xa = p.r0 <= p.r1 ? p.c0 : p.c1, xb = p.r0 <= p.r1 ? p.c1 : p.c0;  // at ya and yb
       const float xn = yc <= ya ? xa : yc >= yb ? xb : xa + (xb - xa) * ((yc - ya) / (yb - ya));
-      int tx = std::clamp(static_cast<int>(std::floor(xn / T)), tx0, tx1);
+      int tx = std::clamp(kernels::floor_int(xn / T), tx0, tx1);
       if (float last = d2(tx); last > kReach2) {
         const int step = tx > tx0 && (tx == tx1 || d2(tx - 1) < d2(tx + 1)) ? -1 : 1;
         bool found = false;
@@ -150,8 +150,8 @@ void RoadScene::draw(const kernels::Frame& f, const uint8_t* keep, float* out, R
         for (; i < bin.size() && cand[bin[i]].key == key; ++i) {
           const PixelSegment& p = cand[bin[i]];
           const float r0 = p.r0 - oy, r1 = p.r1 - oy;
-          const int row0 = std::max(0, static_cast<int>(std::floor(std::min(r0, r1) - kReachPx)));
-          const int row1 = std::min(T, static_cast<int>(std::ceil(std::max(r0, r1) + kReachPx)) + 1);
+          const int row0 = std::max(0, kernels::floor_int(std::min(r0, r1) - kReachPx));
+          const int row1 = std::min(T, kernels::ceil_int(std::max(r0, r1) + kReachPx) + 1);
           if (row0 >= row1) continue;
           k.tile_segment(cov, row0, row1, p.c0 - ox, r0, p.c1 - ox, r1, kHalfWidthPx);
           rows0 = std::min(rows0, row0);
