@@ -8,6 +8,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstring>
 #include <chrono>
 #include <thread>
@@ -622,6 +623,28 @@ TEST_F(Learned, TrainingReducesTheLossAndWritesSelfDescribingWeights) {
   EXPECT_EQ(losses.size(), 3u);
   ASSERT_TRUE(std::filesystem::exists(cfg.out));
   EXPECT_EQ(testing::read_file(cfg.out), first);
+}
+
+// A run that diverges (here a learning rate of 1e30: positions overflow, the
+// validation minADE is not finite) improves on no epoch and writes no weights:
+// train says so and fails, rather than report weights that are not there.
+TEST_F(Learned, ADivergedTrainingFailsAndSaysNoWeightsWereWritten) {
+  TrainConfig cfg = lstm_training("diverged.safetensors");
+  cfg.epochs = 1;
+  cfg.batch_size = 32;
+  cfg.learning_rate = 1e30;
+  cfg.seed = 1;
+  cfg.threads = 2;
+  double val = 0;
+  cfg.epoch_done = [&](int, double, double v, bool, double) { val = v; };
+  try {
+    train_model(cfg);
+    FAIL() << "a diverged run reported success";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("diverged.safetensors: no epoch's validation minADE was finite"), std::string::npos) << e.what();
+  }
+  EXPECT_FALSE(std::isfinite(val)) << val;
+  EXPECT_FALSE(std::filesystem::exists(cfg.out));
 }
 
 TEST_F(Learned, TrainingIsDeterministicForASeed) {

@@ -634,6 +634,11 @@ TrainResult torch_train_model(const TrainConfig& cfg) {
     result.epochs_run = epoch + 1;
     if (cfg.epoch_done) cfg.epoch_done(epoch + 1, loss_sum / std::max(steps, 1), val_ade, improved, seconds());
   }
+  // Every epoch's validation minADE non-finite (a diverged run): no epoch
+  // improved on infinity, so no weights were written, and saying where they
+  // are would be false.
+  if (result.best_epoch == 0 && schedule.epochs > 0)
+    throw Error(cfg.out + ": no epoch's validation minADE was finite (the training diverged), so no weights were written");
   result.best_val_min_ade = best;
   result.seconds = seconds();
   return result;
