@@ -49,7 +49,7 @@ elseif(NOT TRAJROBUST_SANITIZE STREQUAL "")
   message(FATAL_ERROR "TRAJROBUST_SANITIZE is address, thread or empty, not '${TRAJROBUST_SANITIZE}'")
 endif()
 # OFF leaves the libtorch training code (src/train/) and its tests
-# (tests/test_learned.cpp) uninstrumented: CI's ASan run leaves those tests out,
+# (tests/test_inference.cpp, tests/test_training.cpp) uninstrumented: CI's ASan run leaves those tests out,
 # and their torch-heavy sources are most of the instrumented build's time.
 option(TRAJROBUST_SANITIZE_TRAINING "Instrument the training code too in a sanitizer build" ON)
 
@@ -108,8 +108,8 @@ if(TRAJROBUST_WITH_TORCH)
   file(GLOB TRAJROBUST_TRAIN_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/train/*.cpp)
   add_library(trajrobust_train STATIC ${TRAJROBUST_TRAIN_SOURCES})
   if(TRAJROBUST_SANITIZE AND NOT TRAJROBUST_SANITIZE_TRAINING)
-    set_source_files_properties(${TRAJROBUST_TRAIN_SOURCES} ${CMAKE_SOURCE_DIR}/tests/test_learned.cpp
-      PROPERTIES COMPILE_OPTIONS -fno-sanitize=all)
+    set_source_files_properties(${TRAJROBUST_TRAIN_SOURCES} ${CMAKE_SOURCE_DIR}/tests/test_inference.cpp
+      ${CMAKE_SOURCE_DIR}/tests/test_training.cpp PROPERTIES COMPILE_OPTIONS -fno-sanitize=all)
   endif()
   # oneDNN (libdnnl-dev; libtorch links it too): the LSTM's and MultiPath++'s
   # Linear products in training (src/train/sgemm.h), and the benchmarks' int8 convolution peer. Its
@@ -202,7 +202,8 @@ if(TRAJROBUST_BUILD_TESTS)
   target_precompile_headers(trajrobust_tests PRIVATE <algorithm> <cstdint> <filesystem> <functional> <map> <memory>
     <string> <vector> <nlohmann/json.hpp> <gtest/gtest.h>)
   # Its flags differ in a sanitizer build that leaves training uninstrumented.
-  set_source_files_properties(${CMAKE_SOURCE_DIR}/tests/test_learned.cpp PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
+  set_source_files_properties(${CMAKE_SOURCE_DIR}/tests/test_inference.cpp ${CMAKE_SOURCE_DIR}/tests/test_training.cpp
+    PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
   target_include_directories(trajrobust_tests PRIVATE ${OpenCV_INCLUDE_DIRS})
   target_link_libraries(trajrobust_tests PRIVATE embree ZLIB::ZLIB ${OPENCV_IMGPROC_LIB} ${OPENCV_CORE_LIB})
   target_compile_definitions(trajrobust_tests PRIVATE

@@ -174,6 +174,8 @@ static_assert(sizeof(PatchBlock) == 3 * sizeof(int64_t), "a PatchBlock is three 
 struct PixelRect {
   int c0 = 0, c1 = 0, r0 = 0, r1 = 0;
   bool empty() const { return c0 >= c1 || r0 >= r1; }
+  int width() const { return c1 - c0; }
+  int height() const { return r1 - r0; }
 };
 PixelRect box_pixel_rect(const BoxPx& box, int size);
 

@@ -156,7 +156,7 @@ PixelRect draw_box(float* channel, int size, const BoxPx& b) {
   for (int row = r.r0; row < r.r1; ++row) {
     const F dy = F::set1(static_cast<float>(row) - b.cy);
     float* line = channel + static_cast<std::size_t>(row) * size;
-    for_lanes(static_cast<std::size_t>(r.c1 - r.c0), [&](std::size_t i, int lanes) {
+    for_lanes(static_cast<std::size_t>(r.width()), [&](std::size_t i, int lanes) {
       const int c = r.c0 + static_cast<int>(i);
       const F dx = I::iota(static_cast<uint32_t>(c)).to_float() - F::set1(b.cx);
       // Box frame: along = u . d, across = u x d; distances to the box's sides.

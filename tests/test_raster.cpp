@@ -232,13 +232,15 @@ TEST_F(Raster, ACanvasReusedAcrossTargetsHoldsTheFreshRasterAndBoundsIt) {
         for (const RasterInk::Rect& k : canvas.ink.rects) {
           const kernels::PixelRect& b = canvas.ink.bounds[static_cast<std::size_t>(k.channel)];
           ASSERT_TRUE(k.r.c0 >= b.c0 && k.r.c1 <= b.c1 && k.r.r0 >= b.r0 && k.r.r1 <= b.r1) << "channel " << k.channel;
-          for_each_row(k.r, k.channel, [&](std::size_t at, std::size_t n) { std::fill_n(inked.begin() + static_cast<std::ptrdiff_t>(at), n, 1); });
+          for (int row = 0; row < k.r.height(); ++row)
+            std::fill_n(inked.begin() + static_cast<std::ptrdiff_t>(rect_offset(k.r, k.channel) + static_cast<std::size_t>(row) * raster::kSize),
+                        k.r.width(), 1);
         }
         std::size_t ink_pixels = 0, bound_pixels = 0;
         for (int ch = 0; ch < raster::kChannels; ++ch) {
           const kernels::PixelRect r = canvas.ink.bounds[static_cast<std::size_t>(ch)];
-          tight += (r.c1 - r.c0) * (r.r1 - r.r0) < raster::kSize * raster::kSize;
-          bound_pixels += static_cast<std::size_t>(std::max(0, r.c1 - r.c0) * std::max(0, r.r1 - r.r0));
+          tight += r.width() * r.height() < raster::kSize * raster::kSize;
+          bound_pixels += static_cast<std::size_t>(std::max(0, r.width()) * std::max(0, r.height()));
           for (int row = 0; row < raster::kSize; ++row)
             for (int col = 0; col < raster::kSize; ++col) {
               const std::size_t at = static_cast<std::size_t>(ch) * raster::kPixels + static_cast<std::size_t>(row) * raster::kSize +

@@ -189,20 +189,13 @@ struct RasterCanvas {
   AlignedVector<float> data;  // raster::kFloats once drawn into
   RasterInk ink;
 };
-// Calls f(offset, count) for each row of rectangle `r` of channel `channel`:
-// the element offset of its first pixel in the [channel][row][col] layout (a
-// float raster's or its u8 planes'), and its width.
-template <class F>
-void for_each_row(const kernels::PixelRect& r, int channel, F&& f) {
-  for (int row = r.r0; row < r.r1; ++row)
-    f(static_cast<std::size_t>(channel) * raster::kPixels + static_cast<std::size_t>(row) * raster::kSize + static_cast<std::size_t>(r.c0),
-      static_cast<std::size_t>(r.c1 - r.c0));
-}
 // The element offset of rectangle `r`'s first pixel in channel `channel` of
 // the [channel][row][col] layout; its rows are raster::kSize apart.
 inline std::size_t rect_offset(const kernels::PixelRect& r, int channel) {
   return static_cast<std::size_t>(channel) * raster::kPixels + static_cast<std::size_t>(r.r0) * raster::kSize + static_cast<std::size_t>(r.c0);
 }
+// A whole channel as a rectangle (the ink of a backend that draws every pixel).
+inline constexpr kernels::PixelRect kWholeChannel{0, raster::kSize, 0, raster::kSize};
 // rasterize() into the canvas: the same floats in canvas.data. The embree
 // backend reports tight rectangles (embree-rays: its road channels whole);
 // the OpenCV ones mark every channel whole.

@@ -135,7 +135,7 @@ void rasterize_embree(const ModelInput& in, int slot, const RoadScene& road, Sce
     if (rays) {
       road.draw_rays(in.frame[static_cast<std::size_t>(slot)], k, out);
       if (ink)
-        for (int ch = 0; ch < raster::kRoadChannels; ++ch) ink->add(ch, kernels::PixelRect{0, raster::kSize, 0, raster::kSize});
+        for (int ch = 0; ch < raster::kRoadChannels; ++ch) ink->add(ch, kWholeChannel);
     } else {
       road.draw(in.frame[static_cast<std::size_t>(slot)], k, out, ink);
     }
@@ -153,14 +153,14 @@ void rasterize(const ModelInput& in, int slot, RasterBackend backend, SceneConte
   float* out = canvas.data.data();
   const auto& kt = kernels::kernels();
   for (const RasterInk::Rect& k : canvas.ink.rects)  // back to zero where the last raster drew
-    kt.zero_rows(out + rect_offset(k.r, k.channel), raster::kSize, k.r.r1 - k.r.r0, k.r.c1 - k.r.c0);
+    kt.zero_rows(out + rect_offset(k.r, k.channel), raster::kSize, k.r.height(), k.r.width());
   canvas.ink.clear();
   if (backend == RasterBackend::kEmbree || backend == RasterBackend::kEmbreeRays) {
     rasterize_embree(in, slot, *road_scene(in, slot), ctx, out, backend == RasterBackend::kEmbreeRays, &canvas.ink);
     return;
   }
   rasterize(in, slot, backend, ctx, out);
-  for (int ch = 0; ch < raster::kChannels; ++ch) canvas.ink.add(ch, kernels::PixelRect{0, raster::kSize, 0, raster::kSize});
+  for (int ch = 0; ch < raster::kChannels; ++ch) canvas.ink.add(ch, kWholeChannel);
 }
 
 }  // namespace trajrobust

@@ -4,6 +4,7 @@
 // tile's features bottom-up in drawing order.
 #include <cmath>
 #include <cstring>
+#include <limits>
 
 #include "src/inputs/road_index_internal.h"
 
@@ -96,22 +97,27 @@ void RoadScene::draw(const kernels::Frame& f, const uint8_t* keep, float* out, R
     // run both ways (a few tests a row instead of one a tile of the box).
     const Segment local{p.c0, p.r0, p.c1, p.r1, 0, 0, 0, 0, false};
     constexpr float kReach2 = kTileReachPx * kTileReachPx;
+    constexpr float kFar = std::numeric_limits<float>::infinity();
+    const float ya = std::min(p.r0, p.r1), yb = std::max(p.r0, p.r1);
+    const float xa = p.r0 <= p.r1 ? p.c0 : p.c1, xb = p.r0 <= p.r1 ? p.c1 : p.c0;  // at ya and yb
     for (int ty = ty0; ty <= ty1; ++ty) {
       const float yc = static_cast<float>(ty * T) + 0.5f * (T - 1);
       const auto d2 = [&](int tx) { return segment_distance2(static_cast<float>(tx * T) + 0.5f * (T - 1), yc, local); };
-      const float ya = std::min(p.r0, p.r1), yb = std::max(p.r0, p.r1);
-      const float xa = p.r0 <= p.r1 ? p.c0 : p.c1, xb = p.r0 <= p.r1 ? p.c1 : p.c0;  // at ya and yb
       const float xn = yc <= ya ? xa : yc >= yb ? xb : xa + (xb - xa) * ((yc - ya) / (yb - ya));
       int tx = std::clamp(kernels::floor_int(xn / T), tx0, tx1);
       if (float last = d2(tx); last > kReach2) {
-        const int step = tx > tx0 && (tx == tx1 || d2(tx - 1) < d2(tx + 1)) ? -1 : 1;
+        // Downhill is towards the nearer neighbour; its distance is the walk's first.
+        const float left = tx > tx0 ? d2(tx - 1) : kFar, right = tx < tx1 ? d2(tx + 1) : kFar;
+        const int step = left < right ? -1 : 1;
+        float d = step < 0 ? left : right;
         bool found = false;
-        for (int t = tx + step; t >= tx0 && t <= tx1 && !found; t += step) {
-          const float d = d2(t);
-          if (d >= last) break;  // past the minimum: no tile of this row passes
+        for (int t = tx + step; t >= tx0 && t <= tx1 && d < last;) {  // d >= last: past the minimum, no tile of this row passes
           found = d <= kReach2;
           last = d;
           tx = t;
+          if (found) break;
+          t += step;
+          if (t >= tx0 && t <= tx1) d = d2(t);
         }
         if (!found) continue;
       }

@@ -238,10 +238,10 @@ class Int8Net {
       planes.zero_code = zero_code;
     }
     for (const RasterInk::Rect& k : planes.written)
-      kt.fill_rows_u8(planes.u8.data() + rect_offset(k.r, k.channel), raster::kSize, k.r.r1 - k.r.r0, k.r.c1 - k.r.c0, zero_code);
+      kt.fill_rows_u8(planes.u8.data() + rect_offset(k.r, k.channel), raster::kSize, k.r.height(), k.r.width(), zero_code);
     for (const RasterInk::Rect& k : raster.ink.rects) {  // overlapping rectangles write the same bytes twice
       const std::size_t at = rect_offset(k.r, k.channel);
-      kt.quantize_u8_rows(raster.data.data() + at, planes.u8.data() + at, raster::kSize, k.r.r1 - k.r.r0, k.r.c1 - k.r.c0, inv_scale,
+      kt.quantize_u8_rows(raster.data.data() + at, planes.u8.data() + at, raster::kSize, k.r.height(), k.r.width(), inv_scale,
                           stem_in_.zero);
     }
     planes.written = raster.ink.rects;
