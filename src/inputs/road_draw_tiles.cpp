@@ -165,7 +165,7 @@ void RoadScene::draw(const kernels::Frame& f, const uint8_t* keep, float* out, R
         }
         if (rows0 >= rows1) continue;
         k.tile_composite(tile, raster::kPixels, raster::kSize, cov, colour_[key & 0xFFFFFFu].data(), rows0, rows1);
-        std::fill(cov + rows0 * T, cov + rows1 * T, 0.f);
+        k.zero_rows(cov + rows0 * T, T, rows1 - rows0, T);  // whole-row vector stores, as tile_segment reads them
       }
     }
     end_run(kTiles);
