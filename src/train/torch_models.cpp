@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cstring>
+#include <utility>
 
 #include "kernels/kernels.h"
 #include "src/train/sgemm.h"
@@ -379,7 +380,7 @@ void for_each_raster(const ModelInput& in, RasterBackend backend, RasterThreads 
         continue;
       }
       rasterize(in, s, backend, ctx, canvas);
-      use(s, static_cast<const RasterCanvas&>(canvas));
+      use(s, std::as_const(canvas));
     }
   };
   if (!in.roads)
