@@ -246,7 +246,9 @@ TEST_F(Raster, ACanvasReusedAcrossTargetsHoldsTheFreshRasterAndBoundsIt) {
               const std::size_t at = static_cast<std::size_t>(ch) * raster::kPixels + static_cast<std::size_t>(row) * raster::kSize +
                                      static_cast<std::size_t>(col);
               ink_pixels += inked[at];
-              if (!inked[at]) ASSERT_EQ(canvas.data[at], 0.f) << "channel " << ch << " pixel " << row << "," << col << " outside what was reported";
+              if (!inked[at]) {
+                ASSERT_EQ(canvas.data[at], 0.f) << "channel " << ch << " pixel " << row << "," << col << " outside what was reported";
+              }
             }
         }
         ASSERT_LE(ink_pixels, bound_pixels);
