@@ -106,18 +106,17 @@ void RoadScene::draw(const kernels::Frame& f, const uint8_t* keep, float* out, R
       const float xn = yc <= ya ? xa : yc >= yb ? xb : xa + (xb - xa) * ((yc - ya) / (yb - ya));
       int tx = std::clamp(kernels::floor_int(xn / T), tx0, tx1);
       if (float last = d2(tx); last > kReach2) {
-        // Downhill is towards the nearer neighbour; its distance is the walk's first.
-        const float left = tx > tx0 ? d2(tx - 1) : kFar, right = tx < tx1 ? d2(tx + 1) : kFar;
+        // Downhill is towards the nearer neighbour; its distance is the walk's
+        // first. Past the box's tiles the distance is infinite, which ends it.
+        const auto d2_in = [&](int t) { return t >= tx0 && t <= tx1 ? d2(t) : kFar; };
+        const float left = d2_in(tx - 1), right = d2_in(tx + 1);
         const int step = left < right ? -1 : 1;
-        float d = step < 0 ? left : right;
         bool found = false;
-        for (int t = tx + step; t >= tx0 && t <= tx1 && d < last;) {  // d >= last: past the minimum, no tile of this row passes
-          found = d <= kReach2;
+        // d >= last: past the minimum, no tile of this row passes.
+        for (float d = std::min(left, right); d < last; d = d2_in(tx + step)) {
           last = d;
-          tx = t;
-          if (found) break;
-          t += step;
-          if (t >= tx0 && t <= tx1) d = d2(t);
+          tx += step;
+          if ((found = d <= kReach2)) break;
         }
         if (!found) continue;
       }
