@@ -13,6 +13,8 @@
 #include "bench/bench_main.h"
 #include "trajrobust/batch.h"
 #include "trajrobust/dataset_writer.h"
+#include "trajrobust/perturbation.h"
+#include "trajrobust/predictor.h"
 #include "trajrobust/rasterizer.h"
 
 namespace trajrobust {
@@ -197,7 +199,59 @@ void BM_RasterModelScenes(benchmark::State& state, bool canvas) {
   state.counters["agents/s"] = benchmark::Counter(static_cast<double>(n), benchmark::Counter::kIsRate);
 }
 
+// The same batches as the sweep runs them under the study's four inputs
+// (original, missing road, late detection, noisy heading; perturbation seed 0):
+// each batch is built under one input after another on the same thread, so its
+// scenes' road indices are built once for all four. `model`: MotionCNN's int8
+// engine, raster included (predict); otherwise the rasters alone. Their ratio
+// is the raster's share of MotionCNN on the sweep's path, where
+// BM_RasterModelScenes (the original input only) builds an index for every
+// 8 or so rasters and never skips the road.
+void BM_StudyMix(benchmark::State& state, bool model) {
+  tbb::global_control limit(tbb::global_control::max_allowed_parallelism, 2);
+  std::unique_ptr<Predictor> p;
+  if (model) {
+    const ModelOptions options{default_weights_dir(), Backend::kEngine, Precision::kInt8, {}};
+    if (!std::filesystem::exists(weights_path("motioncnn", options))) {
+      state.SkipWithError(("no weights at " + weights_path("motioncnn", options) + " (make -f Makefile.ci train)").c_str());
+      return;
+    }
+    p = make_predictor("motioncnn", options);
+  }
+  const std::vector<Perturbation> inputs = parse_perturbation_list(study_perturbation_list());
+  const auto& bs = bench::generated_batches();
+  uint64_t n = 0;
+  for (auto _ : state) {
+    tbb::parallel_for(std::size_t{0}, bs.size(), [&](std::size_t i) {
+      ModelInput in(bench::kGeneratedBatch);
+      thread_local RasterCanvas kept;
+      SceneContext ctx;
+      for (const Perturbation& pert : inputs) {
+        build_model_input(bs[i], pert, 0, in);
+        if (p) {
+          Prediction pred(bench::kGeneratedBatch, p->modes());
+          p->predict(in, pred);
+          benchmark::DoNotOptimize(pred.x.data());
+          continue;
+        }
+        for (int s = 0; s < bs[i].size(); ++s) {
+          if (!in.observed(s)) continue;
+          rasterize(in, s, RasterBackend::kEmbree, ctx, kept);
+          benchmark::DoNotOptimize(kept.data.data());
+        }
+      }
+    });
+    for (const auto& b : bs) n += static_cast<uint64_t>(b.size()) * inputs.size();
+  }
+  state.counters["agents/s"] = benchmark::Counter(static_cast<double>(n), benchmark::Counter::kIsRate);
+}
+
 const bool kRegistered = [] {
+  benchmark::RegisterBenchmark("BM_StudyMix/motioncnn", BM_StudyMix, true)->Unit(benchmark::kMillisecond)->UseRealTime();
+  benchmark::RegisterBenchmark("BM_StudyMix/raster", BM_StudyMix, false)->Unit(benchmark::kMillisecond)->UseRealTime();
+  // ratio = raster time / MotionCNN time, both under the study's four inputs in turn (2 threads).
+  bench::add_ratio("share of MotionCNN's time spent rasterising, the study's four inputs (2 threads)",
+                   "BM_StudyMix/motioncnn/real_time", "BM_StudyMix/raster/real_time");
   benchmark::RegisterBenchmark("BM_RasterModelScenes/canvas", BM_RasterModelScenes, true)->Unit(benchmark::kMillisecond)->UseRealTime();
   benchmark::RegisterBenchmark("BM_RasterModelScenes/whole", BM_RasterModelScenes, false)->Unit(benchmark::kMillisecond)->UseRealTime();
   // ratio = raster time / MotionCNN engine time on the same targets (both ms, 2 threads).
