@@ -204,6 +204,14 @@ struct KernelTable {
   // half width `half_width` px: edge_coverage(distance - half_width), rows
   // [row0, row1) only.
   void (*tile_segment)(float* tile, int row0, int row1, float x0, float y0, float x1, float y1, float half_width);
+  // The tiles a road segment is binned into: for each tile row ty in [ty0,
+  // ty1], masks[ty - ty0] gets bit tx (tx0 <= tx <= tx1 < 32) where the tile's
+  // centre (tx * kTile + (kTile - 1) / 2, likewise ty; raster pixels) is
+  // within squared distance reach2 of the segment (x0, y0)-(x1, y1). Plain
+  // products and sums in the order of the road's segment distance (no fused
+  // multiply-add, an exact division, std::clamp's comparisons), so every ISA
+  // bins alike.
+  void (*tile_reach)(float x0, float y0, float x1, float y1, float reach2, int tx0, int tx1, int ty0, int ty1, uint32_t* masks);
   // Composites a feature over tile rows [row0, row1) of a tile inside three
   // planes, plane c at rgb + c * plane, rows `stride` floats apart:
   // p[r][x] += (colour[c] - p[r][x]) * cov[r * kTile + x], x < kTile, c < 3.

@@ -92,6 +92,21 @@ void tile_segment(float* tile, int row0, int row1, float x0, float y0, float x1,
     }
 }
 
+void tile_reach(float x0, float y0, float x1, float y1, float reach2, int tx0, int tx1, int ty0, int ty1, uint32_t* masks) {
+  const float dx = x1 - x0, dy = y1 - y0, len2 = dx * dx + dy * dy;
+  for (int ty = ty0; ty <= ty1; ++ty) {
+    const float ay = (static_cast<float>(ty * kTile) + 0.5f * (kTile - 1)) - y0;
+    uint32_t m = 0;
+    for (int tx = tx0; tx <= tx1; ++tx) {
+      const float ax = (static_cast<float>(tx * kTile) + 0.5f * (kTile - 1)) - x0;
+      const float u = len2 > 0.f ? std::clamp((ax * dx + ay * dy) / len2, 0.f, 1.f) : 0.f;
+      const float ex = ax - u * dx, ey = ay - u * dy;
+      if (ex * ex + ey * ey <= reach2) m |= 1u << tx;
+    }
+    masks[ty - ty0] = m;
+  }
+}
+
 void tile_composite(float* rgb, std::size_t plane, std::size_t stride, const float* cov, const float* colour, int row0, int row1) {
   for (int c = 0; c < 3; ++c)
     for (int r = row0; r < row1; ++r)
@@ -275,7 +290,7 @@ void patch_conv_weight_grad(const float* patches, const PatchBlock* blocks, int 
 }  // namespace
 
 const KernelTable kTable = {Isa::kScalar, to_frame,   from_frame,   rotate, cv_extrapolate,
-                            distances,    masked_sum, add_gaussian, dropout, draw_box, tile_segment, tile_composite,
+                            distances,    masked_sum, add_gaussian, dropout, draw_box, tile_segment, tile_reach, tile_composite,
                             gemm_u8s8_scalar, quantize_u8, quantize2_u8, quantize_u8_rows, zero_rows, fill_rows_u8, lstm_cell, lstm_train_cell, lstm_train_cell_backward, softmax, mcg_combine, attention_head,
                             interleave, patch_conv, patch_conv_weight_grad};
 

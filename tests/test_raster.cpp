@@ -337,6 +337,41 @@ TEST(RoadIndex, ChordMergingDividesOnlyNearTheEdgeWithTheSameAnswers) {
 // the end, repeated points and large coordinates; every end is asked, merged
 // or not. The sleeve must also answer most of the chords that are within, or
 // the merge is quadratic again.
+// The road raster's binning (kernels::tile_reach) keeps exactly the tiles
+// whose centre is within reach by road::segment_distance2, on every ISA: the
+// bins, and so the ink rectangles, do not depend on the machine.
+TEST(RoadIndex, TileBinningIsTheSegmentDistanceOnEveryIsa) {
+  constexpr int T = kernels::kTile, kTiles = raster::kSize / T;
+  constexpr float kReach2 = 13.6f * 13.6f;
+  std::mt19937 rng(41);
+  std::uniform_real_distribution<float> pos(-30.f, raster::kSize + 30.f), len(-40.f, 40.f);
+  int kept = 0, dropped = 0;
+  for (int i = 0; i < 4000; ++i) {
+    const float x0 = pos(rng), y0 = pos(rng);
+    const bool dot = i % 23 == 0, axis = i % 7 == 0;  // zero length; along a row or column of tile centres
+    const float x1 = dot ? x0 : axis ? x0 + len(rng) : x0 + len(rng), y1 = dot || axis ? y0 : y0 + len(rng);
+    const int tx0 = static_cast<int>(rng() % kTiles), tx1 = tx0 + static_cast<int>(rng() % (kTiles - tx0));
+    const int ty0 = static_cast<int>(rng() % kTiles), ty1 = ty0 + static_cast<int>(rng() % (kTiles - ty0));
+    const RoadScene::Segment seg{x0, y0, x1, y1, 0, 0, 0, 0, false};
+    for (kernels::Isa isa : kernels::supported_isas()) {
+      uint32_t masks[kTiles];
+      std::fill(masks, masks + kTiles, 0xDEADBEEFu);
+      kernels::kernels_for(isa).tile_reach(x0, y0, x1, y1, kReach2, tx0, tx1, ty0, ty1, masks);
+      for (int ty = ty0; ty <= ty1; ++ty)
+        for (int tx = 0; tx < 32; ++tx) {
+          const bool want = tx >= tx0 && tx <= tx1 &&
+                            road::segment_distance2(static_cast<float>(tx * T) + 0.5f * (T - 1), static_cast<float>(ty * T) + 0.5f * (T - 1), seg) <= kReach2;
+          ASSERT_EQ((masks[ty - ty0] >> tx & 1u) != 0, want)
+              << kernels::isa_name(isa) << ": segment " << i << " tile (" << tx << ", " << ty << ")";
+          if (isa == kernels::Isa::kScalar && tx >= tx0 && tx <= tx1) (want ? kept : dropped)++;
+        }
+      for (int ty = ty1 + 1; ty < kTiles; ++ty) ASSERT_EQ(masks[ty - ty0], 0xDEADBEEFu) << "wrote past its rows";
+    }
+  }
+  EXPECT_GT(kept, 1000);  // both answers are exercised
+  EXPECT_GT(dropped, 1000);
+}
+
 TEST(RoadIndex, ChordSleeveNeverCertifiesAChordWithinChordRejects) {
   std::mt19937 rng(11);
   std::uniform_real_distribution<float> unit(-1.f, 1.f);

@@ -2,9 +2,9 @@
 // the segments that can reach the raster, they are binned into the 16 x 16
 // tiles they reach, and kernels::tile_segment and tile_composite draw each
 // tile's features bottom-up in drawing order.
+#include <bit>
 #include <cmath>
 #include <cstring>
-#include <limits>
 
 #include "src/inputs/road_index_internal.h"
 
@@ -14,7 +14,6 @@ namespace {
 
 using road::kHalfWidthPx;
 using road::kMpp;
-using road::segment_distance2;
 using Segment = RoadScene::Segment;
 
 // Marks every kept segment the raster's disc can reach.
@@ -43,6 +42,7 @@ void RoadScene::draw(const kernels::Frame& f, const uint8_t* keep, float* out, R
   if (!impl_->scene) return;
   const auto& k = kernels::kernels();
   constexpr int T = kernels::kTile, kTiles = raster::kSize / T;
+  static_assert(kTiles <= 32, "a row of tiles is one 32-bit mask (kernels::tile_reach)");
   constexpr float kReachPx = kHalfWidthPx + 0.5f;
   constexpr float kTileReachPx = T * 0.70710678f + kReachPx + 1.f / 64.f;  // tile half-diagonal + line reach
   constexpr float kCentre = 0.5f * (raster::kSize - 1);
@@ -90,41 +90,12 @@ void RoadScene::draw(const kernels::Frame& f, const uint8_t* keep, float* out, R
       continue;
     }
     // A long segment's bounding box covers tiles it never reaches: a tile
-    // gets it if its centre is within kTileReachPx. Along one row of tiles
-    // the centre's distance to the segment is convex, so the tiles that pass
-    // are consecutive: start at the tile under the segment's point nearest
-    // the row's centre line, walk downhill to a passing tile, and widen the
-    // run both ways (a few tests a row instead of one a tile of the box).
-    const Segment local{p.c0, p.r0, p.c1, p.r1, 0, 0, 0, 0, false};
-    constexpr float kReach2 = kTileReachPx * kTileReachPx;
-    constexpr float kFar = std::numeric_limits<float>::infinity();
-    const float ya = std::min(p.r0, p.r1), yb = std::max(p.r0, p.r1);
-    const float xa = p.r0 <= p.r1 ? p.c0 : p.c1, xb = p.r0 <= p.r1 ? p.c1 : p.c0;  // at ya and yb
-    for (int ty = ty0; ty <= ty1; ++ty) {
-      const float yc = static_cast<float>(ty * T) + 0.5f * (T - 1);
-      const auto d2 = [&](int tx) { return segment_distance2(static_cast<float>(tx * T) + 0.5f * (T - 1), yc, local); };
-      const float xn = yc <= ya ? xa : yc >= yb ? xb : xa + (xb - xa) * ((yc - ya) / (yb - ya));
-      int tx = std::clamp(kernels::floor_int(xn / T), tx0, tx1);
-      if (float last = d2(tx); last > kReach2) {
-        // Downhill is towards the nearer neighbour; its distance is the walk's
-        // first. Past the box's tiles the distance is infinite, which ends it.
-        const auto d2_in = [&](int t) { return t >= tx0 && t <= tx1 ? d2(t) : kFar; };
-        const float left = d2_in(tx - 1), right = d2_in(tx + 1);
-        const int step = left < right ? -1 : 1;
-        bool found = false;
-        // d >= last: past the minimum, no tile of this row passes.
-        for (float d = std::min(left, right); d < last; d = d2_in(tx + step)) {
-          last = d;
-          tx += step;
-          if ((found = d <= kReach2)) break;
-        }
-        if (!found) continue;
-      }
-      int lo = tx, hi = tx;
-      while (lo > tx0 && d2(lo - 1) <= kReach2) --lo;
-      while (hi < tx1 && d2(hi + 1) <= kReach2) ++hi;
-      for (int t = lo; t <= hi; ++t) bins[ty * kTiles + t].push_back(index);
-    }
+    // gets it if its centre is within kTileReachPx (kernels::tile_reach: a
+    // row of tiles at a time, in one vector).
+    uint32_t reached[kTiles];
+    k.tile_reach(p.c0, p.r0, p.c1, p.r1, kTileReachPx * kTileReachPx, tx0, tx1, ty0, ty1, reached);
+    for (int ty = ty0; ty <= ty1; ++ty)
+      for (uint32_t m = reached[ty - ty0]; m != 0; m &= m - 1) bins[ty * kTiles + std::countr_zero(m)].push_back(index);
   }
 
   // 3. Per tile: features bottom-up in drawing order, composited straight
