@@ -187,24 +187,33 @@ void tile_segment(float* tile, int row0, int row1, float x0, float y0, float x1,
   }
 }
 
+// A scalar product as computed (vec_*.h: unfused), in these FMA-enabled regions.
+inline float unfused(float a) {
+  __asm__("" : "+x"(a));
+  return a;
+}
+
+// Each product goes through unfused: the baseline build's road::segment_distance2
+// has no FMA to fuse with, and the bins must be its bins.
 void tile_reach(float x0, float y0, float x1, float y1, float reach2, int tx0, int tx1, int ty0, int ty1, uint32_t* masks) {
-  const float dx = x1 - x0, dy = y1 - y0, len2 = dx * dx + dy * dy;
+  const float dx = x1 - x0, dy = y1 - y0, len2 = unfused(dx * dx) + unfused(dy * dy);
   const F vdx = F::set1(dx), vdy = F::set1(dy), vlen2 = F::set1(len2), zero = F::set1(0.f), one = F::set1(1.f), r2 = F::set1(reach2);
   const F centre = F::set1(0.5f * (kTile - 1)), vx0 = F::set1(x0);
   const auto n = static_cast<std::size_t>(tx1 - tx0 + 1);
   for (int ty = ty0; ty <= ty1; ++ty) {
     const float ay = (static_cast<float>(ty * kTile) + 0.5f * (kTile - 1)) - y0;
-    const F vay = F::set1(ay), aydy = F::set1(ay * dy);
+    const F vay = F::set1(ay), aydy = F::set1(unfused(ay * dy));
     uint32_t m = 0;
     for_lanes(n, [&](std::size_t i, int lanes) {
       const F ax = (I::iota(static_cast<uint32_t>(tx0) + static_cast<uint32_t>(i)).shl(4).to_float() + centre) - vx0;
       F u = zero;
       if (len2 > 0.f) {  // std::clamp(v, 0, 1): v < 0 ? 0 : 1 < v ? 1 : v
-        const F v = (ax * vdx + aydy) / vlen2;
+        const F v = (unfused(ax * vdx) + aydy) / vlen2;
         u = select_lt(v, zero, zero, select_lt(one, v, one, v));
       }
-      const F ex = ax - u * vdx, ey = vay - u * vdy;
-      m |= (le_bits(ex * ex + ey * ey, r2) & ((1u << lanes) - 1u)) << (static_cast<unsigned>(tx0) + static_cast<unsigned>(i));
+      const F ex = ax - unfused(u * vdx), ey = vay - unfused(u * vdy);
+      const F d2 = unfused(ex * ex) + unfused(ey * ey);
+      m |= (le_bits(d2, r2) & ((1u << lanes) - 1u)) << (static_cast<unsigned>(tx0) + static_cast<unsigned>(i));
     });
     masks[ty - ty0] = m;
   }

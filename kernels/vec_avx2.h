@@ -55,6 +55,12 @@ inline VF abs(VF a) { return _mm256_andnot_ps(_mm256_set1_ps(-0.0f), a.v); }
 inline VF round_nearest(VF a) { return _mm256_round_ps(a.v, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC); }
 inline VF select_lt(VF a, VF b, VF x, VF y) { return _mm256_blendv_ps(y.v, x.v, _mm256_cmp_ps(a.v, b.v, _CMP_LT_OQ)); }
 inline uint32_t le_bits(VF a, VF b) { return static_cast<uint32_t>(_mm256_movemask_ps(_mm256_cmp_ps(a.v, b.v, _CMP_LE_OQ))); }  // bit i: a[i] <= b[i]
+// `a` as computed: GCC fuses a product and a following add into an FMA in C++
+// (-ffp-contract=fast); a product passed through here stays rounded on its own.
+inline VF unfused(VF a) {
+  __asm__("" : "+x"(a.v));
+  return a;
+}
 inline VF operator/(VF a, VF b) { return _mm256_div_ps(a.v, b.v); }
 // 1 / a: the 12-bit estimate and one Newton step (~22 bits); a division costs 5x more here.
 inline VF reciprocal(VF a) {

@@ -39,6 +39,12 @@ inline VF abs(VF a) { return _mm512_abs_ps(a.v); }
 inline VF round_nearest(VF a) { return _mm512_roundscale_ps(a.v, _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC); }
 inline VF select_lt(VF a, VF b, VF x, VF y) { return _mm512_mask_blend_ps(_mm512_cmp_ps_mask(a.v, b.v, _CMP_LT_OQ), y.v, x.v); }
 inline uint32_t le_bits(VF a, VF b) { return _mm512_cmp_ps_mask(a.v, b.v, _CMP_LE_OQ); }  // bit i: a[i] <= b[i]
+// `a` as computed: GCC fuses a product and a following add into an FMA in C++
+// (-ffp-contract=fast); a product passed through here stays rounded on its own.
+inline VF unfused(VF a) {
+  __asm__("" : "+v"(a.v));
+  return a;
+}
 inline VF operator/(VF a, VF b) { return _mm512_div_ps(a.v, b.v); }
 // 1 / a: the 14-bit estimate and one Newton step (~23 bits); a division costs 5x more here.
 inline VF reciprocal(VF a) {

@@ -342,7 +342,6 @@ TEST(RoadIndex, ChordMergingDividesOnlyNearTheEdgeWithTheSameAnswers) {
 // bins, and so the ink rectangles, do not depend on the machine.
 TEST(RoadIndex, TileBinningIsTheSegmentDistanceOnEveryIsa) {
   constexpr int T = kernels::kTile, kTiles = raster::kSize / T;
-  constexpr float kReach2 = 13.6f * 13.6f;
   std::mt19937 rng(41);
   std::uniform_real_distribution<float> pos(-30.f, raster::kSize + 30.f), len(-40.f, 40.f);
   int kept = 0, dropped = 0;
@@ -353,14 +352,20 @@ TEST(RoadIndex, TileBinningIsTheSegmentDistanceOnEveryIsa) {
     const int tx0 = static_cast<int>(rng() % kTiles), tx1 = tx0 + static_cast<int>(rng() % (kTiles - tx0));
     const int ty0 = static_cast<int>(rng() % kTiles), ty1 = ty0 + static_cast<int>(rng() % (kTiles - ty0));
     const RoadScene::Segment seg{x0, y0, x1, y1, 0, 0, 0, 0, false};
+    const auto d2 = [&](int tx, int ty) {
+      return road::segment_distance2(static_cast<float>(tx * T) + 0.5f * (T - 1), static_cast<float>(ty * T) + 0.5f * (T - 1), seg);
+    };
+    // Mostly a reach exactly at one tile's distance, where one rounding
+    // differently (a fused multiply-add) flips the answer; else the raster's.
+    const float reach2 = i % 4 == 0 ? 13.6f * 13.6f
+                                    : d2(tx0 + static_cast<int>(rng() % (tx1 - tx0 + 1)), ty0 + static_cast<int>(rng() % (ty1 - ty0 + 1)));
     for (kernels::Isa isa : kernels::supported_isas()) {
       uint32_t masks[kTiles];
       std::fill(masks, masks + kTiles, 0xDEADBEEFu);
-      kernels::kernels_for(isa).tile_reach(x0, y0, x1, y1, kReach2, tx0, tx1, ty0, ty1, masks);
+      kernels::kernels_for(isa).tile_reach(x0, y0, x1, y1, reach2, tx0, tx1, ty0, ty1, masks);
       for (int ty = ty0; ty <= ty1; ++ty)
         for (int tx = 0; tx < 32; ++tx) {
-          const bool want = tx >= tx0 && tx <= tx1 &&
-                            road::segment_distance2(static_cast<float>(tx * T) + 0.5f * (T - 1), static_cast<float>(ty * T) + 0.5f * (T - 1), seg) <= kReach2;
+          const bool want = tx >= tx0 && tx <= tx1 && d2(tx, ty) <= reach2;
           ASSERT_EQ((masks[ty - ty0] >> tx & 1u) != 0, want)
               << kernels::isa_name(isa) << ": segment " << i << " tile (" << tx << ", " << ty << ")";
           if (isa == kernels::Isa::kScalar && tx >= tx0 && tx <= tx1) (want ? kept : dropped)++;
