@@ -330,13 +330,6 @@ TEST(RoadIndex, ChordMergingDividesOnlyNearTheEdgeWithTheSameAnswers) {
   EXPECT_GT(split, 100000);
 }
 
-// The greedy merge asks road::ChordSleeve before within_chord; a yes from the
-// sleeve skips within_chord, so it must never say yes where within_chord says
-// no (the segments, and every raster, would change). Long polylines with
-// noise below, at and above the tolerance, bends, points sliding back or past
-// the end, repeated points and large coordinates; every end is asked, merged
-// or not. The sleeve must also answer most of the chords that are within, or
-// the merge is quadratic again.
 // The road raster's binning (kernels::tile_reach) keeps exactly the tiles
 // whose centre is within reach by road::segment_distance2, on every ISA: the
 // bins, and so the ink rectangles, do not depend on the machine.
@@ -347,8 +340,8 @@ TEST(RoadIndex, TileBinningIsTheSegmentDistanceOnEveryIsa) {
   int kept = 0, dropped = 0;
   for (int i = 0; i < 4000; ++i) {
     const float x0 = pos(rng), y0 = pos(rng);
-    const bool dot = i % 23 == 0, axis = i % 7 == 0;  // zero length; along a row or column of tile centres
-    const float x1 = dot ? x0 : axis ? x0 + len(rng) : x0 + len(rng), y1 = dot || axis ? y0 : y0 + len(rng);
+    const bool dot = i % 23 == 0, axis = i % 7 == 0;  // zero length; horizontal, along a row of tile centres
+    const float x1 = dot ? x0 : x0 + len(rng), y1 = dot || axis ? y0 : y0 + len(rng);
     const int tx0 = static_cast<int>(rng() % kTiles), tx1 = tx0 + static_cast<int>(rng() % (kTiles - tx0));
     const int ty0 = static_cast<int>(rng() % kTiles), ty1 = ty0 + static_cast<int>(rng() % (kTiles - ty0));
     const RoadScene::Segment seg{x0, y0, x1, y1, 0, 0, 0, 0, false};
@@ -377,6 +370,13 @@ TEST(RoadIndex, TileBinningIsTheSegmentDistanceOnEveryIsa) {
   EXPECT_GT(dropped, 1000);
 }
 
+// The greedy merge asks road::ChordSleeve before within_chord; a yes from the
+// sleeve skips within_chord, so it must never say yes where within_chord says
+// no (the segments, and every raster, would change). Long polylines with
+// noise below, at and above the tolerance, bends, points sliding back or past
+// the end, repeated points and large coordinates; every end is asked, merged
+// or not. The sleeve must also answer most of the chords that are within, or
+// the merge is quadratic again.
 TEST(RoadIndex, ChordSleeveNeverCertifiesAChordWithinChordRejects) {
   std::mt19937 rng(11);
   std::uniform_real_distribution<float> unit(-1.f, 1.f);
