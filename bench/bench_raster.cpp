@@ -223,23 +223,24 @@ void BM_StudyMix(benchmark::State& state, bool model) {
   uint64_t n = 0;
   for (auto _ : state) {
     tbb::parallel_for(std::size_t{0}, bs.size(), [&](std::size_t i) {
-      ModelInput in(bench::kGeneratedBatch);
+      std::vector<ModelInput> in(inputs.size(), ModelInput(bench::kGeneratedBatch));
+      std::vector<const ModelInput*> ins;
+      for (std::size_t k = 0; k < inputs.size(); ++k) {
+        build_model_input(bs[i], inputs[k], 0, in[k]);
+        ins.push_back(&in[k]);
+      }
+      if (p) {
+        std::vector<Prediction> preds(inputs.size(), Prediction(bench::kGeneratedBatch, p->modes()));
+        std::vector<Prediction*> outs;
+        for (Prediction& pred : preds) outs.push_back(&pred);
+        p->predict_each(ins, outs);
+        benchmark::DoNotOptimize(preds.front().x.data());
+        return;
+      }
       thread_local RasterCanvas kept;
       SceneContext ctx;
-      for (const Perturbation& pert : inputs) {
-        build_model_input(bs[i], pert, 0, in);
-        if (p) {
-          Prediction pred(bench::kGeneratedBatch, p->modes());
-          p->predict(in, pred);
-          benchmark::DoNotOptimize(pred.x.data());
-          continue;
-        }
-        for (int s = 0; s < bs[i].size(); ++s) {
-          if (!in.observed(s)) continue;
-          rasterize(in, s, RasterBackend::kEmbree, ctx, kept);
-          benchmark::DoNotOptimize(kept.data.data());
-        }
-      }
+      for (int s = 0; s < bs[i].size(); ++s)
+        rasterize_each(ins, s, RasterBackend::kEmbree, ctx, kept, [&](std::size_t) { benchmark::DoNotOptimize(kept.data.data()); });
     });
     for (const auto& b : bs) n += static_cast<uint64_t>(b.size()) * inputs.size();
   }

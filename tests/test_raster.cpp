@@ -289,6 +289,66 @@ TEST_F(Raster, ACanvasReusedAcrossTargetsHoldsTheFreshRasterAndBoundsIt) {
   }
 }
 
+// One target's rasters under several inputs, drawn into one canvas layer by
+// layer (MotionCNN's predict_each, the sweep's path): at each visit the canvas
+// holds exactly the fresh raster of that input and its ink's bounds, every
+// observed input is visited once, and the layers the study's perturbations
+// share are in fact kept (late detection keeps the original's road and other
+// agents; missing road their boxes), so the saving is real. Inputs that change
+// the frame (noisy heading, position noise), the map (map dropout) or the
+// other agents (agent removal) redraw what they change.
+TEST_F(Raster, EachInputsRastersInOneCanvasAreTheFreshOnesAndShareTheirLayers) {
+  const auto bs = batches();
+  const AgentBatch& b = bs.front();
+  std::vector<ModelInput> inputs;
+  for (const char* p : {"original", "missing_road", "late_detection", "noisy_heading", "map_dropout", "agent_removal",
+                        "position_noise", "history_length"}) {
+    inputs.emplace_back(b.capacity());
+    build_model_input(b, parse_perturbation(p), 0, inputs.back());
+  }
+  std::vector<const ModelInput*> ins;
+  for (const ModelInput& in : inputs) ins.push_back(&in);
+  std::vector<float> fresh(raster::kFloats);
+  SceneContext ctx, fresh_ctx;
+  for (RasterBackend backend : {RasterBackend::kEmbree, RasterBackend::kEmbreeRays, RasterBackend::kOpenCv}) {
+    RasterCanvas canvas, single;
+    int visits = 0, road_draws = 0, others_draws = 0, with_road = 0;
+    uint64_t road_version = 0, others_version = 0;
+    for (int s = 0; s < b.size(); s += backend == RasterBackend::kEmbree ? 1 : 5) {
+      std::vector<int> seen(inputs.size(), 0);
+      rasterize_each(ins, s, backend, ctx, canvas, [&](std::size_t k) {
+        ASSERT_LT(k, inputs.size());
+        ++seen[k];
+        rasterize(inputs[k], s, backend, fresh_ctx, fresh.data());
+        ASSERT_EQ(0, std::memcmp(fresh.data(), canvas.data.data(), raster::kFloats * sizeof(float)))
+            << raster_backend_name(backend) << " slot " << s << " input " << inputs[k].perturbation.label;
+        single.data.clear();  // a canvas of its own: the fresh ink
+        rasterize(inputs[k], s, backend, fresh_ctx, single);
+        for (int ch = 0; ch < raster::kChannels; ++ch) {
+          const kernels::PixelRect a = canvas.ink.bounds[static_cast<std::size_t>(ch)], f = single.ink.bounds[static_cast<std::size_t>(ch)];
+          ASSERT_TRUE(a.c0 == f.c0 && a.c1 == f.c1 && a.r0 == f.r0 && a.r1 == f.r1)
+              << raster_backend_name(backend) << " slot " << s << " input " << inputs[k].perturbation.label << " channel " << ch;
+        }
+        ++visits;
+        with_road += !inputs[k].map_removed();
+        road_draws += canvas.layers[0].version != road_version;
+        others_draws += canvas.layers[2].version != others_version;
+        road_version = canvas.layers[0].version;
+        others_version = canvas.layers[2].version;
+      });
+      for (std::size_t k = 0; k < inputs.size(); ++k) ASSERT_EQ(seen[k], inputs[k].observed(s) ? 1 : 0) << "slot " << s << " input " << k;
+    }
+    EXPECT_GT(visits, 20) << raster_backend_name(backend);
+    if (backend == RasterBackend::kOpenCv) continue;
+    // Late detection, history length and agent removal keep the original's
+    // road; missing road, late detection, history length and map dropout its
+    // other agents. A layer's redraws are the visits where its version
+    // changed (clearing the road for missing road among them).
+    EXPECT_LT(road_draws, with_road) << raster_backend_name(backend);
+    EXPECT_LT(others_draws * 4, visits * 3) << raster_backend_name(backend);
+  }
+}
+
 // The road index merges a polyline's points into one chord by road::within_chord,
 // which divides only for points near the tolerance's edge. Its answers must be
 // those of dividing for every point (the form it replaced), or the segments,

@@ -4,6 +4,7 @@
 
 #include <memory>
 #include <optional>
+#include <span>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -46,6 +47,13 @@ class Predictor {
   virtual int modes() const = 0;
   // Fills out.x / out.y (agent frame) and out.prob for every slot with an observation.
   virtual void predict(const ModelInput& in, Prediction& out) const = 0;
+  // The same for several inputs of one batch (the sweep's perturbations):
+  // outs[k] gets exactly what predict(*inputs[k], *outs[k]) writes. A model
+  // may share work between them (MotionCNN keeps the raster layers they have
+  // in common); by default each input is predicted in turn.
+  virtual void predict_each(std::span<const ModelInput* const> inputs, std::span<Prediction* const> outs) const {
+    for (std::size_t k = 0; k < inputs.size(); ++k) predict(*inputs[k], *outs[k]);
+  }
   // An fp32 engine model's quantisation plan (empty for others).
   virtual QuantPlan quant_plan() const { return {}; }
   // The multiply-accumulates of one target's forecast where the model's shape

@@ -22,9 +22,11 @@
 #include <array>
 #include <cmath>
 #include <cstdint>
+#include <functional>
 #include <list>
 #include <memory>
 #include <mutex>
+#include <span>
 #include <unordered_map>
 #include <string_view>
 #include <vector>
@@ -180,15 +182,80 @@ void rasterize(const ModelInput& in, int slot, RasterBackend backend, SceneConte
 void rasterize_embree(const ModelInput& in, int slot, const RoadScene& road, SceneContext& ctx, float* out, bool rays = false,
                       RasterInk* ink = nullptr);
 
+// A box the scan converter draws into one channel.
+struct ChannelBox {
+  int channel;
+  kernels::BoxPx box;
+};
+
+// What the Embree rasterisers draw for one target under one input, layer by
+// layer: the road (channels 0-2), the target's boxes (3-13) and the other
+// agents' boxes (14-24). The layers' channels are disjoint, and each layer's
+// pixels are a function of its part of the plan alone, so a canvas that
+// already holds a layer as planned keeps it.
+struct RasterPlan {
+  bool rays = false;                        // the road by draw_rays (embree-rays)
+  std::shared_ptr<const RoadScene> road;    // null: no road (missing_road)
+  kernels::Frame frame;                     // the road's agent frame
+  std::vector<uint8_t> keep;                // map_dropout's per-feature mask; empty: every feature
+  std::vector<ChannelBox> target, others;   // in drawing order
+};
+// The plan of `in`'s target `slot` (ctx is scratch: the target's other agents).
+void plan_raster(const ModelInput& in, int slot, bool rays, SceneContext& ctx, RasterPlan& plan);
+
 // A raster kept from one target to the next, so that most of its 5 MB is
 // neither cleared nor read again: a raster covers a few boxes and the road's
 // tiles, and the rest is zero. `ink` says where the last raster drew; the
 // next rasterize() clears only its rectangles, and MotionCNN quantises only
-// those (docs/architecture.md).
+// those (docs/architecture.md). Each layer remembers what it holds, so the
+// next raster redraws only the layers its plan changes: the study's late
+// detection keeps the original's road and other agents, missing road its
+// boxes.
 struct RasterCanvas {
   AlignedVector<float> data;  // raster::kFloats once drawn into
-  RasterInk ink;
+  RasterInk ink;              // the layers' rectangles, road first (a fresh raster's order)
+  static constexpr int kLayers = 3;
+  struct Layer {
+    bool held = false;  // the layer's pixels are those `key` describes
+    std::vector<RasterInk::Rect> rects;
+    // Unique over every canvas and redraw (0: never drawn): the same version,
+    // the same pixels, so a reader (MotionCNN's u8 planes) can keep its copy.
+    uint64_t version = 0;
+  };
+  std::array<Layer, kLayers> layers;
+  // The road layer's key; the road held weakly (a live index at this address is the same one).
+  struct RoadKey {
+    bool rays = false;
+    const RoadScene* road = nullptr;
+    std::weak_ptr<const RoadScene> alive;
+    kernels::Frame frame;
+    std::vector<uint8_t> keep;
+  } road_key;
+  std::vector<ChannelBox> target_key, others_key;
+  // A canvas drawn by a backend that draws everything (OpenCV) holds no layer.
+  void forget() {
+    for (Layer& l : layers) l.held = false;
+  }
 };
+// The layer each channel belongs to (0 road, 1 target, 2 other agents).
+inline int raster_layer(int channel) {
+  return channel < raster::kRoadChannels ? 0 : (channel < raster::kOthersChannel0 ? 1 : 2);
+}
+// Draws `plan` into the canvas: the layers it holds otherwise are cleared (by
+// their rectangles) and redrawn, the rest kept. The pixels and the ink's
+// bounds are those of a fresh raster.
+void draw_plan(const RasterPlan& plan, RasterCanvas& canvas);
+// A rough cost of draw_plan(plan, canvas): what it would redraw, weighted (the
+// road far above the boxes), for ordering several inputs' rasters.
+int redraw_cost(const RasterPlan& plan, const RasterCanvas& canvas);
+// One target's rasters under several inputs (a batch's perturbations), one
+// after another in `canvas`, in the order that redraws least: greedily the
+// input of least redraw_cost next, ties to the earlier. visit(k) is called
+// while the canvas holds input k's raster (the same bytes as rasterize()).
+// Inputs where the target is unobserved are skipped. The OpenCV backends draw
+// each raster whole, in input order.
+void rasterize_each(std::span<const ModelInput* const> inputs, int slot, RasterBackend backend, SceneContext& ctx,
+                    RasterCanvas& canvas, const std::function<void(std::size_t)>& visit);
 // The element offset of rectangle `r`'s first pixel in channel `channel` of
 // the [channel][row][col] layout; its rows are raster::kSize apart.
 inline std::size_t rect_offset(const kernels::PixelRect& r, int channel) {

@@ -1,6 +1,7 @@
 // One target's whole raster: the road channels from the chosen rasteriser,
 // then the agent boxes from the scan converter (kernels::draw_box).
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstring>
 
@@ -66,8 +67,17 @@ void RasterInk::add(int channel, const kernels::PixelRect& r) {
   rects.push_back({channel, r});
 }
 
-void draw_boxes(const ModelInput& in, int slot, const SceneContext& ctx, float* out, RasterInk* ink) {
-  const auto& k = kernels::kernels();
+namespace {
+
+uint64_t new_layer_version() {
+  static std::atomic<uint64_t> next{0};
+  return ++next;
+}
+
+// The target's boxes (channels 3-13) and the other agents' (14-24) in drawing
+// order: the target's steps, then each other agent's steps.
+void collect_boxes(const ModelInput& in, int slot, const SceneContext& ctx, std::vector<ChannelBox>& target,
+                   std::vector<ChannelBox>& others) {
   const auto box = [](float x, float y, float heading, float length, float width) {
     kernels::BoxPx b;
     b.cx = raster::to_col(x);
@@ -78,26 +88,126 @@ void draw_boxes(const ModelInput& in, int slot, const SceneContext& ctx, float* 
     b.half_width = 0.5f * std::max(width, raster::kMetresPerPixel) / raster::kMetresPerPixel;
     return b;
   };
-  const auto channel = [out](int ch) { return out + static_cast<std::size_t>(ch) * raster::kPixels; };
-  if (!ink)
-    for (int ch = raster::kTargetChannel0; ch < raster::kChannels; ++ch) std::memset(channel(ch), 0, raster::kPixels * sizeof(float));
-  const auto draw = [&](int ch, const kernels::BoxPx& bx) {
-    const kernels::PixelRect drawn = k.draw_box(channel(ch), raster::kSize, bx);
-    if (ink) ink->add(ch, drawn);
-  };
+  target.clear();
+  others.clear();
   const AgentBatch& b = *in.batch;
   const float length = b.length[static_cast<std::size_t>(slot)], width = b.width[static_cast<std::size_t>(slot)];
   for (int t = 0; t < kHistorySteps; ++t) {
     const std::size_t i = in.at(slot, t);
-    if (in.valid[i]) draw(raster::kTargetChannel0 + t, box(in.x[i], in.y[i], in.heading[i], length, width));
+    if (in.valid[i]) target.push_back({raster::kTargetChannel0 + t, box(in.x[i], in.y[i], in.heading[i], length, width)});
   }
   for (int a = 0; a < ctx.num_agents(); ++a)
     for (int t = 0; t < kHistorySteps; ++t) {
       const std::size_t i = ctx.at(a, t);
       if (ctx.avalid[i])
-        draw(raster::kOthersChannel0 + t, box(ctx.ax[i], ctx.ay[i], ctx.aheading[i], ctx.agent_length[static_cast<std::size_t>(a)],
-                                              ctx.agent_width[static_cast<std::size_t>(a)]));
+        others.push_back({raster::kOthersChannel0 + t, box(ctx.ax[i], ctx.ay[i], ctx.aheading[i],
+                                                           ctx.agent_length[static_cast<std::size_t>(a)],
+                                                           ctx.agent_width[static_cast<std::size_t>(a)])});
     }
+}
+
+void draw_box_list(const std::vector<ChannelBox>& boxes, float* out, RasterInk* ink) {
+  const auto& k = kernels::kernels();
+  for (const ChannelBox& b : boxes) {
+    const kernels::PixelRect drawn = k.draw_box(out + static_cast<std::size_t>(b.channel) * raster::kPixels, raster::kSize, b.box);
+    if (ink) ink->add(b.channel, drawn);
+  }
+}
+
+// The road channels of `road` in `frame` (keep: null for every feature).
+void draw_road(const RoadScene& road, const kernels::Frame& frame, const uint8_t* keep, bool rays, float* out, RasterInk* ink) {
+  if (rays) {
+    road.draw_rays(frame, keep, out);
+    if (ink)
+      for (int ch = 0; ch < raster::kRoadChannels; ++ch) ink->add(ch, kWholeChannel);
+  } else {
+    road.draw(frame, keep, out, ink);
+  }
+}
+
+bool same_boxes(const std::vector<ChannelBox>& a, const std::vector<ChannelBox>& b) {
+  static_assert(sizeof(ChannelBox) == sizeof(int) + 6 * sizeof(float), "ChannelBox compares by its bytes: no padding");
+  return a.size() == b.size() && (a.empty() || std::memcmp(a.data(), b.data(), a.size() * sizeof(ChannelBox)) == 0);
+}
+
+bool same_road(const RasterPlan& plan, const RasterCanvas::RoadKey& key) {
+  if (!plan.road) return key.road == nullptr;
+  return key.road == plan.road.get() && !key.alive.expired() && key.rays == plan.rays &&
+         std::memcmp(&key.frame, &plan.frame, sizeof(kernels::Frame)) == 0 && key.keep == plan.keep;
+}
+
+// Which of the plan's layers the canvas holds already.
+std::array<bool, RasterCanvas::kLayers> held_layers(const RasterPlan& plan, const RasterCanvas& canvas) {
+  return {canvas.layers[0].held && same_road(plan, canvas.road_key), canvas.layers[1].held && same_boxes(plan.target, canvas.target_key),
+          canvas.layers[2].held && same_boxes(plan.others, canvas.others_key)};
+}
+
+}  // namespace
+
+void draw_boxes(const ModelInput& in, int slot, const SceneContext& ctx, float* out, RasterInk* ink) {
+  if (!ink)
+    for (int ch = raster::kTargetChannel0; ch < raster::kChannels; ++ch)
+      std::memset(out + static_cast<std::size_t>(ch) * raster::kPixels, 0, raster::kPixels * sizeof(float));
+  std::vector<ChannelBox> target, others;
+  collect_boxes(in, slot, ctx, target, others);
+  draw_box_list(target, out, ink);
+  draw_box_list(others, out, ink);
+}
+
+void plan_raster(const ModelInput& in, int slot, bool rays, SceneContext& ctx, RasterPlan& plan) {
+  ctx.build(in, slot, raster::kContextRadius, /*with_map=*/false);
+  plan.rays = rays;
+  plan.road.reset();
+  plan.keep.clear();
+  plan.frame = in.frame[static_cast<std::size_t>(slot)];
+  if (!in.map_removed()) {
+    std::shared_ptr<const RoadScene> road = road_scene(in, slot);
+    if (map_keep_mask(in, slot, *road, plan.keep)) plan.road = std::move(road);
+  }
+  collect_boxes(in, slot, ctx, plan.target, plan.others);
+}
+
+int redraw_cost(const RasterPlan& plan, const RasterCanvas& canvas) {
+  // Drawing the road costs about three times all the boxes of a raster
+  // (docs/benchmarks.md), and the other agents' boxes far outnumber the target's.
+  const std::array<bool, RasterCanvas::kLayers> held = held_layers(plan, canvas);
+  return (held[0] ? 0 : (plan.road ? 40 : 2)) + (held[1] ? 0 : 1) + (held[2] ? 0 : 12);
+}
+
+void draw_plan(const RasterPlan& plan, RasterCanvas& canvas) {
+  if (canvas.data.size() != raster::kFloats) {
+    canvas.data.assign(raster::kFloats, 0.f);
+    canvas.ink.clear();
+    canvas.forget();
+    for (RasterCanvas::Layer& l : canvas.layers) l.rects.clear();
+  }
+  float* out = canvas.data.data();
+  const auto& kt = kernels::kernels();
+  const std::array<bool, RasterCanvas::kLayers> held = held_layers(plan, canvas);
+  RasterInk drawn;
+  for (int layer = 0; layer < RasterCanvas::kLayers; ++layer) {
+    RasterCanvas::Layer& l = canvas.layers[static_cast<std::size_t>(layer)];
+    if (held[static_cast<std::size_t>(layer)]) continue;
+    for (const RasterInk::Rect& k : l.rects)  // back to zero where the layer drew last
+      kt.zero_rows(out + rect_offset(k.r, k.channel), raster::kSize, k.r.height(), k.r.width());
+    drawn.clear();
+    if (layer == 0) {
+      if (plan.road) draw_road(*plan.road, plan.frame, plan.keep.empty() ? nullptr : plan.keep.data(), plan.rays, out, &drawn);
+      canvas.road_key = {plan.rays, plan.road.get(), plan.road, plan.frame, plan.keep};
+    } else if (layer == 1) {
+      draw_box_list(plan.target, out, &drawn);
+      canvas.target_key = plan.target;
+    } else {
+      draw_box_list(plan.others, out, &drawn);
+      canvas.others_key = plan.others;
+    }
+    l.rects = drawn.rects;
+    l.held = true;
+    l.version = new_layer_version();
+  }
+  canvas.ink.clear();
+  for (const RasterCanvas::Layer& l : canvas.layers)
+    for (const RasterInk::Rect& k : l.rects) canvas.ink.add(k.channel, k.r);
 }
 
 RasterBackend parse_raster_backend(std::string_view text, std::string_view what) {
@@ -130,37 +240,70 @@ void rasterize(const ModelInput& in, int slot, RasterBackend backend, SceneConte
 void rasterize_embree(const ModelInput& in, int slot, const RoadScene& road, SceneContext& ctx, float* out, bool rays, RasterInk* ink) {
   ctx.build(in, slot, raster::kContextRadius, /*with_map=*/false);
   thread_local std::vector<uint8_t> keep;
-  if (map_keep_mask(in, slot, road, keep)) {
-    const uint8_t* k = keep.empty() ? nullptr : keep.data();
-    if (rays) {
-      road.draw_rays(in.frame[static_cast<std::size_t>(slot)], k, out);
-      if (ink)
-        for (int ch = 0; ch < raster::kRoadChannels; ++ch) ink->add(ch, kWholeChannel);
-    } else {
-      road.draw(in.frame[static_cast<std::size_t>(slot)], k, out, ink);
-    }
-  } else if (!ink) {
+  if (map_keep_mask(in, slot, road, keep))
+    draw_road(road, in.frame[static_cast<std::size_t>(slot)], keep.empty() ? nullptr : keep.data(), rays, out, ink);
+  else if (!ink)
     std::memset(out, 0, raster::kRoadChannels * raster::kPixels * sizeof(float));
-  }
   draw_boxes(in, slot, ctx, out, ink);
 }
 
 void rasterize(const ModelInput& in, int slot, RasterBackend backend, SceneContext& ctx, RasterCanvas& canvas) {
-  if (canvas.data.size() != raster::kFloats) {
-    canvas.data.assign(raster::kFloats, 0.f);
-    canvas.ink.clear();
-  }
-  float* out = canvas.data.data();
-  const auto& kt = kernels::kernels();
-  for (const RasterInk::Rect& k : canvas.ink.rects)  // back to zero where the last raster drew
-    kt.zero_rows(out + rect_offset(k.r, k.channel), raster::kSize, k.r.height(), k.r.width());
-  canvas.ink.clear();
   if (backend == RasterBackend::kEmbree || backend == RasterBackend::kEmbreeRays) {
-    rasterize_embree(in, slot, *road_scene(in, slot), ctx, out, backend == RasterBackend::kEmbreeRays, &canvas.ink);
+    thread_local RasterPlan plan;
+    plan_raster(in, slot, backend == RasterBackend::kEmbreeRays, ctx, plan);
+    draw_plan(plan, canvas);
+    plan.road.reset();  // the canvas holds the index weakly, and so does a thread's plan between rasters
     return;
   }
-  rasterize(in, slot, backend, ctx, out);
+  if (canvas.data.size() != raster::kFloats) canvas.data.assign(raster::kFloats, 0.f);
+  canvas.forget();
+  for (RasterCanvas::Layer& l : canvas.layers) {
+    l.rects.clear();
+    l.version = new_layer_version();
+  }
+  rasterize(in, slot, backend, ctx, canvas.data.data());
+  canvas.ink.clear();
   for (int ch = 0; ch < raster::kChannels; ++ch) canvas.ink.add(ch, kWholeChannel);
+  // Whole channels: the next Embree raster clears every layer entirely.
+  for (int ch = 0; ch < raster::kChannels; ++ch)
+    canvas.layers[static_cast<std::size_t>(raster_layer(ch))].rects.push_back({ch, kWholeChannel});
+}
+
+void rasterize_each(std::span<const ModelInput* const> inputs, int slot, RasterBackend backend, SceneContext& ctx,
+                    RasterCanvas& canvas, const std::function<void(std::size_t)>& visit) {
+  if (backend != RasterBackend::kEmbree && backend != RasterBackend::kEmbreeRays) {
+    for (std::size_t k = 0; k < inputs.size(); ++k) {
+      if (!inputs[k]->observed(slot)) continue;
+      rasterize(*inputs[k], slot, backend, ctx, canvas);
+      visit(k);
+    }
+    return;
+  }
+  thread_local std::vector<RasterPlan> plans;
+  thread_local std::vector<std::size_t> todo;
+  if (plans.size() < inputs.size()) plans.resize(inputs.size());
+  todo.clear();
+  for (std::size_t k = 0; k < inputs.size(); ++k) {
+    if (!inputs[k]->observed(slot)) continue;
+    plan_raster(*inputs[k], slot, backend == RasterBackend::kEmbreeRays, ctx, plans[k]);
+    todo.push_back(k);
+  }
+  while (!todo.empty()) {
+    std::size_t best = 0;
+    int best_cost = redraw_cost(plans[todo[0]], canvas);
+    for (std::size_t j = 1; j < todo.size() && best_cost > 0; ++j) {
+      const int c = redraw_cost(plans[todo[j]], canvas);
+      if (c < best_cost) {
+        best = j;
+        best_cost = c;
+      }
+    }
+    const std::size_t k = todo[best];
+    todo.erase(todo.begin() + static_cast<std::ptrdiff_t>(best));
+    draw_plan(plans[k], canvas);
+    visit(k);
+  }
+  for (std::size_t k = 0; k < inputs.size(); ++k) plans[k].road.reset();  // as rasterize(): no index kept alive by a thread's plans
 }
 
 }  // namespace trajrobust

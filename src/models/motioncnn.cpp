@@ -214,15 +214,19 @@ class Int8Net {
 
   // One raster -> the head's outputs. Only the canvas's ink rectangles are
   // quantised: the planes hold the zero code everywhere else, as the canvas
-  // holds 0 (the same bytes as quantising the whole raster).
+  // holds 0 (the same bytes as quantising the whole raster). A canvas layer
+  // the planes already hold (the same version: a layer kept from the last
+  // raster) is not quantised again.
   void forward(const RasterCanvas& raster, Vec& out) const {
     struct Images {
       kernels::ImageU8 mid, sc, out;
     };
     struct Planes {
       AlignedVector<uint8_t> u8;
-      std::vector<RasterInk::Rect> written;  // the last raster's ink
-      uint8_t zero_code = 0;
+      std::array<uint64_t, RasterCanvas::kLayers> version{};                      // the canvas layer each holds the codes of
+      std::array<std::vector<RasterInk::Rect>, RasterCanvas::kLayers> written;  // its rectangles
+      float inv_scale = 0;
+      int32_t zero = 0;
     };
     thread_local Planes planes;
     thread_local kernels::ImageU8 stem_out;
@@ -231,20 +235,27 @@ class Int8Net {
     const float inv_scale = 1.f / stem_in_.scale;
     const uint8_t zero_code = raster_zero_code_;
     const std::size_t bytes = kernels::planar_bytes(raster::kChannels, raster::kSize, raster::kSize);
-    if (planes.u8.size() != bytes || planes.zero_code != zero_code) {  // a first use, or another model's zero point
+    if (planes.u8.size() != bytes || planes.inv_scale != inv_scale || planes.zero != stem_in_.zero) {  // a first use, or another model's range
       planes.u8.assign(bytes, 0);
       std::fill(planes.u8.begin(), planes.u8.begin() + static_cast<std::ptrdiff_t>(raster::kFloats), zero_code);
-      planes.written.clear();
-      planes.zero_code = zero_code;
+      planes.version.fill(0);
+      for (auto& w : planes.written) w.clear();
+      planes.inv_scale = inv_scale;
+      planes.zero = stem_in_.zero;
     }
-    for (const RasterInk::Rect& k : planes.written)
-      kt.fill_rows_u8(planes.u8.data() + rect_offset(k.r, k.channel), raster::kSize, k.r.height(), k.r.width(), zero_code);
-    for (const RasterInk::Rect& k : raster.ink.rects) {  // overlapping rectangles write the same bytes twice
-      const std::size_t at = rect_offset(k.r, k.channel);
-      kt.quantize_u8_rows(raster.data.data() + at, planes.u8.data() + at, raster::kSize, k.r.height(), k.r.width(), inv_scale,
-                          stem_in_.zero);
+    for (std::size_t l = 0; l < RasterCanvas::kLayers; ++l) {
+      const RasterCanvas::Layer& layer = raster.layers[l];
+      if (planes.version[l] == layer.version) continue;
+      for (const RasterInk::Rect& k : planes.written[l])
+        kt.fill_rows_u8(planes.u8.data() + rect_offset(k.r, k.channel), raster::kSize, k.r.height(), k.r.width(), zero_code);
+      for (const RasterInk::Rect& k : layer.rects) {  // overlapping rectangles write the same bytes twice
+        const std::size_t at = rect_offset(k.r, k.channel);
+        kt.quantize_u8_rows(raster.data.data() + at, planes.u8.data() + at, raster::kSize, k.r.height(), k.r.width(), inv_scale,
+                            stem_in_.zero);
+      }
+      planes.written[l] = layer.rects;
+      planes.version[l] = layer.version;
     }
-    planes.written = raster.ink.rects;
     // The raster itself is one digit (coverage in 1/127 steps); every image
     // after it has the digits of the point that reads it.
     ensure(stem_out, stem_size_, stem_size_, c_.stem_channels, 1, blocks_.front().in.digits);
@@ -407,21 +418,33 @@ class EngineMotionCnn final : public Predictor {
   }
 
   void predict(const ModelInput& in, Prediction& out) const override {
+    const ModelInput* inputs[] = {&in};
+    Prediction* outs[] = {&out};
+    predict_each(inputs, outs);
+  }
+
+  // Target by target, each target's rasters under every input one after
+  // another in one canvas, so the layers they share are drawn once.
+  void predict_each(std::span<const ModelInput* const> inputs, std::span<Prediction* const> outs) const override {
     std::vector<float> pos(static_cast<std::size_t>(c_.modes) * kFutureSteps * 2), prob(c_.modes);
-    thread_local RasterCanvas raster;  // kept between calls: each raster clears only what the last one drew
+    thread_local RasterCanvas raster;  // kept between calls: each raster redraws only what differs from the last
     thread_local SceneContext ctx;
-    for (int s = 0; s < in.batch->size(); ++s) {
-      if (!in.observed(s)) continue;
-      rasterize(in, s, c_.raster, ctx, raster);
-      forward(raster, pos.data(), prob.data());
-      for (int m = 0; m < c_.modes; ++m) {
-        for (int k = 0; k < kFutureSteps; ++k) {
-          out.x[out.at(s, m) + k] = pos[(static_cast<std::size_t>(m) * kFutureSteps + k) * 2];
-          out.y[out.at(s, m) + k] = pos[(static_cast<std::size_t>(m) * kFutureSteps + k) * 2 + 1];
+    if (inputs.empty()) return;
+    const int n = inputs.front()->batch->size();
+    for (const ModelInput* in : inputs)
+      if (in->batch->size() != n) throw Error("internal: MotionCNN's predict_each with inputs of different batch sizes");
+    for (int s = 0; s < n; ++s)
+      rasterize_each(inputs, s, c_.raster, ctx, raster, [&](std::size_t k) {
+        forward(raster, pos.data(), prob.data());
+        Prediction& out = *outs[k];
+        for (int m = 0; m < c_.modes; ++m) {
+          for (int t = 0; t < kFutureSteps; ++t) {
+            out.x[out.at(s, m) + t] = pos[(static_cast<std::size_t>(m) * kFutureSteps + t) * 2];
+            out.y[out.at(s, m) + t] = pos[(static_cast<std::size_t>(m) * kFutureSteps + t) * 2 + 1];
+          }
+          out.prob[static_cast<std::size_t>(s) * c_.modes + m] = prob[m];
         }
-        out.prob[static_cast<std::size_t>(s) * c_.modes + m] = prob[m];
-      }
-    }
+      });
   }
 
  private:

@@ -26,9 +26,9 @@ namespace {
 
 // What one batch carries through the pipeline.
 struct Work {
-  explicit Work(int batch_size) : batch(batch_size), input(batch_size) {}
+  Work(int batch_size, std::size_t perturbations) : batch(batch_size), inputs(perturbations, ModelInput(batch_size)) {}
   AgentBatch batch;
-  ModelInput input;
+  std::vector<ModelInput> inputs;  // [perturbation], those some model reads built
   std::vector<TrajectoryKey> keys;
   std::vector<TrajectoryMetrics> metrics;  // [slot][model][perturbation]
 };
@@ -119,7 +119,7 @@ Reducer run_sweep(const SweepConfig& cfg) {
       tokens,
       tbb::make_filter<void, std::shared_ptr<Work>>(tbb::filter_mode::serial_in_order,
                                                     [&](tbb::flow_control& fc) -> std::shared_ptr<Work> {
-                                                      auto w = std::make_shared<Work>(cfg.batch_size);
+                                                      auto w = std::make_shared<Work>(cfg.batch_size, n_perts);
                                                       if (!reader.next(w->batch)) {
                                                         fc.stop();
                                                         return nullptr;
@@ -140,31 +140,50 @@ Reducer run_sweep(const SweepConfig& cfg) {
                 w->metrics.assign(static_cast<std::size_t>(n) * n_models * n_perts, TrajectoryMetrics{});
                 std::vector<TrajectoryMetrics> tmp(static_cast<std::size_t>(n));
                 std::vector<int8_t> original_last;
+                // same_targets[p]: every target keeps the original's last
+                // observation. A target whose current step is missing may lose
+                // it to a perturbation of the past: then even a model of the
+                // current state sees another input.
+                std::vector<char> same_targets(n_perts, 1);
                 for (std::size_t pi = 0; pi < n_perts; ++pi) {
-                  // A target whose current step is missing may lose its last
-                  // observation to a perturbation of the past: then even a
-                  // model of the current state sees another input.
-                  bool same_targets = true;
-                  if (build[pi]) {
-                    build_model_input(w->batch, perts[pi], cfg.seed, w->input);
-                    const auto last = std::span(w->input.last_observed).first(static_cast<std::size_t>(n));
-                    if (pi == 0) original_last.assign(last.begin(), last.end());
-                    same_targets = std::ranges::equal(last, original_last);
-                  }
-                  for (std::size_t mi = 0; mi < n_models; ++mi) {
-                    if (pi > 0 && same_targets && !reads[mi * n_perts + pi]) {
-                      for (int s = 0; s < n; ++s) {
-                        const std::size_t at = (static_cast<std::size_t>(s) * n_models + mi) * n_perts;
-                        w->metrics[at + pi] = w->metrics[at];
-                      }
-                      continue;
+                  if (!build[pi]) continue;
+                  build_model_input(w->batch, perts[pi], cfg.seed, w->inputs[pi]);
+                  const auto last = std::span(w->inputs[pi].last_observed).first(static_cast<std::size_t>(n));
+                  if (pi == 0) original_last.assign(last.begin(), last.end());
+                  same_targets[pi] = std::ranges::equal(last, original_last);
+                }
+                std::vector<const ModelInput*> ins;
+                std::vector<std::size_t> which;
+                std::vector<Prediction> preds;
+                std::vector<Prediction*> outs;
+                for (std::size_t mi = 0; mi < n_models; ++mi) {
+                  // Every input the model reads something of, in one call (a
+                  // model may share work between them); the rest are copies.
+                  ins.clear();
+                  which.clear();
+                  for (std::size_t pi = 0; pi < n_perts; ++pi)
+                    if (pi == 0 || !same_targets[pi] || reads[mi * n_perts + pi]) {
+                      ins.push_back(&w->inputs[pi]);
+                      which.push_back(pi);
                     }
-                    Prediction pred(w->batch.capacity(), models[mi]->modes());
-                    models[mi]->predict(w->input, pred);
-                    pred.to_world(w->input);
-                    compute_metrics(w->batch, w->input, pred, cfg.compat, tmp.data());
-                    compute_waymo_metrics(w->batch, pred, nullptr, tmp.data());
-                    for (int s = 0; s < n; ++s) w->metrics[(static_cast<std::size_t>(s) * n_models + mi) * n_perts + pi] = tmp[s];
+                  preds.assign(which.size(), Prediction(w->batch.capacity(), models[mi]->modes()));
+                  outs.clear();
+                  for (Prediction& p : preds) outs.push_back(&p);
+                  models[mi]->predict_each(ins, outs);
+                  for (std::size_t j = 0; j < which.size(); ++j) {
+                    const ModelInput& in = *ins[j];
+                    preds[j].to_world(in);
+                    compute_metrics(w->batch, in, preds[j], cfg.compat, tmp.data());
+                    compute_waymo_metrics(w->batch, preds[j], nullptr, tmp.data());
+                    for (int s = 0; s < n; ++s)
+                      w->metrics[(static_cast<std::size_t>(s) * n_models + mi) * n_perts + which[j]] = tmp[static_cast<std::size_t>(s)];
+                  }
+                  for (std::size_t pi = 1; pi < n_perts; ++pi) {
+                    if (!same_targets[pi] || reads[mi * n_perts + pi]) continue;
+                    for (int s = 0; s < n; ++s) {
+                      const std::size_t at = (static_cast<std::size_t>(s) * n_models + mi) * n_perts;
+                      w->metrics[at + pi] = w->metrics[at];
+                    }
                   }
                 }
                 w->keys.resize(static_cast<std::size_t>(n));
