@@ -200,8 +200,10 @@ struct RasterPlan {
   std::vector<uint8_t> keep;                // map_dropout's per-feature mask; empty: every feature
   std::vector<ChannelBox> target, others;   // in drawing order
 };
-// The plan of `in`'s target `slot` (ctx is scratch: the target's other agents).
-void plan_raster(const ModelInput& in, int slot, bool rays, SceneContext& ctx, RasterPlan& plan);
+// The plan of `in`'s target `slot` (ctx is scratch: the target's other
+// agents). With `others`, the other agents' boxes are that plan's (the caller
+// knows they are the same) and ctx is not built.
+void plan_raster(const ModelInput& in, int slot, bool rays, SceneContext& ctx, RasterPlan& plan, const RasterPlan* others = nullptr);
 
 // A raster kept from one target to the next, so that most of its 5 MB is
 // neither cleared nor read again: a raster covers a few boxes and the road's
@@ -217,7 +219,7 @@ struct RasterCanvas {
   static constexpr int kLayers = 3;
   struct Layer {
     bool held = false;  // the layer's pixels are those `key` describes
-    std::vector<RasterInk::Rect> rects;
+    RasterInk ink;      // where the layer drew (its channels only)
     // Unique over every canvas and redraw (0: never drawn): the same version,
     // the same pixels, so a reader (MotionCNN's u8 planes) can keep its copy.
     uint64_t version = 0;

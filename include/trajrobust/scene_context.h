@@ -19,6 +19,8 @@ class SceneContext {
   // `radius` metres of the target at their last valid history step; map features
   // with at least one point within `radius` (none when `with_map` is false: the
   // Embree road index serves the map instead).
+  // Of `in` the agents read only the batch, the target's frame and frame
+  // heading, and keep_other_agent (the raster's same_other_agents relies on it).
   void build(const ModelInput& in, int slot, float radius = std::numeric_limits<float>::infinity(), bool with_map = true);
 
   // Other agents: [agents][kHistorySteps], agent frame.

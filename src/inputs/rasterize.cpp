@@ -74,36 +74,49 @@ uint64_t new_layer_version() {
   return ++next;
 }
 
-// The target's boxes (channels 3-13) and the other agents' (14-24) in drawing
-// order: the target's steps, then each other agent's steps.
-void collect_boxes(const ModelInput& in, int slot, const SceneContext& ctx, std::vector<ChannelBox>& target,
-                   std::vector<ChannelBox>& others) {
-  const auto box = [](float x, float y, float heading, float length, float width) {
-    kernels::BoxPx b;
-    b.cx = raster::to_col(x);
-    b.cy = raster::to_row(y);
-    b.ux = std::cos(heading);
-    b.uy = -std::sin(heading);  // rows grow downwards
-    b.half_length = 0.5f * std::max(length, raster::kMetresPerPixel) / raster::kMetresPerPixel;
-    b.half_width = 0.5f * std::max(width, raster::kMetresPerPixel) / raster::kMetresPerPixel;
-    return b;
-  };
+kernels::BoxPx box_px(float x, float y, float heading, float length, float width) {
+  kernels::BoxPx b;
+  b.cx = raster::to_col(x);
+  b.cy = raster::to_row(y);
+  b.ux = std::cos(heading);
+  b.uy = -std::sin(heading);  // rows grow downwards
+  b.half_length = 0.5f * std::max(length, raster::kMetresPerPixel) / raster::kMetresPerPixel;
+  b.half_width = 0.5f * std::max(width, raster::kMetresPerPixel) / raster::kMetresPerPixel;
+  return b;
+}
+
+// The target's boxes (channels 3-13), one per valid history step.
+void collect_target_boxes(const ModelInput& in, int slot, std::vector<ChannelBox>& target) {
   target.clear();
-  others.clear();
   const AgentBatch& b = *in.batch;
   const float length = b.length[static_cast<std::size_t>(slot)], width = b.width[static_cast<std::size_t>(slot)];
   for (int t = 0; t < kHistorySteps; ++t) {
     const std::size_t i = in.at(slot, t);
-    if (in.valid[i]) target.push_back({raster::kTargetChannel0 + t, box(in.x[i], in.y[i], in.heading[i], length, width)});
+    if (in.valid[i]) target.push_back({raster::kTargetChannel0 + t, box_px(in.x[i], in.y[i], in.heading[i], length, width)});
   }
+}
+
+// The other agents' boxes (14-24): each agent's valid steps in turn.
+void collect_other_boxes(const SceneContext& ctx, std::vector<ChannelBox>& others) {
+  others.clear();
   for (int a = 0; a < ctx.num_agents(); ++a)
     for (int t = 0; t < kHistorySteps; ++t) {
       const std::size_t i = ctx.at(a, t);
       if (ctx.avalid[i])
-        others.push_back({raster::kOthersChannel0 + t, box(ctx.ax[i], ctx.ay[i], ctx.aheading[i],
-                                                           ctx.agent_length[static_cast<std::size_t>(a)],
-                                                           ctx.agent_width[static_cast<std::size_t>(a)])});
+        others.push_back({raster::kOthersChannel0 + t, box_px(ctx.ax[i], ctx.ay[i], ctx.aheading[i],
+                                                              ctx.agent_length[static_cast<std::size_t>(a)],
+                                                              ctx.agent_width[static_cast<std::size_t>(a)])});
     }
+}
+
+// Whether SceneContext::build gives target `slot` of `a` and of `b` the same
+// other agents without building either: it reads of an input only the batch,
+// the target's frame and frame heading, and the agent filter (none on either).
+bool same_other_agents(const ModelInput& a, const ModelInput& b, int slot) {
+  const auto s = static_cast<std::size_t>(slot);
+  return a.batch == b.batch && !a.perturbation.spec().keep_other_agent && !b.perturbation.spec().keep_other_agent &&
+         std::memcmp(&a.frame[s], &b.frame[s], sizeof(kernels::Frame)) == 0 &&
+         std::memcmp(&a.frame_heading[s], &b.frame_heading[s], sizeof(float)) == 0;
 }
 
 void draw_box_list(const std::vector<ChannelBox>& boxes, float* out, RasterInk* ink) {
@@ -148,14 +161,14 @@ void draw_boxes(const ModelInput& in, int slot, const SceneContext& ctx, float* 
   if (!ink)
     for (int ch = raster::kTargetChannel0; ch < raster::kChannels; ++ch)
       std::memset(out + static_cast<std::size_t>(ch) * raster::kPixels, 0, raster::kPixels * sizeof(float));
-  std::vector<ChannelBox> target, others;
-  collect_boxes(in, slot, ctx, target, others);
-  draw_box_list(target, out, ink);
-  draw_box_list(others, out, ink);
+  std::vector<ChannelBox> boxes;
+  collect_target_boxes(in, slot, boxes);
+  draw_box_list(boxes, out, ink);
+  collect_other_boxes(ctx, boxes);
+  draw_box_list(boxes, out, ink);
 }
 
-void plan_raster(const ModelInput& in, int slot, bool rays, SceneContext& ctx, RasterPlan& plan) {
-  ctx.build(in, slot, raster::kContextRadius, /*with_map=*/false);
+void plan_raster(const ModelInput& in, int slot, bool rays, SceneContext& ctx, RasterPlan& plan, const RasterPlan* others) {
   plan.rays = rays;
   plan.road.reset();
   plan.keep.clear();
@@ -164,7 +177,13 @@ void plan_raster(const ModelInput& in, int slot, bool rays, SceneContext& ctx, R
     std::shared_ptr<const RoadScene> road = road_scene(in, slot);
     if (map_keep_mask(in, slot, *road, plan.keep)) plan.road = std::move(road);
   }
-  collect_boxes(in, slot, ctx, plan.target, plan.others);
+  collect_target_boxes(in, slot, plan.target);
+  if (others) {
+    plan.others = others->others;
+  } else {
+    ctx.build(in, slot, raster::kContextRadius, /*with_map=*/false);
+    collect_other_boxes(ctx, plan.others);
+  }
 }
 
 int redraw_cost(const RasterPlan& plan, const RasterCanvas& canvas) {
@@ -179,35 +198,35 @@ void draw_plan(const RasterPlan& plan, RasterCanvas& canvas) {
     canvas.data.assign(raster::kFloats, 0.f);
     canvas.ink.clear();
     canvas.forget();
-    for (RasterCanvas::Layer& l : canvas.layers) l.rects.clear();
+    for (RasterCanvas::Layer& l : canvas.layers) l.ink.clear();
   }
   float* out = canvas.data.data();
   const auto& kt = kernels::kernels();
   const std::array<bool, RasterCanvas::kLayers> held = held_layers(plan, canvas);
-  RasterInk drawn;
   for (int layer = 0; layer < RasterCanvas::kLayers; ++layer) {
     RasterCanvas::Layer& l = canvas.layers[static_cast<std::size_t>(layer)];
     if (held[static_cast<std::size_t>(layer)]) continue;
-    for (const RasterInk::Rect& k : l.rects)  // back to zero where the layer drew last
+    for (const RasterInk::Rect& k : l.ink.rects)  // back to zero where the layer drew last
       kt.zero_rows(out + rect_offset(k.r, k.channel), raster::kSize, k.r.height(), k.r.width());
-    drawn.clear();
+    l.ink.clear();
     if (layer == 0) {
-      if (plan.road) draw_road(*plan.road, plan.frame, plan.keep.empty() ? nullptr : plan.keep.data(), plan.rays, out, &drawn);
+      if (plan.road) draw_road(*plan.road, plan.frame, plan.keep.empty() ? nullptr : plan.keep.data(), plan.rays, out, &l.ink);
       canvas.road_key = {plan.rays, plan.road.get(), plan.road, plan.frame, plan.keep};
     } else if (layer == 1) {
-      draw_box_list(plan.target, out, &drawn);
+      draw_box_list(plan.target, out, &l.ink);
       canvas.target_key = plan.target;
     } else {
-      draw_box_list(plan.others, out, &drawn);
+      draw_box_list(plan.others, out, &l.ink);
       canvas.others_key = plan.others;
     }
-    l.rects = drawn.rects;
     l.held = true;
     l.version = new_layer_version();
   }
   canvas.ink.clear();
-  for (const RasterCanvas::Layer& l : canvas.layers)
-    for (const RasterInk::Rect& k : l.rects) canvas.ink.add(k.channel, k.r);
+  for (const RasterCanvas::Layer& l : canvas.layers) {
+    canvas.ink.rects.insert(canvas.ink.rects.end(), l.ink.rects.begin(), l.ink.rects.end());
+    for (std::size_t ch = 0; ch < raster::kChannels; ++ch) grow(canvas.ink.bounds[ch], l.ink.bounds[ch]);
+  }
 }
 
 RasterBackend parse_raster_backend(std::string_view text, std::string_view what) {
@@ -258,7 +277,7 @@ void rasterize(const ModelInput& in, int slot, RasterBackend backend, SceneConte
   if (canvas.data.size() != raster::kFloats) canvas.data.assign(raster::kFloats, 0.f);
   canvas.forget();
   for (RasterCanvas::Layer& l : canvas.layers) {
-    l.rects.clear();
+    l.ink.clear();
     l.version = new_layer_version();
   }
   rasterize(in, slot, backend, ctx, canvas.data.data());
@@ -266,7 +285,7 @@ void rasterize(const ModelInput& in, int slot, RasterBackend backend, SceneConte
   for (int ch = 0; ch < raster::kChannels; ++ch) canvas.ink.add(ch, kWholeChannel);
   // Whole channels: the next Embree raster clears every layer entirely.
   for (int ch = 0; ch < raster::kChannels; ++ch)
-    canvas.layers[static_cast<std::size_t>(raster_layer(ch))].rects.push_back({ch, kWholeChannel});
+    canvas.layers[static_cast<std::size_t>(raster_layer(ch))].ink.add(ch, kWholeChannel);
 }
 
 void rasterize_each(std::span<const ModelInput* const> inputs, int slot, RasterBackend backend, SceneContext& ctx,
@@ -285,7 +304,13 @@ void rasterize_each(std::span<const ModelInput* const> inputs, int slot, RasterB
   todo.clear();
   for (std::size_t k = 0; k < inputs.size(); ++k) {
     if (!inputs[k]->observed(slot)) continue;
-    plan_raster(*inputs[k], slot, backend == RasterBackend::kEmbreeRays, ctx, plans[k]);
+    const RasterPlan* others = nullptr;  // an earlier input's other agents, where they are certainly the same
+    for (std::size_t j : todo)
+      if (same_other_agents(*inputs[j], *inputs[k], slot)) {
+        others = &plans[j];
+        break;
+      }
+    plan_raster(*inputs[k], slot, backend == RasterBackend::kEmbreeRays, ctx, plans[k], others);
     todo.push_back(k);
   }
   while (!todo.empty()) {

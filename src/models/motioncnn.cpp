@@ -248,12 +248,12 @@ class Int8Net {
       if (planes.version[l] == layer.version) continue;
       for (const RasterInk::Rect& k : planes.written[l])
         kt.fill_rows_u8(planes.u8.data() + rect_offset(k.r, k.channel), raster::kSize, k.r.height(), k.r.width(), zero_code);
-      for (const RasterInk::Rect& k : layer.rects) {  // overlapping rectangles write the same bytes twice
+      for (const RasterInk::Rect& k : layer.ink.rects) {  // overlapping rectangles write the same bytes twice
         const std::size_t at = rect_offset(k.r, k.channel);
         kt.quantize_u8_rows(raster.data.data() + at, planes.u8.data() + at, raster::kSize, k.r.height(), k.r.width(), inv_scale,
                             stem_in_.zero);
       }
-      planes.written[l] = layer.rects;
+      planes.written[l] = layer.ink.rects;
       planes.version[l] = layer.version;
     }
     // The raster itself is one digit (coverage in 1/127 steps); every image
