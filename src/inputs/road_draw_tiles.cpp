@@ -126,8 +126,7 @@ void RoadScene::draw(const kernels::Frame& f, const uint8_t* keep, float* out, R
         for (; i < bin.size() && cand[bin[i]].key == key; ++i) {
           const PixelSegment& p = cand[bin[i]];
           const float r0 = p.r0 - oy, r1 = p.r1 - oy;
-          const int row0 = std::max(0, kernels::floor_int(std::min(r0, r1) - kReachPx));
-          const int row1 = std::min(T, kernels::ceil_int(std::max(r0, r1) + kReachPx) + 1);
+          const auto [row0, row1] = road::tile_rows(std::min(r0, r1), std::max(r0, r1));
           if (row0 >= row1) continue;
           k.tile_segment(cov, row0, row1, p.c0 - ox, r0, p.c1 - ox, r1, kHalfWidthPx);
           rows0 = std::min(rows0, row0);
