@@ -29,21 +29,26 @@ const KernelTable& kernels_for(Isa isa) {
 }
 
 PixelRect box_pixel_rect(const BoxPx& b, int size) {
-  // Half extents of the box's bounding rectangle, plus the one-pixel coverage ramp.
-  const float ex = std::fabs(b.ux) * b.half_length + std::fabs(b.uy) * b.half_width + 1.f;
-  const float ey = std::fabs(b.uy) * b.half_length + std::fabs(b.ux) * b.half_width + 1.f;
+  // Coverage is zero half a pixel and more outside the box (edge_coverage),
+  // so a lit pixel's centre lies strictly within the box's bounding rectangle
+  // grown by half a pixel; 1/64 px more is far above the kernels' rounding
+  // (Kernels.BoxPixelRectHoldsEveryLitPixel).
+  constexpr float kRamp = 0.5f + 1.f / 64.f;
+  const float ex = std::fabs(b.ux) * b.half_length + std::fabs(b.uy) * b.half_width + kRamp;
+  const float ey = std::fabs(b.uy) * b.half_length + std::fabs(b.ux) * b.half_width + kRamp;
   PixelRect r;
   if (!(std::isfinite(b.cx) && std::isfinite(b.cy) && std::isfinite(ex) && std::isfinite(ey))) return r;
   // Off the channel (most of a scene's other agents): what the clamps below give.
   const auto fsize = static_cast<float>(size);
-  if (b.cx + ex <= -1.f || b.cx - ex >= fsize || b.cy + ey <= -1.f || b.cy - ey >= fsize) return r;
-  // Clamping before rounding gives the same ints as after, and keeps them in range.
-  const auto lo = [](float v) { return floor_int(std::clamp(v, -1.f, 1e6f)); };
-  const auto hi = [fsize](float v) { return ceil_int(std::clamp(v, -1.f, fsize - 1.f)) + 1; };
-  r.c0 = std::max(lo(b.cx - ex), 0);
-  r.c1 = std::min(hi(b.cx + ex), size);
-  r.r0 = std::max(lo(b.cy - ey), 0);
-  r.r1 = std::min(hi(b.cy + ey), size);
+  if (b.cx + ex <= 0.f || b.cx - ex >= fsize || b.cy + ey <= 0.f || b.cy - ey >= fsize) return r;
+  // The pixels c with lo < c < hi. Clamping before rounding gives the same
+  // ints as after, and keeps them in range.
+  const auto first = [fsize](float lo) { return floor_int(std::clamp(lo, -1.f, fsize)) + 1; };
+  const auto end = [fsize](float hi) { return ceil_int(std::clamp(hi, -1.f, fsize)); };
+  r.c0 = std::max(first(b.cx - ex), 0);
+  r.c1 = std::min(end(b.cx + ex), size);
+  r.r0 = std::max(first(b.cy - ey), 0);
+  r.r1 = std::min(end(b.cy + ey), size);
   if (r.empty()) return PixelRect{};
   return r;
 }

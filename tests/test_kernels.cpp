@@ -180,6 +180,49 @@ TEST_P(KernelsVsScalar, BoxCoverageMatchesAndStaysInside) {
   EXPECT_NEAR(ink, 8.0, 1e-4);
 }
 
+// draw_box visits only box_pixel_rect, so every pixel it would light must lie
+// inside: outside the rectangle, each pixel centre's signed distance to the
+// box (in double) is at least half a pixel plus a margin above any float
+// rounding of the kernels, where edge_coverage is exactly zero. Boxes at every
+// angle, axis-aligned ones with sides exactly half a pixel from pixel centres,
+// point-sized ones and boxes over the channel's borders.
+TEST(Kernels, BoxPixelRectHoldsEveryLitPixel) {
+  constexpr int kSize = 64;
+  std::mt19937 rng(61);
+  std::uniform_real_distribution<float> pos(-6.f, kSize + 6.f), ang(-3.2f, 3.2f), half(0.f, 9.f);
+  long inside = 0, near = 0;
+  for (int i = 0; i < 4000; ++i) {
+    BoxPx b;
+    const float a = i % 5 == 0 ? 0.f : (i % 5 == 1 ? 1.5707964f : ang(rng));
+    b.ux = std::cos(a);
+    b.uy = std::sin(a);
+    b.half_length = i % 13 == 0 ? 0.f : half(rng);
+    b.half_width = i % 13 == 0 ? 0.f : half(rng) * 0.4f;
+    b.cx = pos(rng);
+    b.cy = pos(rng);
+    if (i % 5 == 0) {  // sides at half a pixel from pixel centres: their neighbours' coverage is exactly zero
+      b.cx = std::round(b.cx) + b.half_length - std::round(b.half_length);
+      b.cy = std::round(b.cy) + b.half_width - std::round(b.half_width);
+    }
+    const PixelRect r = box_pixel_rect(b, kSize);
+    for (int row = 0; row < kSize; ++row)
+      for (int col = 0; col < kSize; ++col) {
+        if (row >= r.r0 && row < r.r1 && col >= r.c0 && col < r.c1) {
+          ++inside;
+          continue;
+        }
+        const double dx = col - static_cast<double>(b.cx), dy = row - static_cast<double>(b.cy);
+        const double qx = std::fabs(b.ux * dx + b.uy * dy) - b.half_length, qy = std::fabs(b.ux * dy - b.uy * dx) - b.half_width;
+        const double sd = std::hypot(std::max(qx, 0.0), std::max(qy, 0.0)) + std::min(std::max(qx, qy), 0.0);
+        ASSERT_GE(sd, 0.5 + 1e-3) << "box " << i << " at (" << b.cx << ", " << b.cy << ") lights pixel (" << col << ", " << row
+                                  << ") outside its rectangle";
+        near += sd < 1.0;
+      }
+  }
+  EXPECT_GT(near, 1000);  // pixels just outside are checked, not only far ones
+  EXPECT_GT(inside, 100000);
+}
+
 // The binning's and box_pixel_rect's rounding: std::floor's and std::ceil's ints.
 TEST(Kernels, FloorIntAndCeilIntAreFloorAndCeil) {
   std::mt19937 rng(59);
