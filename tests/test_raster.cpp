@@ -430,31 +430,37 @@ TEST(RoadIndex, TileBinningIsTheSegmentDistanceOnEveryIsa) {
   EXPECT_GT(dropped, 1000);
 }
 
-// RoadScene::draw evaluates a segment only over the rows road::tile_rows gives
-// for its row extent in a tile; every row outside them must have zero
-// coverage on every ISA, or the raster changes. Segments near and across a
-// tile at every slope, and many with an end exactly at the reach from a
-// pixel row (the line's half width plus half a pixel), where the margin counts.
-TEST(RoadIndex, TileRowsHoldEveryLitRow) {
-  constexpr int T = kernels::kTile;
+// RoadScene::draw evaluates a segment in a tile only over the rows
+// road::segment_rows gives for its row extent in the raster, less the tile's
+// first row; every row of the tile outside them must have zero coverage on
+// every ISA (the kernel sees the tile's coordinates), or the raster changes.
+// Segments at every slope near and across tiles all over the raster, many
+// with an end exactly at the reach from a pixel row (the line's half width
+// plus half a pixel), where the margin counts.
+TEST(RoadIndex, SegmentRowsHoldEveryLitRow) {
+  constexpr int T = kernels::kTile, kTiles = raster::kSize / T;
   const float half_width = 0.5f * raster::kRoadLineWidthPixels, reach = half_width + 0.5f;
   std::mt19937 rng(43);
   std::uniform_real_distribution<float> pos(-4.f, T + 4.f), len(-12.f, 12.f);
   long in_range = 0, rows_total = 0;
   for (int i = 0; i < 6000; ++i) {
-    float x0 = pos(rng), y0 = pos(rng);
+    const int tx = static_cast<int>(rng() % kTiles), ty = static_cast<int>(rng() % kTiles);
+    const float ox = static_cast<float>(tx * T), oy = static_cast<float>(ty * T);
+    float x0 = ox + pos(rng), y0 = oy + pos(rng);
     const bool flat = i % 3 == 0, dot = i % 29 == 0;
-    if (i % 2 == 0) y0 = static_cast<float>(static_cast<int>(rng() % (T + 4)) - 2) + (i % 4 == 0 ? reach : -reach);
+    if (i % 2 == 0) y0 = oy + static_cast<float>(static_cast<int>(rng() % (T + 4)) - 2) + (i % 4 == 0 ? reach : -reach);
     const float x1 = dot ? x0 : x0 + len(rng), y1 = dot || flat ? y0 : y0 + len(rng);
-    const auto [row0, row1] = road::tile_rows(std::min(y0, y1), std::max(y0, y1));
+    const auto [r0, r1] = road::segment_rows(std::min(y0, y1), std::max(y0, y1));
+    const int row0 = std::max(0, r0 - ty * T), row1 = std::min(T, r1 - ty * T);
     for (kernels::Isa isa : kernels::supported_isas()) {
       alignas(64) float cov[T * T] = {};
-      kernels::kernels_for(isa).tile_segment(cov, 0, T, x0, y0, x1, y1, half_width);
+      kernels::kernels_for(isa).tile_segment(cov, 0, T, x0 - ox, y0 - oy, x1 - ox, y1 - oy, half_width);
       for (int row = 0; row < T; ++row) {
         if (row >= row0 && row < row1) continue;
         for (int col = 0; col < T; ++col)
           ASSERT_EQ(cov[row * T + col], 0.f) << kernels::isa_name(isa) << ": segment " << i << " (" << x0 << ", " << y0 << ")-(" << x1 << ", "
-                                             << y1 << ") lights row " << row << " outside [" << row0 << ", " << row1 << ")";
+                                             << y1 << ") lights row " << row << " of tile (" << tx << ", " << ty << ") outside [" << row0
+                                             << ", " << row1 << ")";
       }
     }
     in_range += std::max(0, row1 - row0);

@@ -5,6 +5,7 @@
 #include <bit>
 #include <cmath>
 #include <cstring>
+#include <tuple>
 
 #include "src/inputs/road_index_internal.h"
 
@@ -29,10 +30,11 @@ bool mark_query(RTCPointQueryFunctionArguments* a) {
   return false;
 }
 
-// A candidate in raster pixel coordinates.
+// A candidate in raster pixel coordinates, with the rows it can light (road::segment_rows).
 struct PixelSegment {
   float c0, r0, c1, r1;
   uint32_t key;
+  int row0, row1;
 };
 
 }  // namespace
@@ -76,8 +78,9 @@ void RoadScene::draw(const kernels::Frame& f, const uint8_t* keep, float* out, R
     if (!mark[id]) continue;
     const Segment& s = segments_[id];
     const float dx0 = s.x0 + bx, dy0 = s.y0 + by, dx1 = s.x1 + bx, dy1 = s.y1 + by;
-    const PixelSegment p{raster::kTargetCol + (cs * dx0 + sn * dy0), raster::kTargetRow - (cs * dy0 - sn * dx0),
-                         raster::kTargetCol + (cs * dx1 + sn * dy1), raster::kTargetRow - (cs * dy1 - sn * dx1), s.key};
+    PixelSegment p{raster::kTargetCol + (cs * dx0 + sn * dy0), raster::kTargetRow - (cs * dy0 - sn * dx0),
+                   raster::kTargetCol + (cs * dx1 + sn * dy1), raster::kTargetRow - (cs * dy1 - sn * dx1), s.key, 0, 0};
+    std::tie(p.row0, p.row1) = road::segment_rows(std::min(p.r0, p.r1), std::max(p.r0, p.r1));
     const int tx0 = std::max(0, kernels::floor_int((std::min(p.c0, p.c1) - kReachPx) / T));
     const int tx1 = std::min(kTiles - 1, kernels::floor_int((std::max(p.c0, p.c1) + kReachPx) / T));
     const int ty0 = std::max(0, kernels::floor_int((std::min(p.r0, p.r1) - kReachPx) / T));
@@ -125,10 +128,9 @@ void RoadScene::draw(const kernels::Frame& f, const uint8_t* keep, float* out, R
         int rows0 = T, rows1 = 0;  // the rows this feature touches
         for (; i < bin.size() && cand[bin[i]].key == key; ++i) {
           const PixelSegment& p = cand[bin[i]];
-          const float r0 = p.r0 - oy, r1 = p.r1 - oy;
-          const auto [row0, row1] = road::tile_rows(std::min(r0, r1), std::max(r0, r1));
+          const int row0 = std::max(0, p.row0 - ty * T), row1 = std::min(T, p.row1 - ty * T);
           if (row0 >= row1) continue;
-          k.tile_segment(cov, row0, row1, p.c0 - ox, r0, p.c1 - ox, r1, kHalfWidthPx);
+          k.tile_segment(cov, row0, row1, p.c0 - ox, p.r0 - oy, p.c1 - ox, p.r1 - oy, kHalfWidthPx);
           rows0 = std::min(rows0, row0);
           rows1 = std::max(rows1, row1);
         }

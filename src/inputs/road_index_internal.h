@@ -49,14 +49,15 @@ inline float segment_distance2(float qx, float qy, const RoadScene::Segment& s) 
   return ex * ex + ey * ey;
 }
 
-// The rows [row0, row1) of a kernels::kTile-row tile a segment whose rows
-// (tile coordinates) span [lo, hi] can light: coverage is zero at the reach
-// (kHalfWidthPx + 0.5) and beyond, so only rows strictly within it of the
-// span, with a margin of 1/64 px, far above rounding
-// (RoadIndex.TileRowsHoldEveryLitRow). Empty when row0 >= row1.
-inline std::pair<int, int> tile_rows(float lo, float hi) {
+// The raster rows [row0, row1) a segment whose rows span [lo, hi] can light:
+// coverage is zero at the reach (kHalfWidthPx + 0.5) and beyond, so only rows
+// strictly within it of the span, with a margin of 1/64 px, far above the
+// rounding of the span and of the tile coordinates the kernel sees
+// (RoadIndex.SegmentRowsHoldEveryLitRow). A tile's rows are these less its
+// first row, clipped to the tile (integers only: draw works them out per tile).
+inline std::pair<int, int> segment_rows(float lo, float hi) {
   constexpr float kRowReach = kHalfWidthPx + 0.5f + 1.f / 64.f;
-  return {std::max(0, kernels::floor_int(lo - kRowReach) + 1), std::min(kernels::kTile, kernels::ceil_int(hi + kRowReach))};
+  return {kernels::floor_int(lo - kRowReach) + 1, kernels::ceil_int(hi + kRowReach)};
 }
 
 inline float road_coverage(float distance_m) { return kernels::edge_coverage(distance_m / kMpp - kHalfWidthPx); }
