@@ -201,9 +201,11 @@ void BM_RasterModelScenes(benchmark::State& state, bool canvas) {
 
 // The same batches as the sweep runs them under the study's four inputs
 // (original, missing road, late detection, noisy heading; perturbation seed 0):
-// each batch is built under one input after another on the same thread, so its
-// scenes' road indices are built once for all four. `model`: MotionCNN's int8
-// engine, raster included (predict); otherwise the rasters alone. Their ratio
+// each batch's four inputs are built and handed over together on one thread,
+// so its scenes' road indices are built once for all four and each target's
+// rasters share their unchanged layers. `model`: MotionCNN's int8 engine,
+// raster included (predict_each); otherwise the rasters alone
+// (rasterize_each). Their ratio
 // is the raster's share of MotionCNN on the sweep's path, where
 // BM_RasterModelScenes (the original input only) builds an index for every
 // 8 or so rasters and never skips the road.

@@ -234,9 +234,14 @@ struct RasterCanvas {
     std::vector<uint8_t> keep;
   } road_key;
   std::vector<ChannelBox> target_key, others_key;
-  // A canvas drawn by a backend that draws everything (OpenCV) holds no layer.
+  // No layer held, and no ink: a fresh canvas, or one a backend that draws
+  // everything (OpenCV) is about to fill.
   void forget() {
-    for (Layer& l : layers) l.held = false;
+    for (Layer& l : layers) {
+      l.held = false;
+      l.ink.clear();
+    }
+    ink.clear();
   }
 };
 // The layer each channel belongs to (0 road, 1 target, 2 other agents).

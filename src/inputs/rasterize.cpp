@@ -196,9 +196,7 @@ int redraw_cost(const RasterPlan& plan, const RasterCanvas& canvas) {
 void draw_plan(const RasterPlan& plan, RasterCanvas& canvas) {
   if (canvas.data.size() != raster::kFloats) {
     canvas.data.assign(raster::kFloats, 0.f);
-    canvas.ink.clear();
     canvas.forget();
-    for (RasterCanvas::Layer& l : canvas.layers) l.ink.clear();
   }
   float* out = canvas.data.data();
   const auto& kt = kernels::kernels();
@@ -276,16 +274,13 @@ void rasterize(const ModelInput& in, int slot, RasterBackend backend, SceneConte
   }
   if (canvas.data.size() != raster::kFloats) canvas.data.assign(raster::kFloats, 0.f);
   canvas.forget();
-  for (RasterCanvas::Layer& l : canvas.layers) {
-    l.ink.clear();
-    l.version = new_layer_version();
-  }
+  for (RasterCanvas::Layer& l : canvas.layers) l.version = new_layer_version();
   rasterize(in, slot, backend, ctx, canvas.data.data());
-  canvas.ink.clear();
-  for (int ch = 0; ch < raster::kChannels; ++ch) canvas.ink.add(ch, kWholeChannel);
-  // Whole channels: the next Embree raster clears every layer entirely.
-  for (int ch = 0; ch < raster::kChannels; ++ch)
+  // Whole channels, in the canvas's ink and its layers': the next Embree raster clears every layer entirely.
+  for (int ch = 0; ch < raster::kChannels; ++ch) {
+    canvas.ink.add(ch, kWholeChannel);
     canvas.layers[static_cast<std::size_t>(raster_layer(ch))].ink.add(ch, kWholeChannel);
+  }
 }
 
 void rasterize_each(std::span<const ModelInput* const> inputs, int slot, RasterBackend backend, SceneContext& ctx,
