@@ -310,8 +310,12 @@ TEST_F(Raster, EachInputsRastersInOneCanvasAreTheFreshOnesAndShareTheirLayers) {
   for (const ModelInput& in : inputs) ins.push_back(&in);
   std::vector<float> fresh(raster::kFloats);
   SceneContext ctx, fresh_ctx;
-  for (RasterBackend backend : {RasterBackend::kEmbree, RasterBackend::kEmbreeRays, RasterBackend::kOpenCv}) {
-    RasterCanvas canvas, single;
+  // One canvas throughout: each backend starts on what the last one drew
+  // (tiles after rays, tiles after OpenCV's whole channels).
+  RasterCanvas canvas;
+  for (RasterBackend backend : {RasterBackend::kEmbree, RasterBackend::kEmbreeRays, RasterBackend::kEmbree, RasterBackend::kOpenCv,
+                                RasterBackend::kEmbree}) {
+    RasterCanvas single;
     int visits = 0, road_draws = 0, others_draws = 0, with_road = 0;
     uint64_t road_version = 0, others_version = 0;
     for (int s = 0; s < b.size(); s += backend == RasterBackend::kEmbree ? 1 : 5) {
