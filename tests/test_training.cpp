@@ -24,6 +24,7 @@
 #include "trajrobust/error.h"
 #include "trajrobust/raster.h"
 #include "trajrobust/rasterizer.h"
+#include "trajrobust/safetensors.h"
 #include "trajrobust/scene_context.h"
 
 namespace trajrobust {
@@ -237,6 +238,53 @@ TEST_F(Learned, MultipathHistoryLstmOnTheEncoderIsLibtorchsForwardAndBackward) {
   const auto ref = net->forward(target, agents, agent_mask, segments, segment_mask);
   EXPECT_TRUE(close_to_largest(std::get<0>(ours), std::get<0>(ref)));
   EXPECT_TRUE(close_to_largest(std::get<3>(ours), std::get<3>(ref)));
+}
+
+// --backend torch is the reference the engine is benchmarked against
+// (BM_Model's "libtorch fp32"), so it runs libtorch's own modules, not
+// training's hand-written passes on oneDNN: its predictions are, byte for
+// byte, the LSTM stepped on nn::LSTM and MultiPath++ on libtorch's layers.
+TEST_F(Learned, TheTorchBackendRunsLibtorchsOwnModules) {
+  BatchReader reader(list_shards({dir_->file("val")}), 8);
+  AgentBatch batch(8);
+  ASSERT_TRUE(reader.next(batch));
+  ModelInput in(8);
+  build_model_input(batch, parse_perturbation("late_detection"), 0, in);
+  const auto expect_positions = [&](const std::string& model, const torch::Tensor& want, int modes) {
+    const std::string w = random_weights(model);
+    const auto p = make_predictor(model, {w, Backend::kTorch});
+    Prediction got(8, p->modes());
+    p->predict(in, got);
+    ASSERT_EQ(p->modes(), modes);
+    const auto pos = want.reshape({batch.size(), modes, kFutureSteps, 2}).contiguous();
+    const float* v = pos.data_ptr<float>();
+    for (int s = 0; s < batch.size(); ++s)
+      for (int m = 0; m < modes; ++m)
+        for (int k = 0; k < kFutureSteps; ++k) {
+          const std::size_t i = got.at(s, m) + k, j = ((static_cast<std::size_t>(s) * modes + m) * kFutureSteps + k) * 2;
+          ASSERT_EQ(got.x[i], v[j]) << model << " slot " << s << " mode " << m << " step " << k;
+          ASSERT_EQ(got.y[i], v[j + 1]) << model << " slot " << s << " mode " << m << " step " << k;
+        }
+  };
+  torch::NoGradGuard guard;
+  {
+    torchm::LstmNet net(LstmConfig::from_json(architecture("lstm")));
+    const std::string w = random_weights("lstm");
+    torchm::load_tensors(*net, read_safetensors(w + "/lstm.safetensors"), "lstm");
+    net->eval();
+    const auto [feat, start] = net->inputs(in);
+    expect_positions("lstm", net->forward_stepped(feat, start), 1);
+  }
+  {
+    torchm::MultipathNet net(MultipathConfig::from_json(architecture("multipath")));
+    const std::string w = random_weights("multipath");
+    torchm::load_tensors(*net, read_safetensors(w + "/multipath.safetensors"), "multipath");
+    net->libtorch_layers(true);
+    net->eval();
+    const auto t = torchm::multipath_tensors(in, net->config);
+    const auto mean = std::get<0>(net->forward(t.target, t.agents, t.agent_mask, t.segments, t.segment_mask));
+    expect_positions("multipath", mean, net->config.modes);
+  }
 }
 
 // A data-parallel step: the gradients of slices run on threads at once, summed

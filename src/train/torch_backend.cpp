@@ -1,5 +1,8 @@
-// --backend torch: the same weights and features through libtorch, the
-// reference the engine is checked and benchmarked against.
+// --backend torch: the same weights and features through libtorch's own
+// modules (nn::LSTM, nn::Linear, nn::Conv2d), the reference the engine is
+// checked and benchmarked against. Training's hand-written passes on oneDNN's
+// sgemm (LstmEncoderFn, LstmDecoderFn, LinearFn) are the project's code, not
+// libtorch's, so the reference does not take them.
 #include "src/models/model_loading.h"
 #include "src/train/torch_models.h"
 #include "trajrobust/error.h"
@@ -25,7 +28,7 @@ class TorchLstm final : public Predictor {
     if (B == 0) return;
     torch::NoGradGuard guard;
     const auto [feat, start] = net_->inputs(in);
-    const auto pos = net_->forward(feat, start).contiguous();
+    const auto pos = net_->forward_stepped(feat, start).contiguous();  // libtorch's LSTM, stepped over the future
     const float* p = pos.data_ptr<float>();
     for (int s = 0; s < B; ++s) {
       for (int k = 0; k < kFutureSteps; ++k) {
@@ -72,6 +75,7 @@ class TorchMultipath final : public Predictor {
   TorchMultipath(const TensorFile& f, std::string name, const std::string& where)
       : c_(MultipathConfig::from_json(weights_architecture(f, where))), net_(c_), name_(std::move(name)) {
     torchm::load_tensors(*net_, f, where);
+    net_->libtorch_layers(true);
     net_->eval();
   }
   std::string_view name() const override { return name_; }

@@ -25,7 +25,7 @@ struct LstmNetImpl : torch::nn::Module {
   // The decoder's 80 steps are one autograd node with a hand-written backward.
   torch::Tensor forward(const torch::Tensor& features, const torch::Tensor& start);
   // The same function with libtorch's own LSTM stepped 80 times: forward()'s
-  // exactness reference, and the training benchmark's.
+  // exactness reference, the training benchmark's, and --backend torch's.
   torch::Tensor forward_stepped(const torch::Tensor& features, const torch::Tensor& start);
   // (features, start) of a minibatch, ready for forward().
   std::pair<torch::Tensor, torch::Tensor> inputs(const ModelInput& in) const;
