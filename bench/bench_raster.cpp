@@ -9,9 +9,11 @@
 
 #include <filesystem>
 #include <random>
+#include <thread>
 
 #include "bench/bench_main.h"
 #include "trajrobust/batch.h"
+#include "kernels/kernels.h"
 #include "trajrobust/dataset_writer.h"
 #include "trajrobust/perturbation.h"
 #include "trajrobust/predictor.h"
@@ -249,12 +251,52 @@ void BM_StudyMix(benchmark::State& state, bool model) {
   state.counters["agents/s"] = benchmark::Counter(static_cast<double>(n), benchmark::Counter::kIsRate);
 }
 
+// Both cores' int8 peak (the probe `trajrobust info --compute` measures:
+// vpdpbusd, or AVX2's vpmaddubsw + vpmaddwd) doing the multiply-accumulates
+// MotionCNN's network does for BM_StudyMix's agents and inputs, half on each
+// of two threads. Its time over BM_StudyMix/motioncnn's is MotionCNN's
+// fraction of the 2-core peak end to end, raster included (issue 18, goal 2).
+void BM_StudyMixPeak(benchmark::State& state) {
+  const bool vnni = kernels::isa_supported(kernels::Isa::kAvx512Vnni);
+  if (!vnni && !kernels::isa_supported(kernels::Isa::kAvx2)) {
+    state.SkipWithError("no int8 probe for this CPU");
+    return;
+  }
+  const auto probe = vnni ? kernels::int8_peak_probe : kernels::int8_peak_probe_avx2;
+  const ModelOptions options{default_weights_dir(), Backend::kEngine, Precision::kInt8, {}};
+  if (!std::filesystem::exists(weights_path("motioncnn", options))) {
+    state.SkipWithError(("no weights at " + weights_path("motioncnn", options) + " (make -f Makefile.ci train)").c_str());
+    return;
+  }
+  uint64_t agents = 0;
+  for (const auto& b : bench::generated_batches()) agents += static_cast<uint64_t>(b.size());
+  agents *= parse_perturbation_list(study_perturbation_list()).size();
+  const double macs = static_cast<double>(agents) * static_cast<double>(make_predictor("motioncnn", options)->macs_per_target());
+  int32_t sink[2] = {0, 0};
+  const double per_round = static_cast<double>(probe(1, &sink[0]));  // the MACs of one round
+  const uint64_t rounds = std::max<uint64_t>(1, static_cast<uint64_t>(macs / (2 * per_round)));  // each thread half
+  uint64_t done = 0;
+  for (auto _ : state) {
+    uint64_t other = 0;
+    std::thread second([&] { other = probe(rounds, &sink[1]); });
+    done += probe(rounds, &sink[0]);
+    second.join();
+    done += other;
+  }
+  benchmark::DoNotOptimize(sink);
+  state.counters["GMAC/s"] = benchmark::Counter(static_cast<double>(done) / 1e9, benchmark::Counter::kIsRate);
+}
+
 const bool kRegistered = [] {
   benchmark::RegisterBenchmark("BM_StudyMix/motioncnn", BM_StudyMix, true)->Unit(benchmark::kMillisecond)->UseRealTime();
   benchmark::RegisterBenchmark("BM_StudyMix/raster", BM_StudyMix, false)->Unit(benchmark::kMillisecond)->UseRealTime();
+  benchmark::RegisterBenchmark("BM_StudyMix/peak", BM_StudyMixPeak)->Unit(benchmark::kMillisecond)->UseRealTime();
   // ratio = raster time / MotionCNN time, both under the study's four inputs in turn (2 threads).
   bench::add_ratio("share of MotionCNN's time spent rasterising, the study's four inputs (2 threads)",
                    "BM_StudyMix/motioncnn/real_time", "BM_StudyMix/raster/real_time");
+  // ratio = peak time / MotionCNN time for the same multiply-accumulates (goal 2: at least 0.35).
+  bench::add_ratio("MotionCNN end to end on the study's four inputs: fraction of the 2-core int8 peak",
+                   "BM_StudyMix/motioncnn/real_time", "BM_StudyMix/peak/real_time");
   benchmark::RegisterBenchmark("BM_RasterModelScenes/canvas", BM_RasterModelScenes, true)->Unit(benchmark::kMillisecond)->UseRealTime();
   benchmark::RegisterBenchmark("BM_RasterModelScenes/whole", BM_RasterModelScenes, false)->Unit(benchmark::kMillisecond)->UseRealTime();
   // ratio = raster time / MotionCNN engine time on the same targets (both ms, 2 threads).

@@ -87,9 +87,38 @@ void u8_rows_by(bool out_lo, bool relu, const __m512i* hi, const __m512i* lo, co
   else relu ? u8_rows<Lo, Res, false, true>(hi, lo, ro, o, ch, c0) : u8_rows<Lo, Res, false, false>(hi, lo, ro, o, ch, c0);
 }
 
-// The u8 outputs (every convolution's) through u8_rows; false (s32, f32): use `store`.
+// The f32 outputs without a residual (the LSTM's gates, MultiPath++'s
+// layers) over a tile's rows: `store`'s operations in its order, with the
+// choices fixed at compile time.
+template <bool Lo, bool Accumulate, bool Relu, class RowsOut>
+void f32_rows(const __m512i* hi, const __m512i* lo, const RowsOut& ro, const GemmOut& o, const Chan& ch, int c0) {
+  float* out = static_cast<float*>(o.data) + c0;
+  for (int k = 0; k < ro.n; ++k) {
+    const int r = ro.row[k];
+    float* op = out + ro.out_at[k];
+    __m512 v = _mm512_fmadd_ps(ch.scale, _mm512_cvtepi32_ps(_mm512_sub_epi32(hi[r], ch.colsum_z)), ch.bias);
+    if constexpr (Lo) v = _mm512_fmadd_ps(ch.scale_lo, _mm512_cvtepi32_ps(_mm512_sub_epi32(lo[r], ch.colsum_lo)), v);
+    if constexpr (Accumulate) v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(ch.mask, op));
+    if constexpr (Relu) v = _mm512_max_ps(v, _mm512_setzero_ps());
+    _mm512_mask_storeu_ps(op, ch.mask, v);
+  }
+}
+
+template <bool Lo, class RowsOut>
+void f32_rows_by(bool accumulate, bool relu, const __m512i* hi, const __m512i* lo, const RowsOut& ro, const GemmOut& o, const Chan& ch,
+                 int c0) {
+  if (accumulate) relu ? f32_rows<Lo, true, true>(hi, lo, ro, o, ch, c0) : f32_rows<Lo, true, false>(hi, lo, ro, o, ch, c0);
+  else relu ? f32_rows<Lo, false, true>(hi, lo, ro, o, ch, c0) : f32_rows<Lo, false, false>(hi, lo, ro, o, ch, c0);
+}
+
+// The u8 outputs (every convolution's) through u8_rows, the f32 ones without a
+// residual through f32_rows; false (s32, f32 with a residual): use `store`.
 template <class RowsOut>
 bool fast_rows(const __m512i* hi, const __m512i* lo, const RowsOut& ro, const GemmOut& o, const Chan& ch, int c0) {
+  if (o.kind == GemmOut::kF32 && !o.residual) {
+    lo ? f32_rows_by<true>(o.accumulate, o.relu, hi, lo, ro, o, ch, c0) : f32_rows_by<false>(o.accumulate, o.relu, hi, lo, ro, o, ch, c0);
+    return true;
+  }
   if (o.kind != GemmOut::kU8) return false;
   const int res = o.residual ? (o.residual_lo ? 2 : 1) : 0;
   const bool out_lo = o.data_lo != nullptr;

@@ -103,6 +103,7 @@ inline F log_unit(F x) {
   m = select_lt(m, sqrt_half, m + m - one, m - one);
   const F z = m * m;
   F y = F::set1(7.0376836292e-2f);
+#pragma GCC unroll 16  // Horner's steps in line (as a loop, a counted loop of broadcast loads)
   for (float c : {-1.1514610310e-1f, 1.1676998740e-1f, -1.2420140846e-1f, 1.4249322787e-1f, -1.6668057665e-1f,
                   2.0000714765e-1f, -2.4999993993e-1f, 3.3333331174e-1f})
     y = fma(y, m, F::set1(c));
@@ -119,6 +120,7 @@ inline F cos_two_pi(F u) {
   const F x = (a - F::set1(0.25f)) * F::set1(rng::kTwoPi);
   const F x2 = x * x;
   F p = F::set1(-1.f / 39916800.f);
+#pragma GCC unroll 16  // Horner's steps in line (as a loop, a counted loop of broadcast loads)
   for (float c : {1.f / 362880.f, -1.f / 5040.f, 1.f / 120.f, -1.f / 6.f}) p = fma(p, x2, F::set1(c));
   const F sin_x = fma(p * x2, x, x);
   return F::set1(0.f) - sin_x;
@@ -281,6 +283,7 @@ inline F exp_poly(F x) {
   F r = fnma(n, F::set1(0.693359375f), x);
   r = fnma(n, F::set1(-2.12194440e-4f), r);
   F p = F::set1(1.9875691500e-4f);
+#pragma GCC unroll 16  // Horner's steps in line (as a loop, a counted loop of broadcast loads)
   for (float c : {1.3981999507e-3f, 8.3334519073e-3f, 4.1665795894e-2f, 1.6666665459e-1f, 5.0000001201e-1f}) p = fma(p, r, F::set1(c));
   p = fma(p, r * r, r + F::set1(1.f));
   const I e = (I::convert(n) + I::set1(127)).shl(23);
