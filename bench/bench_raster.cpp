@@ -257,12 +257,11 @@ void BM_StudyMix(benchmark::State& state, bool model) {
 // of two threads. Its time over BM_StudyMix/motioncnn's is MotionCNN's
 // fraction of the 2-core peak end to end, raster included (issue 18, goal 2).
 void BM_StudyMixPeak(benchmark::State& state) {
-  const bool vnni = kernels::isa_supported(kernels::Isa::kAvx512Vnni);
-  if (!vnni && !kernels::isa_supported(kernels::Isa::kAvx2)) {
+  const auto probe = kernels::best_int8_probe().run;
+  if (!probe) {
     state.SkipWithError("no int8 probe for this CPU");
     return;
   }
-  const auto probe = vnni ? kernels::int8_peak_probe : kernels::int8_peak_probe_avx2;
   const ModelOptions options{default_weights_dir(), Backend::kEngine, Precision::kInt8, {}};
   if (!std::filesystem::exists(weights_path("motioncnn", options))) {
     state.SkipWithError(("no weights at " + weights_path("motioncnn", options) + " (make -f Makefile.ci train)").c_str());

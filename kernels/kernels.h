@@ -303,6 +303,13 @@ inline constexpr int kTile = 16;  // tile_segment's tile side
 uint64_t int8_peak_probe(uint64_t rounds, int32_t* sink);
 // The same on AVX2 (vpmaddubsw + vpmaddwd + vpaddd, the AVX2 GEMM's sequence; check isa_supported(kAvx2)).
 uint64_t int8_peak_probe_avx2(uint64_t rounds, int32_t* sink);
+// The probe of the best int8 sequence this CPU runs: vpdpbusd on AVX-512
+// VNNI, else the AVX2 kernel's; `run` is null where it has neither.
+struct Int8Probe {
+  const char* name;
+  uint64_t (*run)(uint64_t rounds, int32_t* sink);
+};
+Int8Probe best_int8_probe();
 
 const KernelTable& kernels();             // the active ISA's table
 const KernelTable& kernels_for(Isa isa);  // a given ISA's (throws if this CPU cannot run it)

@@ -89,4 +89,10 @@ __attribute__((target("avx2"))) uint64_t int8_peak_probe_avx2(uint64_t rounds, i
   return rounds * kChains * 32;  // MACs: 32 products per vpmaddubsw
 }
 
+Int8Probe best_int8_probe() {
+  if (isa_supported(Isa::kAvx512Vnni)) return {"vpdpbusd", int8_peak_probe};
+  if (isa_supported(Isa::kAvx2)) return {"vpmaddubsw+vpmaddwd", int8_peak_probe_avx2};
+  return {"", nullptr};
+}
+
 }  // namespace trajrobust::kernels

@@ -35,25 +35,14 @@ const CommandSpec kSpec{"info",
                           "print each model's multiply-accumulates per target and this machine's int8 peak, measured", ""},
                          {"threads", "N", "threads of the peak measurement (0 = all cores)", "0"}}};
 
-// The probe of the best int8 instruction sequence this CPU runs: vpdpbusd on
-// AVX-512 VNNI, else the AVX2 kernel's vpmaddubsw + vpmaddwd (null: neither).
-struct PeakProbe {
-  const char* name;
-  uint64_t (*run)(uint64_t rounds, int32_t* sink);
-  uint64_t rounds;
-};
-PeakProbe peak_probe() {
-  if (kernels::isa_supported(kernels::Isa::kAvx512Vnni))
-    return {"vpdpbusd", kernels::int8_peak_probe, 30'000'000};  // 46 G MACs: about 0.1 s a core on Zen 5
-  if (kernels::isa_supported(kernels::Isa::kAvx2)) return {"vpmaddubsw+vpmaddwd", kernels::int8_peak_probe_avx2, 30'000'000};
-  return {"", nullptr, 0};
-}
+// A probe's rounds: 46 G MACs with vpdpbusd, about 0.1 s a core on Zen 5.
+constexpr uint64_t kProbeRounds = 30'000'000;
 
 // The int8 peak of `threads` cores at once: each runs the probe for the same
 // rounds, and the MACs of all over the wall time (the slowest core) are what
 // they can do together. 0 where the CPU has neither probe's instructions.
 double measured_int8_peak(int threads) {
-  const PeakProbe probe = peak_probe();
+  const kernels::Int8Probe probe = kernels::best_int8_probe();
   if (!probe.run) return 0;
   std::vector<int32_t> sink(static_cast<std::size_t>(threads));
   double best = 0;
@@ -62,7 +51,7 @@ double measured_int8_peak(int threads) {
     const auto start = std::chrono::steady_clock::now();
     std::vector<std::thread> pool;
     for (int t = 0; t < threads; ++t)
-      pool.emplace_back([&, t] { macs += probe.run(probe.rounds, &sink[static_cast<std::size_t>(t)]); });
+      pool.emplace_back([&, t] { macs += probe.run(kProbeRounds, &sink[static_cast<std::size_t>(t)]); });
     for (auto& th : pool) th.join();
     const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     best = std::max(best, static_cast<double>(macs.load()) / secs);
@@ -82,7 +71,7 @@ nlohmann::ordered_json compute_json(int threads) {
   j["macs_per_target"] = models;
   j["threads"] = threads;
   j["int8_peak_macs_per_second"] = measured_int8_peak(threads);
-  j["int8_peak_instructions"] = peak_probe().name;
+  j["int8_peak_instructions"] = kernels::best_int8_probe().name;
   return j;
 }
 
