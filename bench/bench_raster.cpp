@@ -12,8 +12,8 @@
 #include <thread>
 
 #include "bench/bench_main.h"
-#include "trajrobust/batch.h"
 #include "kernels/kernels.h"
+#include "trajrobust/batch.h"
 #include "trajrobust/dataset_writer.h"
 #include "trajrobust/perturbation.h"
 #include "trajrobust/predictor.h"

@@ -16,6 +16,13 @@ inline Chan chan(const GemmOut& o, const PackedS8& w, int c0, int cols) {
   ch.bias = o.bias ? _mm512_maskz_loadu_ps(ch.mask, o.bias + c0) : _mm512_setzero_ps();
   return ch;
 }
+// An accumulator row as f32: scale x (sum - zero-point column sum) + bias,
+// then the low digit's share (`lo`: its accumulator; null: one digit).
+inline __m512 dequantise(__m512i hi, const __m512i* lo, const Chan& ch) {
+  const __m512 v = _mm512_fmadd_ps(ch.scale, _mm512_cvtepi32_ps(_mm512_sub_epi32(hi, ch.colsum_z)), ch.bias);
+  return lo ? _mm512_fmadd_ps(ch.scale_lo, _mm512_cvtepi32_ps(_mm512_sub_epi32(*lo, ch.colsum_lo)), v) : v;
+}
+
 // The s32 and f32 outputs (the u8 ones all go through u8_rows, fast_rows below).
 // `lo`: the low digit's accumulator (null: one digit); res / res_lo: the
 // residual's digits (f32 outputs with a residual).
@@ -25,8 +32,7 @@ inline void store(__m512i acc, const __m512i* lo, const GemmOut& o, const Chan& 
     _mm512_mask_storeu_epi32(out, ch.mask, acc);
     return;
   }
-  __m512 v = _mm512_fmadd_ps(ch.scale, _mm512_cvtepi32_ps(_mm512_sub_epi32(acc, ch.colsum_z)), ch.bias);
-  if (lo) v = _mm512_fmadd_ps(ch.scale_lo, _mm512_cvtepi32_ps(_mm512_sub_epi32(*lo, ch.colsum_lo)), v);
+  __m512 v = dequantise(acc, lo, ch);
   if (o.accumulate) v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(ch.mask, out));
   if (res) {
     const __m512i r = _mm512_cvtepu8_epi32(_mm_maskz_loadu_epi8(ch.mask, res));
@@ -56,8 +62,7 @@ void u8_rows(const __m512i* hi, const __m512i* lo, const RowsOut& ro, const Gemm
   const std::ptrdiff_t res_lo = Res == 2 ? o.residual_lo - o.residual : 0;
   for (int k = 0; k < ro.n; ++k) {
     const int r = ro.row[k];
-    __m512 v = _mm512_fmadd_ps(ch.scale, _mm512_cvtepi32_ps(_mm512_sub_epi32(hi[r], ch.colsum_z)), ch.bias);
-    if constexpr (Lo) v = _mm512_fmadd_ps(ch.scale_lo, _mm512_cvtepi32_ps(_mm512_sub_epi32(lo[r], ch.colsum_lo)), v);
+    __m512 v = dequantise(hi[r], Lo ? &lo[r] : nullptr, ch);
     if constexpr (Res != 0) {
       const uint8_t* rp = res + ro.res_at[k];
       const __m512i rv = _mm512_cvtepu8_epi32(_mm_maskz_loadu_epi8(ch.mask, rp));
@@ -96,8 +101,7 @@ void f32_rows(const __m512i* hi, const __m512i* lo, const RowsOut& ro, const Gem
   for (int k = 0; k < ro.n; ++k) {
     const int r = ro.row[k];
     float* op = out + ro.out_at[k];
-    __m512 v = _mm512_fmadd_ps(ch.scale, _mm512_cvtepi32_ps(_mm512_sub_epi32(hi[r], ch.colsum_z)), ch.bias);
-    if constexpr (Lo) v = _mm512_fmadd_ps(ch.scale_lo, _mm512_cvtepi32_ps(_mm512_sub_epi32(lo[r], ch.colsum_lo)), v);
+    __m512 v = dequantise(hi[r], Lo ? &lo[r] : nullptr, ch);
     if constexpr (Accumulate) v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(ch.mask, op));
     if constexpr (Relu) v = _mm512_max_ps(v, _mm512_setzero_ps());
     _mm512_mask_storeu_ps(op, ch.mask, v);

@@ -250,8 +250,7 @@ TEST_F(Learned, TheTorchBackendRunsLibtorchsOwnModules) {
   ASSERT_TRUE(reader.next(batch));
   ModelInput in(8);
   build_model_input(batch, parse_perturbation("late_detection"), 0, in);
-  const auto expect_positions = [&](const std::string& model, const torch::Tensor& want, int modes) {
-    const std::string w = random_weights(model);
+  const auto expect_positions = [&](const std::string& model, const std::string& w, const torch::Tensor& want, int modes) {
     const auto p = make_predictor(model, {w, Backend::kTorch});
     Prediction got(8, p->modes());
     p->predict(in, got);
@@ -273,7 +272,7 @@ TEST_F(Learned, TheTorchBackendRunsLibtorchsOwnModules) {
     torchm::load_tensors(*net, read_safetensors(w + "/lstm.safetensors"), "lstm");
     net->eval();
     const auto [feat, start] = net->inputs(in);
-    expect_positions("lstm", net->forward_stepped(feat, start), 1);
+    expect_positions("lstm", w, net->forward_stepped(feat, start), 1);
   }
   {
     torchm::MultipathNet net(MultipathConfig::from_json(architecture("multipath")));
@@ -283,7 +282,7 @@ TEST_F(Learned, TheTorchBackendRunsLibtorchsOwnModules) {
     net->eval();
     const auto t = torchm::multipath_tensors(in, net->config);
     const auto mean = std::get<0>(net->forward(t.target, t.agents, t.agent_mask, t.segments, t.segment_mask));
-    expect_positions("multipath", mean, net->config.modes);
+    expect_positions("multipath", w, mean, net->config.modes);
   }
 }
 
